@@ -1,0 +1,194 @@
+"""``facewash`` command line: a thin layer over the library.
+
+Each sub-command parses its arguments and calls one library function; imports are lazy so
+``facewash --help`` is fast. Each ``_cmd_*`` function belongs to the stage it calls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+class CliError(Exception):
+    """An error to report to the user as one clear line (exit code 2)."""
+
+
+# --------------------------------------------------------------------------- demo (viz)
+def _add_demo(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="simulate -> plan -> report on the built-in head")
+    p.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=int, default=None, help="frames in the surround capture")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from facewash.viz.demo import run_demo
+
+    return run_demo(out_dir=args.out, seed=args.seed, n_frames=args.frames)
+
+
+# --------------------------------------------------------------------------- simulate (sim)
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="simulate a surround capture of the built-in head")
+    p.add_argument("--out", type=Path, required=True, help="capture folder to write")
+    p.add_argument(
+        "--head-pose",
+        type=str,
+        default=None,
+        help="x,y,z[,yaw_deg[,pitch_deg]] of the head centre in the base frame (m, deg)",
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=int, default=None, help="number of frames (default ~60)")
+    p.add_argument(
+        "--noise",
+        type=str,
+        default="d435",
+        help="depth noise: 'd435' (default), 'none', or a scale factor such as 2.0",
+    )
+    p.add_argument("--bag", action="store_true", help="also write a RealSense .bag recording")
+    p.set_defaults(func=_cmd_simulate)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from facewash.sim.simulate import simulate_from_cli
+
+    return simulate_from_cli(args)
+
+
+# --------------------------------------------------------------------------- reconstruct
+def _add_reconstruct(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("reconstruct", help="fused face cloud and 3D landmarks from a capture")
+    p.add_argument("capture", type=Path)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument(
+        "--registration",
+        choices=["model", "chain", "arm"],
+        default="model",
+        help="frame-to-model ICP (default), the method's frame-to-frame chain, or arm poses only",
+    )
+    p.set_defaults(func=_cmd_reconstruct)
+
+
+def _cmd_reconstruct(args: argparse.Namespace) -> int:
+    from facewash.perception.pipeline import reconstruct_from_cli
+
+    return reconstruct_from_cli(args)
+
+
+# --------------------------------------------------------------------------- regions
+def _add_regions(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("regions", help="anatomical and cleaning regions from a reconstruction")
+    p.add_argument("recon", type=Path, help="folder written by 'facewash reconstruct'")
+    p.add_argument("--out", type=Path, default=None, help="default: the recon folder")
+    p.set_defaults(func=_cmd_regions)
+
+
+def _cmd_regions(args: argparse.Namespace) -> int:
+    from facewash.regions.pipeline import regions_from_cli
+
+    return regions_from_cli(args)
+
+
+# --------------------------------------------------------------------------- plan
+def _add_plan(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="all three layers: capture -> plan directory")
+    p.add_argument("capture", type=Path)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--method", choices=["ours", "paper"], default="ours")
+    p.add_argument("--regions", type=str, default=None, help="comma-separated cleaning regions")
+    p.set_defaults(func=_cmd_plan)
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from facewash.planning.pipeline import plan_from_cli
+
+    return plan_from_cli(args)
+
+
+# --------------------------------------------------------------------------- hardware
+def _add_arm_sim(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("arm-sim", help="RM65 JSON protocol simulator on 127.0.0.1")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--fault", action="append", default=[], help="fault injection, e.g. drop=20")
+    p.set_defaults(func=_cmd_arm_sim)
+
+
+def _cmd_arm_sim(args: argparse.Namespace) -> int:
+    from facewash.hardware.arm_sim import arm_sim_from_cli
+
+    return arm_sim_from_cli(args)
+
+
+def _add_execute(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("execute", help="execute a plan on the arm (dry run by default)")
+    p.add_argument("plan", type=Path)
+    p.add_argument("--arm", required=True, help="HOST:PORT of the arm controller")
+    p.add_argument("--regions", type=str, default=None, help="comma-separated cleaning regions")
+    p.add_argument("--move", action="store_true", help="really move the arm (default: dry run)")
+    p.set_defaults(func=_cmd_execute)
+
+
+def _cmd_execute(args: argparse.Namespace) -> int:
+    from facewash.hardware.execute import execute_from_cli
+
+    return execute_from_cli(args)
+
+
+def _add_acquire(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("acquire", help="real surround acquisition into a capture folder")
+    p.add_argument("--arm", required=True, help="HOST:PORT of the arm controller")
+    p.add_argument("--camera", default="realsense", help="'realsense' or a .bag recording")
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=_cmd_acquire)
+
+
+def _cmd_acquire(args: argparse.Namespace) -> int:
+    from facewash.hardware.acquire import acquire_from_cli
+
+    return acquire_from_cli(args)
+
+
+# --------------------------------------------------------------------------- main
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``facewash`` command."""
+    from facewash import __version__
+
+    parser = argparse.ArgumentParser(prog="facewash", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"facewash {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in (
+        _add_demo,
+        _add_simulate,
+        _add_reconstruct,
+        _add_regions,
+        _add_plan,
+        _add_arm_sim,
+        _add_execute,
+        _add_acquire,
+    ):
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``facewash`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CliError as e:
+        print(f"facewash {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, ValueError) as e:
+        print(f"facewash {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"facewash {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

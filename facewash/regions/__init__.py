@@ -1,0 +1,1 @@
+"""facewash.regions."""
