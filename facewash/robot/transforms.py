@@ -44,7 +44,7 @@ def invert(X_AB: np.ndarray) -> np.ndarray:
 
 
 def is_rigid(X: np.ndarray, tol: float = 1e-6) -> bool:
-    """True if ``X`` is a 4x4 rigid transform: orthonormal rotation with det +1, last row 0 0 0 1."""
+    """True if ``X`` is a 4x4 rigid transform: orthonormal R with det +1, last row 0 0 0 1."""
     X = np.asarray(X, dtype=float)
     if X.shape != (4, 4) or not np.all(np.isfinite(X)):
         return False
@@ -63,7 +63,7 @@ def rotation_angle(R_AB: np.ndarray) -> float:
 
 
 def pose_distance(X_A: np.ndarray, X_B: np.ndarray, L: float = 0.1) -> float:
-    """SE(3) generalised distance sqrt(|dp|^2 + (L*dtheta)^2) (m), L the characteristic length (m)."""
+    """SE(3) generalised distance sqrt(|dp|^2 + (L*dtheta)^2) (m); L is a length (m)."""
     dp = X_B[:3, 3] - X_A[:3, 3]
     dth = rotation_angle(X_A[:3, :3].T @ X_B[:3, :3])
     return float(np.sqrt(dp @ dp + (L * dth) ** 2))
