@@ -7,9 +7,13 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= demo_out
 
-.PHONY: demo test install sysdeps lint format clean
+.PHONY: demo test install sysdeps browser lint format clean
 
+# libusb for Open3D/pyrealsense2 (both commands); chromium only for the browser test.
 sysdeps:
+	@FACEWASH_SKIP_BROWSER=1 bash scripts/install_system_deps.sh
+
+browser:
 	@bash scripts/install_system_deps.sh
 
 $(STAMP): pyproject.toml
@@ -32,7 +36,7 @@ format: install
 	$(VENV)/bin/ruff format facewash tests bench
 	$(VENV)/bin/ruff check --fix facewash tests bench
 
-test: install lint
+test: install browser lint
 	$(PY) -m pytest
 
 clean:
