@@ -50,6 +50,7 @@ from facewash.robot.rm65 import A2, D1, D4, D6, MDH, Q_LOWER, Q_UPPER
 __all__ = [
     "FLAG_ZERO_TOL",
     "WRIST_SINGULAR_TOL",
+    "ELBOW_SINGULAR_TOL",
     "SHOULDER_SINGULAR_TOL",
     "MalformedPoseError",
     "IkSolution",
@@ -69,6 +70,9 @@ FLAG_ZERO_TOL = 1e-12
 """|value| at or below which a flag quantity (rho in m, q3 or q5 in rad) counts as zero (+1)."""
 WRIST_SINGULAR_TOL = 1e-10
 """|sin q5| below which the IK treats J4 and J6 as coaxial and returns q5 = 0 exactly."""
+ELBOW_SINGULAR_TOL = 1e-7
+"""|q3| (rad) below which the arm counts as stretched: q3 = 0 exactly, one elbow branch.
+(Snapping moves the wrist centre by less than 1e-15 m; acos cannot resolve |q3| < ~1.5e-8.)"""
 SHOULDER_SINGULAR_TOL = 1e-10
 """Horizontal distance (m) of the wrist centre from the J1 axis below which q1 is free."""
 _LIMIT_TOL = 1e-10  # rad: solutions this far outside a limit are clipped onto it
@@ -335,7 +339,10 @@ def _base_solutions(
     else:
         q1 = math.atan2(wy, wx)
         shoulders = [(q1, r_h), (_wrap(q1 + _PI), -r_h)]
-    elbows = [q3a] if q3a == 0.0 else [q3a, -q3a]
+    if q3a < ELBOW_SINGULAR_TOL:
+        elbows = [0.0]  # stretched arm: the two elbow branches coincide
+    else:
+        elbows = [q3a, -q3a]
     k1s = A2 + D4 * c3
 
     out = []
@@ -639,7 +646,8 @@ def ik_flange_batch(
     r_h = np.hypot(w[:, 0], w[:, 1])
     c3 = (r_h**2 + h**2 - A2**2 - D4**2) / (2.0 * A2 * D4)
     ok = (c3 <= 1.0 + _REACH_TOL) & (c3 >= -1.0 - _REACH_TOL)
-    q3 = elbow * np.arccos(np.clip(c3, -1.0, 1.0))
+    q3a = np.arccos(np.clip(c3, -1.0, 1.0))
+    q3 = np.where(q3a < ELBOW_SINGULAR_TOL, 0.0, elbow * q3a)
     sing1 = r_h < SHOULDER_SINGULAR_TOL
     q1 = np.arctan2(w[:, 1], w[:, 0])
     if shoulder < 0:
