@@ -307,3 +307,25 @@ def test_ik_flange_batch_matches_scalar():
                 np.testing.assert_allclose(Qb[n], ref.q, atol=1e-8)
         ok = ~np.isnan(Qb[:, 0])
         assert np.abs(K.fk_flange_batch(Qb[ok]) - X[ok]).max() < 1e-9
+
+
+def test_ik_closest_matches_closest_to_seed():
+    rng = np.random.default_rng(13)
+    Q = _random_q(rng, 300)
+    X = K.fk_flange_batch(Q)
+    seeds = np.clip(Q + rng.normal(scale=0.5, size=Q.shape), Q_LOWER, Q_UPPER)
+    configs = [None, *itertools.product((1, -1), repeat=3)]
+    n_found = 0
+    for n in range(len(Q)):
+        cfg = configs[n % len(configs)]
+        w = None if n % 2 else rng.uniform(0.1, 2.0, 6)
+        ref = K.closest_to_seed(K.ik_flange(X[n], q_seed=seeds[n]), seeds[n], cfg, w)
+        got = K.ik_closest(X[n], seeds[n], cfg, w)
+        if ref is None:
+            assert got is None
+            continue
+        n_found += 1
+        np.testing.assert_allclose(got.q, ref.q, atol=1e-12)
+        assert (got.config, got.turn6) == (ref.config, ref.turn6)
+    assert n_found > 150
+    assert K.ik_closest(make_pose(p=[1.0, 0.0, 0.3]), Q[0]) is None

@@ -63,6 +63,7 @@ __all__ = [
     "ik_flange",
     "ik_tool",
     "ik_flange_batch",
+    "ik_closest",
     "closest_to_seed",
 ]
 
@@ -317,9 +318,16 @@ def _wrap(a: float) -> float:
 
 
 def _base_solutions(
-    R: list[list[float]], p: list[float], seed: list[float] | None
+    R: list[list[float]],
+    p: list[float],
+    seed: list[float] | None,
+    config: tuple[int, int, int] | None = None,
 ) -> list[tuple[float, float, float, float, float, float]]:
-    """Principal-value IK solutions (up to 8) for flange rotation ``R`` and position ``p``."""
+    """Principal-value IK solutions (up to 8) for flange rotation ``R`` and position ``p``.
+
+    With ``config``, branches whose flag is determined and different are skipped (the
+    singular branches are always kept; callers filter on the computed flags).
+    """
     r00, r01, r02 = R[0]
     r10, r11, r12 = R[1]
     r20, r21, r22 = R[2]
@@ -339,10 +347,12 @@ def _base_solutions(
     else:
         q1 = math.atan2(wy, wx)
         shoulders = [(q1, r_h), (_wrap(q1 + _PI), -r_h)]
+        if config is not None:
+            shoulders = [shoulders[0] if config[0] > 0 else shoulders[1]]
     if q3a < ELBOW_SINGULAR_TOL:
         elbows = [0.0]  # stretched arm: the two elbow branches coincide
     else:
-        elbows = [q3a, -q3a]
+        elbows = [q3a, -q3a] if config is None else [config[1] * q3a]
     k1s = A2 + D4 * c3
 
     out = []
@@ -377,7 +387,12 @@ def _base_solutions(
                 wrists = [(a, 0.0 if m11 > 0 else _PI)]
             else:
                 b = math.atan2(sb, m11)
-                wrists = [(math.atan2(m21, -m01), b), (math.atan2(-m21, m01), -b)]
+                if config is None:
+                    wrists = [(math.atan2(m21, -m01), b), (math.atan2(-m21, m01), -b)]
+                elif config[2] > 0:
+                    wrists = [(math.atan2(m21, -m01), b)]
+                else:
+                    wrists = [(math.atan2(-m21, m01), -b)]
             for a, b in wrists:
                 sa, ca = math.sin(a), math.cos(a)
                 # Ry(-a) M = Rz(b) Ry(c): its last row is (-sin c, 0, cos c).
@@ -386,69 +401,62 @@ def _base_solutions(
     return out
 
 
-def _expand(base: list[tuple[float, ...]], lims: _Limits) -> list[tuple[list[float], int]]:
-    """All 2 pi alternatives of each base solution within limits; returns (q, turn6)."""
+def _clip(v: float, lo: float, hi: float) -> float:
+    return v if lo <= v <= hi else (lo if v < lo else hi)
+
+
+def _expand(
+    base: list[tuple[float, ...]], lims: _Limits
+) -> list[tuple[list[float], int, tuple[int, int, int]]]:
+    """All 2 pi alternatives of each base solution within limits: (q, turn6, flags)."""
     lo, hi, multi = lims.lo, lims.hi, lims.multi
-    out: list[tuple[list[float], int]] = []
-    if not any(multi[:5]):
-        # Common case (RM65 limits): only J6 can take several turns.
-        tol = _LIMIT_TOL
-        l6, h6 = lo[5] - tol, hi[5] + tol
-        for qb in base:
-            if not (
-                lo[0] - tol <= qb[0] <= hi[0] + tol
-                and lo[1] - tol <= qb[1] <= hi[1] + tol
-                and lo[2] - tol <= qb[2] <= hi[2] + tol
-                and lo[3] - tol <= qb[3] <= hi[3] + tol
-                and lo[4] - tol <= qb[4] <= hi[4] + tol
-            ):
-                continue
-            head = [min(hi[j], max(lo[j], qb[j])) for j in range(5)]
-            v = qb[5]
-            k_lo = math.ceil((l6 - v) / _TWO_PI)
-            k_hi = math.floor((h6 - v) / _TWO_PI)
-            for k in range(k_lo, k_hi + 1):
-                out.append((head + [min(hi[5], max(lo[5], v + k * _TWO_PI))], k))
-        return out
+    tol = _LIMIT_TOL
+    out: list[tuple[list[float], int, tuple[int, int, int]]] = []
+    fast = not any(multi[:5])  # RM65 limits: only J6 can take several turns
     for qb in base:
+        if fast:
+            head = []
+            for j in range(5):
+                v = qb[j]
+                if not (lo[j] - tol <= v <= hi[j] + tol):
+                    break
+                head.append(_clip(v, lo[j], hi[j]))
+            if len(head) < 5:
+                continue
+            flags = _flags(head)
+            v = qb[5]
+            l6, h6 = lo[5], hi[5]
+            for k in range(math.ceil((l6 - tol - v) / _TWO_PI), _floor((h6 + tol - v) / _TWO_PI)):
+                out.append((head + [_clip(v + k * _TWO_PI, l6, h6)], k, flags))
+            continue
         per_joint: list[list[tuple[float, int]]] = []
-        single = True
         for j in range(6):
             v = qb[j]
-            lj, hj = lo[j] - _LIMIT_TOL, hi[j] + _LIMIT_TOL
-            if not multi[j]:
-                if not (lj <= v <= hj):
-                    break
-                per_joint.append([(min(hi[j], max(lo[j], v)), 0)])
-                continue
-            k_lo = math.ceil((lj - v) / _TWO_PI)
-            k_hi = math.floor((hj - v) / _TWO_PI)
-            if k_lo > k_hi:
+            k_lo = math.ceil((lo[j] - tol - v) / _TWO_PI)
+            k_hi = _floor((hi[j] + tol - v) / _TWO_PI)
+            if k_lo >= k_hi:
                 break
-            opts = [(min(hi[j], max(lo[j], v + k * _TWO_PI)), k) for k in range(k_lo, k_hi + 1)]
-            single = single and (j == 5 or len(opts) == 1)
-            per_joint.append(opts)
+            per_joint.append([(_clip(v + k * _TWO_PI, lo[j], hi[j]), k) for k in range(k_lo, k_hi)])
         if len(per_joint) < 6:
             continue
-        if single:
-            head = [o[0][0] for o in per_joint[:5]]
-            for x6, k6 in per_joint[5]:
-                out.append((head + [x6], k6))
-        else:
-            for combo in itertools.product(*per_joint):
-                out.append(([x for x, _ in combo], combo[5][1]))
+        for combo in itertools.product(*per_joint):
+            q = [x for x, _ in combo]
+            out.append((q, combo[5][1], _flags(q)))
     return out
+
+
+def _floor(x: float) -> int:
+    """floor(x) + 1: the exclusive upper end of a turn-count range."""
+    return math.floor(x) + 1
 
 
 def _pose_rows(X: np.ndarray, name: str, tol: float = 1e-6) -> list[list[float]]:
     """Fast validation of a single pose; returns it as nested lists (4 rows of 4)."""
-    if type(X) is not np.ndarray or X.shape != (4, 4):
+    if type(X) is not np.ndarray or X.dtype != np.float64 or X.shape != (4, 4):
         X = _check_pose(X, name, tol)
     Xl = X.tolist()
-    flat = Xl[0] + Xl[1] + Xl[2] + Xl[3]
-    if not all(isinstance(v, float) and math.isfinite(v) for v in flat):
-        _check_pose(X, name, tol)  # raises with the precise reason
-        raise MalformedPoseError(f"{name}: pose entries must be finite floats")
+    if not math.isfinite(sum(Xl[0]) + sum(Xl[1]) + sum(Xl[2]) + sum(Xl[3])):
+        _check_pose(X, name, tol)  # raises for NaN/inf (a huge finite sum may overflow: fine)
     c = [[Xl[0][j], Xl[1][j], Xl[2][j]] for j in range(3)]  # columns of R
     err = max(
         abs(c[0][0] * c[0][0] + c[0][1] * c[0][1] + c[0][2] * c[0][2] - 1.0),
@@ -535,10 +543,12 @@ def ik_flange(
     # Branches coincide only at q3 = 0 exactly (one elbow is kept) and at the wrist
     # singularity (one wrist is kept), so no further de-duplication is needed.
     kept = _expand(base, lims)
+    if not kept:
+        return []
     if seed is not None and len(kept) > 1:
         s1, s2, s3, s4, s5, s6 = seed
 
-        def dist(z: tuple[list[float], int]) -> float:
+        def dist(z: tuple[list[float], int, tuple[int, int, int]]) -> float:
             q = z[0]
             return (
                 (q[0] - s1) ** 2
@@ -550,11 +560,9 @@ def ik_flange(
             )
 
         kept.sort(key=dist)
-    if not kept:
-        return []
-    Q = np.array([q for q, _ in kept])
+    Q = np.array([z[0] for z in kept])
     Q.flags.writeable = False  # rows are handed out as the (frozen) solutions' q
-    return [IkSolution(Q[i], *_flags(q), k6) for i, (q, k6) in enumerate(kept)]
+    return [IkSolution(Q[i], f[0], f[1], f[2], k6) for i, (_, k6, f) in enumerate(kept)]
 
 
 def ik_tool(
@@ -576,6 +584,78 @@ def ik_tool(
     X_TE[:3, :3] = R.T
     X_TE[:3, 3] = -R.T @ X_ET[:3, 3]
     return ik_flange(X_BT @ X_TE, q_lower, q_upper, q_seed)
+
+
+def ik_closest(
+    X_BE: np.ndarray,
+    q_seed: np.ndarray,
+    config: tuple[int, int, int] | None = None,
+    weights: np.ndarray | None = None,
+    q_lower: np.ndarray = Q_LOWER,
+    q_upper: np.ndarray = Q_UPPER,
+) -> IkSolution | None:
+    """The IK solution of flange pose ``X_BE`` (4x4, m) nearest ``q_seed`` (6,), rad.
+
+    Same result as ``closest_to_seed(ik_flange(X_BE, q_lower, q_upper, q_seed), q_seed,
+    config, weights)`` but computes only the requested branches and, per joint, only the
+    ``2 pi`` turn nearest the seed, so it is the fast path for tracking a path. Returns ``None``
+    when the pose is unreachable in ``config`` within the limits. Raises
+    :class:`MalformedPoseError` for a malformed ``X_BE``.
+    """
+    Xl = _pose_rows(X_BE, "X_BE")
+    lims = _limits(q_lower, q_upper)
+    seed = _as_q(q_seed, "q_seed").tolist()
+    if weights is None:
+        w = (1.0,) * 6
+    else:
+        w = tuple(np.asarray(weights, dtype=float).tolist())
+        if len(w) != 6 or min(w) < 0:
+            raise ValueError(f"weights: expected 6 non-negative values, got {w}")
+    if config is not None:
+        config = tuple(config)
+    base = _base_solutions(
+        [Xl[0][:3], Xl[1][:3], Xl[2][:3]], [Xl[0][3], Xl[1][3], Xl[2][3]], seed, config
+    )
+    lo, hi, multi, tol = lims.lo, lims.hi, lims.multi, _LIMIT_TOL
+    best, best_d = None, math.inf
+    for qb in base:
+        q = []
+        k6 = 0
+        d = 0.0
+        for j in range(6):
+            v = qb[j]
+            lj, hj = lo[j], hi[j]
+            if not multi[j] and lj - tol <= v <= hj + tol:
+                x = v if lj <= v <= hj else (lj if v < lj else hj)
+                k = 0
+            else:
+                # Turn count nearest the seed, clamped to the turns that fit in the limits.
+                k = round((seed[j] - v) / _TWO_PI)
+                k = max(
+                    math.ceil((lj - tol - v) / _TWO_PI),
+                    min(math.floor((hj + tol - v) / _TWO_PI), k),
+                )
+                x = v + k * _TWO_PI
+                if not (lj - tol <= x <= hj + tol):
+                    break
+                x = _clip(x, lj, hj)
+            q.append(x)
+            d += w[j] * (x - seed[j]) ** 2
+            if d >= best_d:
+                break
+            k6 = k
+        if len(q) < 6:
+            continue
+        flags = _flags(q)
+        if config is not None and flags != config:
+            continue
+        best, best_d = (q, k6, flags), d
+    if best is None:
+        return None
+    q, k6, f = best
+    qa = np.array(q)
+    qa.flags.writeable = False
+    return IkSolution(qa, f[0], f[1], f[2], k6)
 
 
 def closest_to_seed(
