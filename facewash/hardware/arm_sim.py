@@ -250,7 +250,8 @@ class ArmSimServer:
     client and physics threads; ``stop()`` ends them. Use as a context manager.
 
     Inspection API (thread-safe): ``q`` (rad), ``errors``, ``received`` (every message, in
-    order), ``history()`` (times s, joints rad of the motion), ``stopped_count``.
+    order; ``received_t`` their monotonic times), ``command_times(name)``,
+    ``history()`` (times s, joints rad of the motion), ``stopped_count``.
     """
 
     def __init__(
@@ -280,11 +281,13 @@ class ArmSimServer:
         self._planned: _Planned | None = None
         self._canfd_target: np.ndarray | None = None
         self._canfd_last: np.ndarray | None = None
+        self._canfd_rx = -1e9  # monotonic time of the last accepted canfd frame
         self._tools: dict[str, np.ndarray] = {"Arm_Tip": np.eye(4)}
         self._tool = "Arm_Tip"
         self._motion_time = 0.0
         self._n_messages = 0
         self.received: list[dict] = []
+        self.received_t: list[float] = []  # time.monotonic() of each received message
         self.stopped_count = 0
         self._hist_t: list[float] = []
         self._hist_q: list[np.ndarray] = []
@@ -378,6 +381,17 @@ class ArmSimServer:
         with self._lock:
             return [m for m in self.received if m.get("command") == name]
 
+    def command_times(self, name: str) -> np.ndarray:
+        """Monotonic receive times (s) of every message with ``command == name``."""
+        with self._lock:
+            return np.array(
+                [
+                    t
+                    for t, m in zip(self.received_t, self.received, strict=True)
+                    if m.get("command") == name
+                ]
+            )
+
     def _fault(self, kind: str, command: str | None = None) -> Fault | None:
         for f in self._faults:
             if f.kind == kind and (f.command is None or command is None or f.command == command):
@@ -425,6 +439,7 @@ class ArmSimServer:
                         fire = False
                         self._n_messages += 1
                         self.received.append(m)
+                        self.received_t.append(time.monotonic())
                 if fire:
                     conn.close()
                     break
@@ -468,6 +483,8 @@ class ArmSimServer:
             if np.any(np.abs(d) > 1e-12):
                 self._q = self._q + np.clip(d, -lim, lim)
                 moving = True
+            # a live stream counts as motion even when a step lands exactly on the target
+            moving = moving or (now - self._canfd_rx < 0.1)
         if moving:
             self._motion_time += h
             self._hist_t.append(now)
@@ -743,6 +760,7 @@ class ArmSimServer:
                 self._planned = None
                 self._canfd_target = q1
                 self._canfd_last = q1
+                self._canfd_rx = time.monotonic()
             fb = None
             if self.config.canfd_feedback:
                 fb = {

@@ -1,0 +1,407 @@
+"""Safe scripted execution of a plan directory on the RM65 (or the arm simulator).
+
+``execute_plan`` refuses a plan that is not valid, changed since planning, or breaks a joint
+limit or speed (see :mod:`facewash.hardware.plan_file`). A dry run (the default) connects,
+checks the arm's state and reports what would be done, without motion. With ``move=True``,
+per region: set up the plan's tool frame, ``movej`` at low speed to the first sample (the
+approach stand-off), stream the joint trajectory with ``movej_canfd`` resampled at the period,
+wait until the arm has arrived at the last sample (the retreat stand-off). Measured joints are
+compared with the commanded ones throughout; any deviation beyond ``tracking_tol``, an arm
+error, a refused command, a timeout, a lost connection or Ctrl-C stops the arm
+(best-effort ``set_arm_stop``, over a fresh connection if the old one was lost). Every message
+sent and received goes to a new JSON-lines session log next to the plan.
+Units: rad, s; joints as the controller reports them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from facewash.hardware.client import RM65Client, parse_host_port
+from facewash.hardware.plan_file import LoadedPlan, PlanRefused, RegionTrajectory, load_plan
+from facewash.hardware.protocol import (
+    ArmFault,
+    CommandValidationError,
+    ConnectionLost,
+    ReplyTimeout,
+    RM65Error,
+)
+from facewash.hardware.session_log import SessionLog, new_log_path
+from facewash.robot import rm65
+
+__all__ = [
+    "ExecuteConfig",
+    "RegionReport",
+    "ExecutionReport",
+    "TrackingError",
+    "ArmNotReady",
+    "resample_joints",
+    "execute_plan",
+    "execute_from_cli",
+]
+
+
+class TrackingError(RM65Error):
+    """Measured joints deviate from the commanded ones beyond the bound."""
+
+
+class ArmNotReady(RM65Error):
+    """The arm is not powered or reports an error before any motion."""
+
+
+@dataclass(frozen=True)
+class ExecuteConfig:
+    """Execution settings (s, rad, %).
+
+    ``period``: movej_canfd frame period (<= 0.01 s high-follow, <= 0.02 s low-follow);
+    ``approach_speed`` / ``retreat_speed``: movej speed ratio (%) to the first sample / safe
+    pose; ``tracking_tol``: max |measured - commanded| per joint while streaming (rad; compared
+    with the closest of the last ``tracking_lag_frames`` frames, the arm lags by a frame or
+    two); ``settle_tol`` / ``settle_timeout``: arrival at the end of a stream; ``state_poll``:
+    period of ``get_current_arm_state`` polls while moving (s; >= 0.02 for 2nd-gen Ethernet);
+    ``reply_timeout``: bound on every reply; ``completion_margin``: added to the estimated movej
+    time to bound the wait for ``current_trajectory_state``; ``q_safe``: optional joint pose to
+    movej to after the last region; ``tool_name``: tool frame name set on the controller;
+    ``power_on``: power the arm if it is off (only with move=True).
+    """
+
+    period: float = 0.01
+    follow: bool = True
+    approach_speed: float = 10.0
+    retreat_speed: float = 10.0
+    tracking_tol: float = 0.05
+    tracking_lag_frames: int = 5
+    settle_tol: float = 0.003
+    settle_timeout: float = 2.0
+    state_poll: float = 0.02
+    reply_timeout: float = 2.0
+    completion_margin: float = 5.0
+    q_safe: tuple[float, ...] | None = None
+    tool_name: str = "fw_brush"
+    power_on: bool = False
+    require_hashes: bool = True
+
+    def __post_init__(self) -> None:
+        if not (0 < self.tracking_tol < 0.5):
+            raise ValueError(f"ExecuteConfig.tracking_tol={self.tracking_tol} rad: (0, 0.5)")
+        if not (1 <= self.approach_speed <= 50 and 1 <= self.retreat_speed <= 50):
+            raise ValueError("ExecuteConfig approach/retreat speed: 1..50 % (low speed only)")
+        if self.q_safe is not None and len(self.q_safe) != 6:
+            raise ValueError("ExecuteConfig.q_safe: 6 joint angles (rad)")
+
+
+@dataclass
+class RegionReport:
+    """What happened (or would happen) for one region. Angles rad, times s."""
+
+    name: str
+    samples: int
+    duration: float
+    frames: int
+    approach_joint_distance: float
+    approach_time_estimate: float
+    executed: bool = False
+    max_tracking_error: float = float("nan")
+    t_measured: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    q_measured: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    q_commanded: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+
+
+@dataclass
+class ExecutionReport:
+    """Outcome of :func:`execute_plan`. ``ok`` False means the session stopped early."""
+
+    plan_dir: Path
+    dry_run: bool
+    ok: bool = False
+    message: str = ""
+    log_path: Path | None = None
+    regions: list[RegionReport] = field(default_factory=list)
+    q_start: np.ndarray | None = None
+    stop_sent: bool = False
+    stop_error: str | None = None
+    interrupted: bool = False
+
+    def summary(self) -> str:
+        """A few human-readable lines."""
+        head = "dry run" if self.dry_run else "execution"
+        lines = [f"{head} of {self.plan_dir}: {'OK' if self.ok else 'STOPPED'} - {self.message}"]
+        for r in self.regions:
+            lines.append(
+                f"  {r.name}: {r.samples} samples, {r.duration:.2f} s, {r.frames} frames, "
+                f"approach {np.rad2deg(r.approach_joint_distance):.1f} deg "
+                f"(~{r.approach_time_estimate:.1f} s)"
+                + (
+                    f", executed, max tracking error {np.rad2deg(r.max_tracking_error):.2f} deg"
+                    if r.executed
+                    else ""
+                )
+            )
+        if self.stop_sent or self.stop_error:
+            lines.append(
+                "  arm stopped (set_arm_stop acked)"
+                if self.stop_sent
+                else f"  STOP FAILED: {self.stop_error}"
+            )
+        if self.log_path:
+            lines.append(f"  session log: {self.log_path}")
+        return "\n".join(lines)
+
+
+def resample_joints(t: np.ndarray, q: np.ndarray, period: float) -> np.ndarray:
+    """Joint samples (N,6) at times ``t`` (N,) s, linearly resampled every ``period`` s from
+    ``t[0]``; the last sample is always included. Returns (M,6) rad."""
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    ts = np.arange(t[0], t[-1], period)
+    if len(ts) == 0 or t[-1] - ts[-1] > 1e-9:
+        ts = np.append(ts, t[-1])
+    return np.stack([np.interp(ts, t, q[:, j]) for j in range(6)], axis=1)
+
+
+def _movej_time(dq: np.ndarray, v: float) -> float:
+    """Rough movej duration (s) at ``v`` % (smooth profile, peak at v % of the limits)."""
+    return float(np.max(1.5 * np.abs(dq) / (v / 100.0 * rm65.QD_MAX)))
+
+
+class _Session:
+    """One connection's worth of execution state, with the stop-on-anything logic."""
+
+    def __init__(self, plan: LoadedPlan, host: str, port: int, cfg: ExecuteConfig, log: SessionLog):
+        self.plan, self.host, self.port, self.cfg, self.log = plan, host, port, cfg, log
+        self.client = RM65Client(
+            host,
+            port,
+            timeout=cfg.reply_timeout,
+            log=log,
+            canfd_period=cfg.period,
+            follow=cfg.follow,
+        )
+
+    def state(self):
+        st = self.client.get_current_arm_state()
+        if st.errors:
+            raise ArmFault(st.errors, "while executing")
+        return st
+
+    def wait_motion(self, timeout: float, what: str) -> None:
+        """Wait for ``current_trajectory_state`` while polling the arm's state for errors."""
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise ReplyTimeout(f"{what}: no completion message within {timeout:.1f} s")
+            try:
+                self.client.wait_trajectory(timeout=min(self.cfg.state_poll * 5, left))
+                return
+            except ReplyTimeout:
+                self.state()
+
+    def movej(self, q: np.ndarray, v: float, what: str) -> None:
+        q_now = self.state().q
+        est = _movej_time(q - q_now, v)
+        self.client.movej(q, v=v)
+        self.wait_motion(3.0 * est + self.cfg.completion_margin, what)
+        q_meas = self.state().q
+        err = float(np.max(np.abs(q_meas - q)))
+        if err > self.cfg.settle_tol * 3:
+            raise TrackingError(
+                f"{what}: arm at {np.rad2deg(err):.2f} deg from the movej target after completion"
+            )
+
+    def run_region(self, tr: RegionTrajectory, rep: RegionReport) -> None:
+        cfg = self.cfg
+        self.log.note("region_start", region=tr.name)
+        self.movej(tr.q[0], cfg.approach_speed, f"region {tr.name}: approach movej")
+        qs = resample_joints(tr.t, tr.q, cfg.period)
+        poll_every = max(1, int(round(cfg.state_poll / cfg.period)))
+        t_meas: list[float] = []
+        q_meas: list[np.ndarray] = []
+        max_err = 0.0
+        self.client.begin_canfd(self.state().q)
+
+        def on_frame(k: int, q: np.ndarray) -> None:
+            nonlocal max_err
+            if k % poll_every != 0 and k != len(qs) - 1:
+                return
+            st = self.state()
+            t_meas.append(time.monotonic())
+            q_meas.append(st.q)
+            recent = qs[max(0, k - cfg.tracking_lag_frames) : k + 1]
+            err = float(np.min(np.max(np.abs(recent - st.q), axis=1)))
+            max_err = max(max_err, err)
+            if err > cfg.tracking_tol:
+                raise TrackingError(
+                    f"region {tr.name}: frame {k}: measured joints {np.rad2deg(err):.2f} deg from"
+                    f" the commanded ones (bound {np.rad2deg(cfg.tracking_tol):.2f} deg)"
+                )
+
+        try:
+            stats = self.client.stream_joints(qs, on_frame=on_frame)
+        finally:
+            rep.t_measured = np.array(t_meas)
+            rep.q_measured = np.array(q_meas).reshape(-1, 6)
+            rep.q_commanded = qs
+            rep.max_tracking_error = max_err
+        self.log.note("stream_done", region=tr.name, **stats)
+        # arrival at the retreat stand-off
+        deadline = time.monotonic() + cfg.settle_timeout
+        while True:
+            st = self.state()
+            err = float(np.max(np.abs(st.q - qs[-1])))
+            if err <= cfg.settle_tol:
+                break
+            if time.monotonic() > deadline:
+                raise TrackingError(
+                    f"region {tr.name}: arm did not settle at the last sample "
+                    f"({np.rad2deg(err):.2f} deg away after {cfg.settle_timeout:.1f} s)"
+                )
+            time.sleep(cfg.state_poll)
+        rep.executed = True
+        self.log.note("region_done", region=tr.name, max_tracking_error=max_err)
+
+    def stop(self, report: ExecutionReport) -> None:
+        """Best-effort stop; on a dead connection, try once more over a fresh one."""
+        reason = None
+        if self.client.connected:
+            reason = self.client.stop_best_effort(timeout=self.cfg.reply_timeout)
+        else:
+            reason = "connection lost"
+        if reason is not None:
+            self.log.note("stop_retry", reason=reason)
+            try:
+                with RM65Client(
+                    self.host, self.port, timeout=self.cfg.reply_timeout, log=self.log
+                ) as c2:
+                    reason = c2.stop_best_effort(timeout=self.cfg.reply_timeout)
+            except RM65Error as e:
+                reason = f"{reason}; reconnect failed: {e}"
+        report.stop_sent = reason is None
+        report.stop_error = reason
+        self.log.note("stop", ok=reason is None, error=reason)
+
+
+def execute_plan(
+    plan_dir: Path,
+    host: str,
+    port: int,
+    regions: list[str] | None = None,
+    move: bool = False,
+    config: ExecuteConfig | None = None,
+    log_dir: Path | None = None,
+) -> ExecutionReport:
+    """Execute (or dry-run) the cleaning regions of a plan directory on the arm at host:port.
+
+    Raises :class:`PlanRefused` (a ValueError) before connecting if the plan must not run.
+    Faults during the session do not raise: the arm is stopped and the returned report has
+    ``ok=False`` and a message; Ctrl-C stops the arm, then re-raises KeyboardInterrupt.
+    The session log is a new file ``session_*.jsonl`` in ``log_dir`` (default: the plan dir).
+    """
+    cfg = config or ExecuteConfig()
+    plan_dir = Path(plan_dir)
+    plan = load_plan(plan_dir, regions, require_hashes=cfg.require_hashes)
+    # the resampled streams must pass the pass-through rule frame to frame
+    for tr in plan.trajectories.values():
+        qs = resample_joints(tr.t, tr.q, cfg.period)
+        step = np.max(np.abs(np.diff(qs, axis=0))) if len(qs) > 1 else 0.0
+        if step > rm65.CANFD_MAX_SPEED * cfg.period + 1e-12:
+            raise PlanRefused(
+                f"{tr.path}: resampled at {cfg.period * 1000:.0f} ms a frame moves "
+                f"{np.rad2deg(step):.2f} deg (> 180 deg/s)"
+            )
+    log = SessionLog(new_log_path(Path(log_dir) if log_dir else plan_dir, "session"))
+    report = ExecutionReport(plan_dir=plan_dir, dry_run=not move, log_path=log.path)
+    log.note(
+        "session_start",
+        plan=str(plan_dir),
+        regions=list(plan.trajectories),
+        move=bool(move),
+        arm=f"{host}:{port}",
+        config={k: v for k, v in cfg.__dict__.items()},
+    )
+    sess: _Session | None = None
+    try:
+        sess = _Session(plan, host, port, cfg, log)
+        c = sess.client
+        powered = c.get_arm_power_state()
+        if not powered:
+            if move and cfg.power_on:
+                c.set_arm_power(True)
+            else:
+                raise ArmNotReady(f"the arm at {host}:{port} is not powered")
+        st = c.get_current_arm_state()
+        if st.errors:
+            raise ArmFault(st.errors, "before execution")
+        report.q_start = st.q
+        q_prev = st.q
+        for name, tr in plan.trajectories.items():
+            qs = resample_joints(tr.t, tr.q, cfg.period)
+            dq = tr.q[0] - q_prev
+            report.regions.append(
+                RegionReport(
+                    name=name,
+                    samples=len(tr.t),
+                    duration=tr.duration,
+                    frames=len(qs),
+                    approach_joint_distance=float(np.max(np.abs(dq))),
+                    approach_time_estimate=_movej_time(dq, cfg.approach_speed),
+                )
+            )
+            q_prev = tr.q[-1]
+        if not move:
+            report.ok = True
+            report.message = (
+                f"dry run: {len(plan.trajectories)} region(s) valid, arm ready; no motion"
+            )
+            log.note("dry_run", regions=[r.name for r in report.regions])
+            return report
+        c.set_manual_tool_frame(cfg.tool_name, plan.X_ET)
+        c.set_change_tool_frame(cfg.tool_name)
+        for rep in report.regions:
+            sess.run_region(plan.trajectories[rep.name], rep)
+        if cfg.q_safe is not None:
+            sess.movej(np.asarray(cfg.q_safe, dtype=float), cfg.retreat_speed, "safe pose movej")
+        report.ok = True
+        report.message = f"executed {len(report.regions)} region(s)"
+    except KeyboardInterrupt:
+        report.interrupted = True
+        report.message = "interrupted by Ctrl-C"
+        log.note("interrupted")
+        if sess is not None:
+            sess.stop(report)
+        raise
+    except (RM65Error, PlanRefused, CommandValidationError, OSError) as e:
+        report.ok = False
+        kind = type(e).__name__
+        report.message = f"{kind}: {e}"
+        log.note("fault", kind=kind, error=str(e))
+        if sess is not None:
+            sess.stop(report)
+        elif isinstance(e, ConnectionLost):
+            report.stop_error = "never connected"
+    finally:
+        if sess is not None:
+            sess.client.close()
+        log.note("session_end", ok=report.ok, message=report.message)
+        log.close()
+    return report
+
+
+def execute_from_cli(args: argparse.Namespace) -> int:
+    """``facewash execute PLAN --arm HOST:PORT [--regions a,b] [--move]``."""
+    host, port = parse_host_port(args.arm)
+    regions = [r.strip() for r in args.regions.split(",") if r.strip()] if args.regions else None
+    kw = {}
+    if getattr(args, "period", None):
+        kw["period"] = float(args.period)
+        kw["follow"] = kw["period"] <= 0.01
+    report = execute_plan(
+        args.plan, host, port, regions=regions, move=bool(args.move), config=ExecuteConfig(**kw)
+    )
+    print(report.summary())
+    return 0 if report.ok else 1

@@ -1,0 +1,308 @@
+"""Reading and checking a plan directory before it goes near the arm.
+
+Format: ``shared/spec/formats.md`` ("Plan directory"). Checked here: ``plan.json`` parses, has
+``format`` facewash.plan/1 and ``valid: true``; every file listed in ``files`` (relative path
+-> SHA-256) is unchanged, and every trajectory to run is listed; ``tool.T_flange_tool`` is a
+rigid 4x4; each ``trajectories/NAME.csv`` has the documented header, increasing times, finite
+values, joints inside the limits, joint speeds within the arm's limits and within the
+``movej_canfd`` 180 deg/s rule, and pose columns that agree with FK of the joints with the
+plan's tool. Units: s, m, rad; poses in {B}.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+
+import numpy as np
+
+from facewash.robot import rm65
+from facewash.robot.kinematics import fk_flange_batch
+from facewash.robot.transforms import from_quat_wxyz, is_rigid
+
+__all__ = [
+    "PlanRefused",
+    "RegionTrajectory",
+    "LoadedPlan",
+    "CSV_HEADER",
+    "sha256_file",
+    "load_plan",
+    "read_trajectory_csv",
+    "check_trajectory",
+    "write_joint_plan",
+]
+
+CSV_HEADER = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "j1", "j2", "j3", "j4", "j5", "j6")
+
+
+class PlanRefused(ValueError):
+    """The plan must not be executed; the message names the file and field at fault."""
+
+
+@dataclass(frozen=True)
+class RegionTrajectory:
+    """One region's trajectory. ``t`` (N,) s from the region start; ``p_BT`` (N,3) m;
+    ``quat_BT`` (N,4) w x y z; ``q`` (N,6) rad. Row 0 is the approach stand-off, row N-1 the
+    retreat stand-off."""
+
+    name: str
+    path: Path
+    t: np.ndarray
+    p_BT: np.ndarray
+    quat_BT: np.ndarray
+    q: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        """Duration (s)."""
+        return float(self.t[-1] - self.t[0])
+
+
+@dataclass(frozen=True)
+class LoadedPlan:
+    """A checked plan: ``meta`` (plan.json), ``X_ET`` (4x4, tool in flange, m), trajectories."""
+
+    root: Path
+    meta: dict
+    X_ET: np.ndarray
+    brush_radius: float
+    trajectories: dict[str, RegionTrajectory]
+
+
+def sha256_file(path: Path) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_trajectory_csv(path: Path, name: str | None = None) -> RegionTrajectory:
+    """Parse ``trajectories/NAME.csv`` (header ``t,x,y,z,qw,qx,qy,qz,j1..j6``)."""
+    path = Path(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = list(csv.reader(f))
+    except OSError as e:
+        raise PlanRefused(f"{path}: cannot read trajectory: {e}") from e
+    if not rows or tuple(c.strip() for c in rows[0]) != CSV_HEADER:
+        raise PlanRefused(f"{path}: header must be {','.join(CSV_HEADER)}")
+    body = [r for r in rows[1:] if r]
+    if len(body) < 2:
+        raise PlanRefused(
+            f"{path}: needs at least 2 samples (approach and retreat), got {len(body)}"
+        )
+    try:
+        a = np.array([[float(v) for v in r] for r in body])
+    except ValueError as e:
+        raise PlanRefused(f"{path}: non-numeric value: {e}") from e
+    if a.shape[1] != len(CSV_HEADER):
+        raise PlanRefused(f"{path}: expected {len(CSV_HEADER)} columns, got {a.shape[1]}")
+    if not np.all(np.isfinite(a)):
+        r = int(np.nonzero(~np.all(np.isfinite(a), axis=1))[0][0])
+        raise PlanRefused(f"{path}: non-finite value in data row {r + 1}")
+    return RegionTrajectory(
+        name=name or path.stem, path=path, t=a[:, 0], p_BT=a[:, 1:4], quat_BT=a[:, 4:8], q=a[:, 8:]
+    )
+
+
+def check_trajectory(
+    tr: RegionTrajectory,
+    X_ET: np.ndarray,
+    fk_tol_p: float = 1e-3,
+    fk_tol_r: float = 1e-2,
+    speed_margin: float = 1.0,
+) -> None:
+    """Raise PlanRefused unless ``tr`` is safe to stream (see module docstring).
+
+    ``fk_tol_p`` (m) / ``fk_tol_r`` (rad): allowed disagreement of the pose columns with FK of
+    the joints; ``speed_margin`` scales the speed limits (1 = the limits themselves).
+    """
+    where = f"{tr.path}"
+    dt = np.diff(tr.t)
+    if np.any(dt <= 0):
+        r = int(np.nonzero(dt <= 0)[0][0])
+        raise PlanRefused(f"{where}: column t not strictly increasing at data row {r + 2}")
+    low = np.nonzero(np.any(tr.q < rm65.Q_LOWER, axis=1) | np.any(tr.q > rm65.Q_UPPER, axis=1))[0]
+    if low.size:
+        r = int(low[0])
+        raise PlanRefused(
+            f"{where}: data row {r + 1} joints {np.rad2deg(tr.q[r]).round(2).tolist()} deg "
+            "outside the RM65 joint limits"
+        )
+    qd = np.abs(np.diff(tr.q, axis=0)) / dt[:, None]
+    lim = np.minimum(rm65.QD_MAX, rm65.CANFD_MAX_SPEED) * speed_margin
+    bad = np.nonzero(np.any(qd > lim, axis=1))[0]
+    if bad.size:
+        r = int(bad[0])
+        j = int(np.argmax(qd[r] / lim))
+        raise PlanRefused(
+            f"{where}: joint j{j + 1} speed {np.rad2deg(qd[r, j]):.1f} deg/s between data rows "
+            f"{r + 1} and {r + 2} exceeds {np.rad2deg(lim[j]):.0f} deg/s"
+        )
+    n = np.linalg.norm(tr.quat_BT, axis=1)
+    if np.any(np.abs(n - 1) > 1e-3):
+        raise PlanRefused(f"{where}: quaternion columns qw..qz are not unit length")
+    X_BT = fk_flange_batch(tr.q) @ X_ET
+    dp = np.linalg.norm(X_BT[:, :3, 3] - tr.p_BT, axis=1)
+    R = np.stack([from_quat_wxyz(qq / np.linalg.norm(qq)) for qq in tr.quat_BT])
+    c = (np.einsum("nij,nij->n", R, X_BT[:, :3, :3]) - 1.0) / 2.0
+    dr = np.arccos(np.clip(c, -1.0, 1.0))
+    if np.max(dp) > fk_tol_p or np.max(dr) > fk_tol_r:
+        r = int(np.argmax(dp / fk_tol_p + dr / fk_tol_r))
+        raise PlanRefused(
+            f"{where}: pose columns disagree with FK of the joints at data row {r + 1} "
+            f"({dp[r] * 1000:.2f} mm, {np.rad2deg(dr[r]):.2f} deg)"
+        )
+
+
+def _plan_regions_meta(meta: dict) -> dict[str, dict]:
+    regs = meta.get("regions")
+    if isinstance(regs, dict):
+        return {str(k): v for k, v in regs.items() if isinstance(v, dict)}
+    if isinstance(regs, list):
+        return {str(r["name"]): r for r in regs if isinstance(r, dict) and "name" in r}
+    return {}
+
+
+def load_plan(
+    plan_dir: Path,
+    regions: list[str] | None = None,
+    require_hashes: bool = True,
+    fk_tol_p: float = 1e-3,
+    fk_tol_r: float = 1e-2,
+) -> LoadedPlan:
+    """Load and check a plan directory; raise :class:`PlanRefused` (a ValueError) on any problem.
+
+    ``regions``: the cleaning regions to run (default: every ``trajectories/*.csv``).
+    """
+    root = Path(plan_dir)
+    pj = root / "plan.json"
+    if not pj.is_file():
+        raise PlanRefused(f"{pj}: no plan.json in the plan directory")
+    try:
+        meta = json.loads(pj.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        raise PlanRefused(f"{pj}: not valid JSON: {e}") from e
+    if not isinstance(meta, dict):
+        raise PlanRefused(f"{pj}: top level must be an object")
+    if meta.get("format") != "facewash.plan/1":
+        raise PlanRefused(f"{pj}: format {meta.get('format')!r}, expected 'facewash.plan/1'")
+    if meta.get("valid") is not True:
+        raise PlanRefused(f"{pj}: the plan did not pass validation (valid={meta.get('valid')!r})")
+
+    # tool
+    tool = meta.get("tool")
+    if not isinstance(tool, dict) or "T_flange_tool" not in tool:
+        raise PlanRefused(f"{pj}: field tool.T_flange_tool missing")
+    try:
+        X_ET = np.array(tool["T_flange_tool"], dtype=float)
+    except (TypeError, ValueError) as e:
+        raise PlanRefused(f"{pj}: tool.T_flange_tool is not a 4x4 matrix") from e
+    if not is_rigid(X_ET, tol=1e-5) or np.linalg.norm(X_ET[:3, 3]) > 0.5:
+        raise PlanRefused(f"{pj}: tool.T_flange_tool is not a rigid 4x4 within 0.5 m of the flange")
+    brush_radius = float(tool.get("brush_radius", float("nan")))
+
+    # hashes
+    files = meta.get("files")
+    if files is None and require_hashes:
+        raise PlanRefused(f"{pj}: field files (relative path -> sha256) missing; cannot verify")
+    files = files or {}
+    if not isinstance(files, dict):
+        raise PlanRefused(f"{pj}: field files must map relative paths to sha256 strings")
+    for rel, digest in files.items():
+        pp = PurePosixPath(rel)
+        if pp.is_absolute() or ".." in pp.parts:
+            raise PlanRefused(f"{pj}: files entry {rel!r} is not a path inside the plan")
+        f = root / pp
+        if not f.is_file():
+            raise PlanRefused(f"{f}: listed in plan.json files but missing")
+        if sha256_file(f) != str(digest).lower():
+            raise PlanRefused(f"{f}: changed since planning (SHA-256 differs from plan.json)")
+
+    # trajectories
+    tdir = root / "trajectories"
+    available = sorted(p.stem for p in tdir.glob("*.csv")) if tdir.is_dir() else []
+    if not available:
+        raise PlanRefused(f"{tdir}: no trajectories/*.csv in the plan")
+    names = available if regions is None else list(regions)
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        raise PlanRefused(
+            f"{tdir}: no trajectory for region(s) {', '.join(unknown)} "
+            f"(available: {', '.join(available)})"
+        )
+    rmeta = _plan_regions_meta(meta)
+    out: dict[str, RegionTrajectory] = {}
+    for n in names:
+        rel = f"trajectories/{n}.csv"
+        if require_hashes and rel not in files:
+            raise PlanRefused(f"{root / rel}: not listed in plan.json files; cannot verify")
+        if rmeta.get(n, {}).get("valid") is False:
+            raise PlanRefused(f"{pj}: region {n!r} is marked valid=false")
+        tr = read_trajectory_csv(root / rel, n)
+        check_trajectory(tr, X_ET, fk_tol_p, fk_tol_r)
+        out[n] = tr
+    return LoadedPlan(root=root, meta=meta, X_ET=X_ET, brush_radius=brush_radius, trajectories=out)
+
+
+def write_joint_plan(
+    out_dir: Path,
+    paths: dict[str, tuple[np.ndarray, np.ndarray]],
+    X_ET: np.ndarray,
+    brush_radius: float = 0.02,
+    valid: bool = True,
+    overwrite: bool = False,
+) -> Path:
+    """Write a minimal plan directory from joint paths (for arm bring-up and tests).
+
+    ``paths``: region name -> ``(t (N,) s, q (N,6) rad)``; the pose columns are FK of the
+    joints with the tool ``X_ET`` (4x4, m). ``plan.json`` carries format, ``valid``, the tool,
+    per-region samples/duration and the SHA-256 of every file written. Refuses a non-empty
+    ``out_dir`` unless ``overwrite``. Returns ``out_dir``.
+    """
+    from facewash import __version__
+    from facewash.robot.transforms import quat_wxyz
+
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise FileExistsError(f"{out}: output folder is not empty (pass overwrite=True)")
+    (out / "trajectories").mkdir(parents=True, exist_ok=True)
+    files: dict[str, str] = {}
+    regions: dict[str, dict] = {}
+    for name, (t, q) in paths.items():
+        t = np.asarray(t, dtype=float)
+        q = np.asarray(q, dtype=float)
+        X_BT = fk_flange_batch(q) @ np.asarray(X_ET, dtype=float)
+        rel = f"trajectories/{name}.csv"
+        with open(out / rel, "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(CSV_HEADER)
+            for k in range(len(t)):
+                w.writerow(
+                    [f"{t[k]:.6f}"]
+                    + [f"{v:.9f}" for v in X_BT[k, :3, 3]]
+                    + [f"{v:.9f}" for v in quat_wxyz(X_BT[k, :3, :3])]
+                    + [f"{v:.9f}" for v in q[k]]
+                )
+        files[rel] = sha256_file(out / rel)
+        regions[name] = {
+            "samples": int(len(t)),
+            "duration": float(t[-1] - t[0]),
+            "max_joint_step": float(np.max(np.abs(np.diff(q, axis=0)))) if len(q) > 1 else 0.0,
+            "valid": True,
+        }
+    meta = {
+        "format": "facewash.plan/1",
+        "version": __version__,
+        "valid": bool(valid),
+        "tool": {"T_flange_tool": np.asarray(X_ET, float).tolist(), "brush_radius": brush_radius},
+        "regions": regions,
+        "files": files,
+    }
+    (out / "plan.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
+    return out

@@ -1,0 +1,215 @@
+"""Scripted plan execution against the protocol-level arm simulator on 127.0.0.1.
+
+A small valid plan is built from real kinematics (pose columns = FK of the joints with the
+tool); the simulator runs planned moves 10x faster than the real arm so each test is short.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facewash.hardware.arm_sim import ArmSimConfig, ArmSimServer, Fault, parse_fault
+from facewash.hardware.execute import ExecuteConfig, execute_plan, resample_joints
+from facewash.hardware.plan_file import PlanRefused, sha256_file, write_joint_plan
+from facewash.hardware.session_log import read_log
+from facewash.robot.tool import ToolConfig
+
+Q_A = np.deg2rad([0.0, -20.0, 100.0, 0.0, 70.0, 0.0])
+X_ET = ToolConfig().X_ET()
+
+
+def joint_path(duration: float = 0.6, dt: float = 0.05, amp: float = 0.15) -> tuple:
+    """A smooth joint path starting (and ending) near Q_A: peak speed ~0.8 rad/s."""
+    t = np.arange(0.0, duration + 1e-9, dt)
+    s = 0.5 - 0.5 * np.cos(np.pi * t / duration)  # 0 -> 1, zero speed at both ends
+    dirs = np.array([1.0, 0.5, -0.7, 0.8, -0.6, 1.0])
+    q = Q_A + amp * s[:, None] * dirs
+    return t, q
+
+
+@pytest.fixture()
+def plan_dir(tmp_path: Path) -> Path:
+    return write_joint_plan(tmp_path / "plan", {"forehead": joint_path()}, X_ET)
+
+
+def sim(faults=(), **kw) -> ArmSimServer:
+    cfg = ArmSimConfig(q_initial=Q_A + 0.1, speed_factor=10.0, **kw)
+    return ArmSimServer("127.0.0.1", 0, cfg, faults).start()
+
+
+FAST = ExecuteConfig(completion_margin=1.0, reply_timeout=1.0)
+
+
+def check_log_complete(report, server: ArmSimServer) -> list[dict]:
+    """The log exists, starts and ends the session, and holds every message the arm got."""
+    ev = read_log(report.log_path)
+    notes = [e["msg"]["event"] for e in ev if e["dir"] == "note"]
+    assert notes[0] == "session_start" and notes[-1] == "session_end"
+    tx = [e["msg"] for e in ev if e["dir"] == "tx"]
+    it = iter(tx)
+    assert all(any(m == x for x in it) for m in server.received), "arm got a message not logged"
+    assert any(e["dir"] == "rx" for e in ev)
+    assert all(isinstance(e["t"], float) for e in ev)
+    return ev
+
+
+def test_region_executes_and_measured_trajectory_matches_plan(plan_dir: Path) -> None:
+    t, q = joint_path()
+    with sim() as server:
+        report = execute_plan(plan_dir, *server.address, move=True, config=FAST)
+        q_end = server.q
+        t_h, q_h = server.history()
+        n_canfd = len(server.commands("movej_canfd"))
+        t_canfd = server.command_times("movej_canfd")
+        tool = server.commands("set_manual_tool_frame")
+    assert report.ok, report.message
+    (reg,) = report.regions
+    assert reg.executed and reg.name == "forehead"
+    qs = resample_joints(t, q, FAST.period)
+    assert n_canfd == len(qs) == reg.frames
+    # the tool frame sent is the plan's (um on the wire)
+    assert tool and tool[0]["tool_pose"][:3] == [0, 0, int(round(X_ET[2, 3] * 1e6))]
+    # measured (polled) joints follow the commanded ones closely and end at the last sample
+    assert reg.q_measured.shape[0] >= len(qs) // 2 - 1
+    assert reg.max_tracking_error < np.deg2rad(1.0)
+    assert np.max(np.abs(q_end - q[-1])) < FAST.settle_tol
+    # every state the simulated arm passed through while streaming lies on the planned path
+    dense = resample_joints(t, q, 0.001)
+    late = q_h[t_h >= t_canfd[0]]
+    assert len(late) > 10
+    d = np.min(np.max(np.abs(late[:, None, :] - dense[None, :, :]), axis=2), axis=1)
+    assert np.max(d) < np.deg2rad(0.5)
+    ev = check_log_complete(report, server)
+    assert sum(1 for e in ev if e["dir"] == "tx" and e["msg"]["command"] == "movej_canfd") == len(
+        qs
+    )
+
+
+def test_dry_run_moves_nothing_and_each_session_gets_a_new_log(plan_dir: Path) -> None:
+    with sim() as server:
+        q0 = server.q
+        r1 = execute_plan(plan_dir, *server.address)
+        r2 = execute_plan(plan_dir, *server.address)
+        moves = [m for m in server.received if m["command"].startswith("move")]
+        q1 = server.q
+    assert r1.ok and r1.dry_run and "no motion" in r1.message
+    assert not moves and np.array_equal(q0, q1)
+    assert r1.log_path != r2.log_path and r1.log_path.exists() and r2.log_path.exists()
+    (reg,) = r1.regions
+    assert not reg.executed and reg.approach_joint_distance == pytest.approx(0.1, abs=1e-5)
+    # the plan's own files are untouched
+    meta = json.loads((plan_dir / "plan.json").read_text())
+    for rel, h in meta["files"].items():
+        assert sha256_file(plan_dir / rel) == h
+
+
+def test_invalid_or_modified_plans_are_refused(tmp_path: Path) -> None:
+    t, q = joint_path()
+    port = 9  # nothing listens: refusal must come before connecting
+    # top-level valid = false
+    p = write_joint_plan(tmp_path / "a", {"nasal": (t, q)}, X_ET, valid=False)
+    with pytest.raises(PlanRefused, match="did not pass validation"):
+        execute_plan(p, "127.0.0.1", port)
+    # a trajectory edited after planning
+    p = write_joint_plan(tmp_path / "b", {"nasal": (t, q)}, X_ET)
+    f = p / "trajectories/nasal.csv"
+    f.write_text(f.read_text().replace("0.050000", "0.050001", 1))
+    with pytest.raises(PlanRefused, match="changed since planning"):
+        execute_plan(p, "127.0.0.1", port)
+    # joints beyond a limit (hashes consistent)
+    q_bad = q.copy()
+    q_bad[3, 4] = np.deg2rad(129.0)
+    p = write_joint_plan(tmp_path / "c", {"nasal": (t, q_bad)}, X_ET)
+    with pytest.raises(PlanRefused, match="joint limits"):
+        execute_plan(p, "127.0.0.1", port)
+    # too fast for the arm / the 180 deg/s pass-through rule
+    p = write_joint_plan(tmp_path / "d", {"nasal": (t * 0.05, q)}, X_ET)
+    with pytest.raises(PlanRefused, match="deg/s"):
+        execute_plan(p, "127.0.0.1", port)
+    # pose columns not FK of the joints (planned with another tool)
+    p = write_joint_plan(tmp_path / "e", {"nasal": (t, q)}, ToolConfig(tool_length=0.15).X_ET())
+    meta = json.loads((p / "plan.json").read_text())
+    meta["tool"]["T_flange_tool"] = X_ET.tolist()
+    (p / "plan.json").write_text(json.dumps(meta))
+    with pytest.raises(PlanRefused, match="disagree with FK"):
+        execute_plan(p, "127.0.0.1", port)
+    # unknown region and missing hashes
+    p = write_joint_plan(tmp_path / "f", {"nasal": (t, q)}, X_ET)
+    with pytest.raises(PlanRefused, match="no trajectory for region"):
+        execute_plan(p, "127.0.0.1", port, regions=["forehead"])
+    meta = json.loads((p / "plan.json").read_text())
+    del meta["files"]
+    (p / "plan.json").write_text(json.dumps(meta))
+    with pytest.raises(PlanRefused, match="files"):
+        execute_plan(p, "127.0.0.1", port)
+    # no session log is written for a refused plan
+    assert not list(tmp_path.glob("*/session_*.jsonl"))
+
+
+@pytest.mark.parametrize(
+    "fault, cfg, expect",
+    [
+        ("drop=25", FAST, "ConnectionLost"),
+        ("delay=1.5@get_current_arm_state", ExecuteConfig(reply_timeout=0.5), "ReplyTimeout"),
+        ("error=movej:0x1002", FAST, "0x1002 target angle beyond limit"),
+        ("error=movej_canfd:0x1009", FAST, "0x1009 over velocity limit"),
+        ("estop=0.3", FAST, "0x100D collision detected"),
+        ("hang=movej", FAST, "no completion message"),
+    ],
+)
+def test_fault_stops_the_arm_with_a_clear_message_and_a_complete_log(
+    plan_dir: Path, fault: str, cfg: ExecuteConfig, expect: str
+) -> None:
+    with sim([parse_fault(fault)]) as server:
+        report = execute_plan(plan_dir, *server.address, move=True, config=cfg)
+        stops = server.commands("set_arm_stop")
+        moving = server.moving
+    assert not report.ok
+    assert expect in report.message, report.message
+    assert report.stop_sent, report.stop_error
+    assert stops and not moving
+    ev = check_log_complete(report, server)
+    notes = [e["msg"] for e in ev if e["dir"] == "note"]
+    assert any(n["event"] == "fault" for n in notes)
+    assert any(n["event"] == "stop" and n["ok"] for n in notes)
+
+
+def test_ctrl_c_stops_the_arm_and_logs(plan_dir: Path) -> None:
+    t, q = joint_path(duration=3.0, amp=0.3)
+    p = write_joint_plan(plan_dir.parent / "long", {"lateral": (t, q)}, X_ET)
+    with sim() as server:
+        timer = threading.Timer(0.8, os.kill, (os.getpid(), signal.SIGINT))
+        timer.start()
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                execute_plan(p, *server.address, move=True, config=FAST)
+        finally:
+            timer.cancel()
+        stops = server.commands("set_arm_stop")
+        moving = server.moving
+        n_canfd = len(server.commands("movej_canfd"))
+    assert stops and not moving
+    assert 0 < n_canfd < len(resample_joints(t, q, FAST.period))
+    (log,) = list(p.glob("session_*.jsonl"))
+    notes = [e["msg"] for e in read_log(log) if e["dir"] == "note"]
+    key = [n["event"] for n in notes if n["event"] in ("interrupted", "stop", "session_end")]
+    assert key == ["interrupted", "stop", "session_end"]
+    assert next(n for n in notes if n["event"] == "stop")["ok"] is True
+
+
+def test_fault_spec_parsing() -> None:
+    assert parse_fault("drop=20") == Fault("drop", after_messages=20)
+    assert parse_fault("delay=0.5@movej") == Fault("delay", delay_s=0.5, command="movej")
+    assert parse_fault("error=movel:0x1003") == Fault("error", command="movel", code=0x1003)
+    assert parse_fault("estop=1.5") == Fault("estop", after_motion_s=1.5)
+    assert parse_fault("hang").kind == "hang"
+    for bad in ("explode=1", "drop=x", "error=movej", "estop=1:zz"):
+        with pytest.raises(ValueError, match="--fault"):
+            parse_fault(bad)
