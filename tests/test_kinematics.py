@@ -329,3 +329,22 @@ def test_ik_closest_matches_closest_to_seed():
         assert (got.config, got.turn6) == (ref.config, ref.turn6)
     assert n_found > 150
     assert K.ik_closest(make_pose(p=[1.0, 0.0, 0.3]), Q[0]) is None
+
+
+def test_ik_flange_batch_singular_and_unreachable():
+    q_wrist = np.array([0.3, 0.4, 0.8, 0.7, 0.0, -0.2])  # q5 = 0
+    q3 = math.radians(-105.7)
+    q2 = math.atan2(-0.210 * math.sin(q3), 0.256 + 0.210 * math.cos(q3))
+    q_shoulder = np.array([0.7, q2, q3, 0.2, -0.5, 0.4])  # wrist centre on the J1 axis
+    X = np.stack([K.fk_flange(q_wrist), K.fk_flange(q_shoulder), make_pose(p=[1.0, 0, 0.3])])
+    seed = np.stack([q_wrist + [0, 0, 0, 0.1, 0, 0.3], q_shoulder, q_shoulder])
+    Qb = K.ik_flange_batch(X, K.config_flags(q_wrist), q_seed=seed)
+    np.testing.assert_allclose(Qb[0], K.ik_flange(X[0], q_seed=seed[0])[0].q, atol=1e-12)
+    assert np.abs(K.fk_flange(Qb[0]) - X[0]).max() < 1e-9
+    Qs = K.ik_flange_batch(X[1:2], K.config_flags(q_shoulder), q_seed=q_shoulder)
+    np.testing.assert_allclose(Qs[0], q_shoulder, atol=1e-9)
+    assert np.all(np.isnan(Qb[2]))
+    with pytest.raises(ValueError, match="q_seed"):
+        K.ik_flange_batch(X, (1, 1, 1), q_seed=np.zeros(5))
+    with pytest.raises(ValueError, match="X_BE"):
+        K.ik_flange_batch(np.eye(4), (1, 1, 1))

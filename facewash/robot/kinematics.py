@@ -256,14 +256,15 @@ def config_flags_batch(Q: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class IkSolution:
     """One IK solution: joint vector ``q`` (6,), rad, and its configuration flags.
 
     ``shoulder``, ``elbow``, ``wrist`` are +1/-1 as defined by :func:`config_flags` (they always
     equal ``config_flags(q)``). ``turn6`` is the J6 turn count k: ``q[5] = principal + 2 pi k``
     with the principal value in (-pi, pi]; solutions that differ only in ``turn6`` reach the
-    same pose.
+    same pose. The IK hands out ``q`` read-only. Equality is identity (compare ``q`` with
+    ``np.allclose`` to compare solutions).
     """
 
     q: np.ndarray
@@ -599,8 +600,9 @@ def ik_closest(
     Same result as ``closest_to_seed(ik_flange(X_BE, q_lower, q_upper, q_seed), q_seed,
     config, weights)`` but computes only the requested branches and, per joint, only the
     ``2 pi`` turn nearest the seed, so it is the fast path for tracking a path. Returns ``None``
-    when the pose is unreachable in ``config`` within the limits. Raises
-    :class:`MalformedPoseError` for a malformed ``X_BE``.
+    when the pose is unreachable in ``config`` within the limits. At the shoulder, elbow or
+    wrist singularity only the +1 flag exists (see :func:`ik_flange`), so asking for -1 there
+    gives ``None``. Raises :class:`MalformedPoseError` for a malformed ``X_BE``.
     """
     Xl = _pose_rows(X_BE, "X_BE")
     lims = _limits(q_lower, q_upper)
@@ -704,7 +706,7 @@ def ik_flange_batch(
     ``config`` = (shoulder, elbow, wrist) as in :func:`config_flags`. Rows that are unreachable
     or outside ``[q_lower, q_upper]`` are NaN. Each joint takes the ``2 pi`` alternative within
     limits closest to ``q_seed`` ((6,) or (N,6); default: the principal value when in limits).
-    At the wrist singularity q5 = 0 and q4 is the seed's q4 (or 0); at the shoulder
+    At the wrist singularity q5 = 0 and q4 + q6 is split as in :func:`ik_flange`; at the shoulder
     singularity q1 is the seed's q1 (or 0). Near those singularities a returned row may carry a
     flag value of +1 where ``config`` asked for -1 (the two branches coincide there). Poses are
     not checked for rigidity (use :func:`ik_flange` for validated single poses).
@@ -719,7 +721,12 @@ def ik_flange_batch(
     shoulder, elbow, wrist = config
     seed = None
     if q_seed is not None:
-        seed = np.broadcast_to(np.asarray(q_seed, dtype=float), (n, 6))
+        try:
+            seed = np.broadcast_to(np.asarray(q_seed, dtype=float), (n, 6))
+        except ValueError:
+            raise ValueError(
+                f"q_seed: expected shape (6,) or ({n}, 6), got {np.shape(q_seed)}"
+            ) from None
     R = X[:, :3, :3]
     w = X[:, :3, 3] - D6 * R[:, :, 2]
     h = w[:, 2] - D1
@@ -755,7 +762,11 @@ def ik_flange_batch(
     b = wrist * np.arctan2(sb, m11)
     a = np.arctan2(wrist * m21, -wrist * m01)
     if np.any(sing5):
-        a_s = -seed[:, 3] if seed is not None else 0.0
+        if seed is not None:  # split q4 + q6 like ik_flange (equal share of the residual)
+            delta = _wrap_np(-np.arctan2(m02, m00) - seed[:, 3] - seed[:, 5])
+            a_s = np.where(m11 > 0, -_wrap_np(seed[:, 3] + 0.5 * delta), -seed[:, 3])
+        else:
+            a_s = 0.0
         a = np.where(sing5, a_s, a)
         b = np.where(sing5, np.where(m11 > 0, 0.0, np.pi), b)
     sa, ca = np.sin(a), np.cos(a)
