@@ -1,0 +1,239 @@
+"""RM65Client against real sockets on 127.0.0.1: a raw scripted peer (framing) and the arm
+simulator (commands, error shapes, limits, canfd rule, tool frames, movel, stop/pause)."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from facewash.hardware.arm_sim import (
+    ERR_LIMIT,
+    ERR_OVERSPEED,
+    ArmSimConfig,
+    ArmSimServer,
+    Fault,
+)
+from facewash.hardware.client import RM65Client, parse_host_port
+from facewash.hardware.protocol import (
+    ArmErrorReply,
+    CommandValidationError,
+    ConnectionLost,
+    ReplyTimeout,
+    TrajectoryFailed,
+    encode_message,
+    joints_to_wire,
+)
+from facewash.robot import rm65
+from facewash.robot.kinematics import fk_flange
+from facewash.robot.tool import ToolConfig
+from facewash.robot.transforms import rotation_angle
+
+Q_A = np.deg2rad([0.0, -20.0, 100.0, 0.0, 70.0, 0.0])
+
+
+class ScriptedPeer:
+    """A one-connection TCP server on 127.0.0.1 that answers each request with raw bytes."""
+
+    def __init__(self, script) -> None:
+        self.srv = socket.socket()
+        self.srv.bind(("127.0.0.1", 0))
+        self.srv.listen(1)
+        self.port = self.srv.getsockname()[1]
+        self.script = script
+        self.th = threading.Thread(target=self._run, daemon=True)
+        self.th.start()
+
+    def _run(self) -> None:
+        conn, _ = self.srv.accept()
+        with conn:
+            self.script(conn)
+        self.srv.close()
+
+
+def state_msg(err: dict) -> bytes:
+    st = {"joint": [1000, 2000, 3000, 4000, 5000, 6000], "pose": [100000, 0, 500000, 0, 0, 0]}
+    return encode_message({"state": "current_arm_state", "arm_state": st | err})
+
+
+def test_client_reassembles_split_and_merged_replies() -> None:
+    a = state_msg({"arm_err": 0, "sys_err": 0})
+    b = state_msg({"err": [0x1002]})
+    c = encode_message({"state": "joint_degree", "joint": [0, 0, 0, 0, 0, 1000]})
+
+    def script(conn: socket.socket) -> None:
+        conn.recv(1024)
+        # first reply split mid-message and between CR and LF, with pauses
+        for part in (a[:7], a[7:-1], a[-1:]):
+            conn.sendall(part)
+            time.sleep(0.02)
+        conn.recv(1024)
+        # the next two replies merged into one send, an unrelated event in front
+        conn.sendall(
+            encode_message({"state": "current_trajectory_state", "trajectory_state": True}) + b + c
+        )
+        time.sleep(0.3)
+
+    peer = ScriptedPeer(script)
+    with RM65Client("127.0.0.1", peer.port, timeout=2.0) as cl:
+        s1 = cl.get_current_arm_state()
+        assert s1.ok and np.allclose(np.rad2deg(s1.q), [1, 2, 3, 4, 5, 6])
+        s2 = cl.get_current_arm_state()
+        assert s2.errors == (0x1002,)
+        assert cl.latest("state", "joint_degree")["joint"][5] == 1000
+        assert cl.latest("state", "current_trajectory_state")["trajectory_state"] is True
+        with pytest.raises(ConnectionLost, match="closed by the arm"):
+            cl.wait_for([("state", "nothing")], timeout=3.0)
+    assert [e["dir"] for e in cl.log.events].count("rx") == 4
+
+
+def test_timeout_and_lost_connection_are_clear_errors() -> None:
+    def silent(conn: socket.socket) -> None:
+        conn.recv(1024)
+        time.sleep(0.6)
+
+    peer = ScriptedPeer(silent)
+    with RM65Client("127.0.0.1", peer.port, timeout=0.3) as cl:
+        with pytest.raises(ReplyTimeout, match="current_arm_state"):
+            cl.get_current_arm_state()
+        with pytest.raises(ConnectionLost):
+            cl.wait_for([("state", "x")], timeout=2.0)
+        with pytest.raises(ConnectionLost):
+            cl.get_joint_degree()
+    peer.th.join(2.0)
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    free_port = s.getsockname()[1]
+    s.close()  # nothing listens there
+    with pytest.raises(ConnectionLost, match="cannot connect"):
+        RM65Client("127.0.0.1", free_port, connect_timeout=0.5)
+    assert parse_host_port("127.0.0.1:8080") == ("127.0.0.1", 8080)
+    with pytest.raises(ValueError, match="--arm"):
+        parse_host_port("127.0.0.1:x")
+
+
+@pytest.mark.parametrize("shape", ["arm_err", "err", "err_array"])
+def test_error_shapes_end_to_end(shape: str) -> None:
+    with ArmSimServer(config=ArmSimConfig(q_initial=Q_A, error_shape=shape)) as sim:
+        with RM65Client(*sim.address) as cl:
+            st = cl.get_current_arm_state()
+            assert st.ok
+            raw = st.raw["arm_state"]
+            assert ("arm_err" in raw) == (shape == "arm_err")
+            assert isinstance(raw.get("err"), list) == (shape == "err_array")
+            # a movej beyond the limit, sent raw (the client itself refuses it)
+            q = Q_A.copy()
+            q[2] = np.deg2rad(140.0)
+            with pytest.raises(CommandValidationError, match="joint 3"):
+                cl.movej(q)
+            with pytest.raises(ArmErrorReply, match="0x1002"):
+                cl.request({"command": "movej", "joint": joints_to_wire(q), "v": 10, "r": 0})
+            st = cl.get_current_arm_state()
+            assert st.errors == (ERR_LIMIT,)
+            with pytest.raises(ArmErrorReply, match="0x1002"):
+                cl.movej(Q_A + 0.01)  # latched error refuses motion
+            cl.clear_system_err()
+            assert cl.get_current_arm_state().ok
+
+
+def test_sim_movej_movel_tool_frame_and_completion() -> None:
+    cfg = ArmSimConfig(q_initial=Q_A, speed_factor=10.0)
+    X_ET = ToolConfig().X_ET()
+    with ArmSimServer(config=cfg) as sim, RM65Client(*sim.address) as cl:
+        assert cl.get_arm_power_state()
+        cl.movej(Q_A + 0.1, v=30)
+        cl.wait_trajectory(timeout=3.0)
+        assert np.allclose(cl.get_joint_degree(), Q_A + 0.1, atol=1e-5)
+        # tool frame: the reported pose becomes the TCP
+        X_BE = fk_flange(Q_A + 0.1)
+        cl.set_manual_tool_frame("brush", X_ET, payload_kg=0.3)
+        with pytest.raises(ArmErrorReply, match="0x100F"):
+            cl.set_change_tool_frame("nope")
+        cl.set_change_tool_frame("brush")
+        X_rep = cl.get_current_arm_state().X_pose
+        assert np.linalg.norm(X_rep[:3, 3] - (X_BE @ X_ET)[:3, 3]) < 2e-5  # 0.001 deg wire
+        # movel: the TCP moves 3 cm along -z_B in a straight line
+        X_goal = X_rep.copy()
+        X_goal[2, 3] -= 0.03
+        cl.movel(X_goal, v=50)
+        pts = []
+        while True:
+            try:
+                cl.wait_trajectory(timeout=0.01)
+                break
+            except ReplyTimeout:
+                pts.append(cl.get_current_arm_state().X_pose[:3, 3])
+        X_end = cl.get_current_arm_state().X_pose
+        assert np.linalg.norm(X_end[:3, 3] - X_goal[:3, 3]) < 1e-5
+        assert rotation_angle(X_end[:3, :3].T @ X_rep[:3, :3]) < 2e-3
+        pts = np.array(pts)
+        assert len(pts) >= 3
+        off_line = np.linalg.norm(pts[:, :2] - X_rep[:2, 3], axis=1)
+        assert np.max(off_line) < 1e-4
+
+
+def test_sim_canfd_rule_stop_and_pause() -> None:
+    cfg = ArmSimConfig(q_initial=Q_A, speed_factor=1.0, canfd_feedback=True)
+    with ArmSimServer(config=cfg) as sim, RM65Client(*sim.address) as cl:
+        cl.begin_canfd(Q_A)
+        with pytest.raises(CommandValidationError, match="speed"):
+            cl.movej_canfd(Q_A + np.deg2rad(2.0))  # 200 deg/s at 10 ms: refused on the host
+        assert not sim.commands("movej_canfd")
+        qs = Q_A + np.linspace(0, 0.05, 20)[:, None]
+        cl.stream_joints(qs)
+        time.sleep(0.05)
+        assert np.allclose(cl.get_joint_degree(), qs[-1], atol=1e-5)
+        fb = cl.latest("state", "joint_state")  # 2nd-gen style per-frame feedback
+        assert fb is not None and fb["arm_err"] == 0
+        # the simulated arm enforces the rule itself: a 5 deg jump sent raw is ignored
+        bad = qs[-1] + np.deg2rad(5.0)
+        cl.send({"command": "movej_canfd", "joint": joints_to_wire(bad), "follow": True})
+        time.sleep(0.05)
+        st = cl.get_current_arm_state()
+        assert st.errors == (ERR_OVERSPEED,) and np.allclose(st.q, qs[-1], atol=1e-5)
+        cl.clear_system_err()
+        # pause freezes a planned move, continue finishes it, stop aborts one
+        cl.movej(Q_A - 0.2, v=20)
+        time.sleep(0.1)
+        cl.set_arm_pause()
+        q_p = cl.get_joint_degree()
+        time.sleep(0.15)
+        assert np.allclose(cl.get_joint_degree(), q_p)
+        cl.set_arm_continue()
+        cl.wait_trajectory(timeout=5.0)
+        assert np.allclose(cl.get_joint_degree(), Q_A - 0.2, atol=1e-5)
+        cl.movej(Q_A, v=5)
+        time.sleep(0.1)
+        cl.set_arm_stop()
+        q_s = cl.get_joint_degree()
+        time.sleep(0.1)
+        assert np.allclose(cl.get_joint_degree(), q_s) and not sim.moving
+        with pytest.raises(ReplyTimeout):
+            cl.wait_trajectory(timeout=0.2)  # a stopped move never completes
+
+
+def test_sim_estop_during_movej_reports_failed_trajectory() -> None:
+    cfg = ArmSimConfig(q_initial=Q_A, speed_factor=2.0)
+    with ArmSimServer(config=cfg, faults=[Fault("estop", after_motion_s=0.1)]) as sim:
+        with RM65Client(*sim.address) as cl:
+            cl.movej(Q_A + 0.3, v=20)
+            with pytest.raises(TrajectoryFailed):
+                cl.wait_trajectory(timeout=3.0)
+            assert cl.get_current_arm_state().errors == (0x100D,)
+            assert not sim.moving
+
+
+def test_sim_refuses_non_loopback_and_power_off_motion() -> None:
+    with pytest.raises(ValueError, match="loopback"):
+        ArmSimServer("0.0.0.0", 0)
+    with ArmSimServer(config=ArmSimConfig(q_initial=Q_A, powered=False)) as sim:
+        with RM65Client(*sim.address) as cl:
+            assert not cl.get_arm_power_state()
+            with pytest.raises(ArmErrorReply, match="0x1010"):
+                cl.movej(Q_A + 0.1)
+            cl.set_arm_power(True)
+            assert cl.get_arm_power_state()
+    assert rm65.CANFD_MAX_STEP == pytest.approx(np.deg2rad(10))
