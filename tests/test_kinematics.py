@@ -348,3 +348,19 @@ def test_ik_flange_batch_singular_and_unreachable():
         K.ik_flange_batch(X, (1, 1, 1), q_seed=np.zeros(5))
     with pytest.raises(ValueError, match="X_BE"):
         K.ik_flange_batch(np.eye(4), (1, 1, 1))
+
+
+def test_bad_seed_and_weights_raise():
+    X = K.fk_flange(np.full(6, 0.3))
+    bad_seed = np.array([0.0, np.nan, 0, 0, 0, 0])
+    for call in (
+        lambda: K.ik_flange(X, q_seed=bad_seed),
+        lambda: K.ik_closest(X, bad_seed),
+        lambda: K.ik_closest(X, np.zeros(5)),
+        lambda: K.closest_to_seed(K.ik_flange(X), bad_seed),
+        lambda: K.ik_flange_batch(X[None], (1, 1, 1), q_seed=bad_seed),
+    ):
+        with pytest.raises(ValueError, match="q_seed"):
+            call()
+    with pytest.raises(ValueError, match="weights"):
+        K.ik_closest(X, np.zeros(6), weights=-np.ones(6))

@@ -125,6 +125,14 @@ def _as_q(q: np.ndarray, name: str = "q") -> np.ndarray:
     return q
 
 
+def _seed_list(q_seed: np.ndarray) -> list[float]:
+    """A finite (6,) seed as a list of floats, or a ValueError naming ``q_seed``."""
+    seed = _as_q(q_seed, "q_seed").tolist()
+    if not math.isfinite(sum(seed)):
+        raise ValueError(f"q_seed: non-finite joint values {seed}")
+    return seed
+
+
 def fk_flange_batch(Q: np.ndarray) -> np.ndarray:
     """Flange poses ``X_BE`` (N,4,4) for joint vectors ``Q`` (N,6), rad, from the MDH table.
 
@@ -256,7 +264,7 @@ def config_flags_batch(Q: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, slots=True)
 class IkSolution:
     """One IK solution: joint vector ``q`` (6,), rad, and its configuration flags.
 
@@ -538,8 +546,12 @@ def ik_flange(
         MalformedPoseError (a ValueError): ``X_BE`` is not a finite 4x4 rigid transform.
     """
     Xl = _pose_rows(X_BE, "X_BE")
-    lims = _limits(q_lower, q_upper)
-    seed = None if q_seed is None else _as_q(q_seed, "q_seed").tolist()
+    seed = None if q_seed is None else _seed_list(q_seed)
+    return _ik_rows(Xl, _limits(q_lower, q_upper), seed)
+
+
+def _ik_rows(Xl: list[list[float]], lims: _Limits, seed: list[float] | None) -> list[IkSolution]:
+    """:func:`ik_flange` on a validated pose given as nested lists."""
     base = _base_solutions([Xl[0][:3], Xl[1][:3], Xl[2][:3]], [Xl[0][3], Xl[1][3], Xl[2][3]], seed)
     # Branches coincide only at q3 = 0 exactly (one elbow is kept) and at the wrist
     # singularity (one wrist is kept), so no further de-duplication is needed.
@@ -578,13 +590,23 @@ def ik_tool(
     ``X_BT`` is the TCP {T} in the base {B}; ``X_ET`` the TCP in the flange {E}
     (e.g. ``ToolConfig.X_ET()``). Same return and error behaviour as :func:`ik_flange`.
     """
-    X_BT = _check_pose(X_BT, "X_BT")
-    X_ET = _check_pose(X_ET, "X_ET")
-    R = X_ET[:3, :3]
-    X_TE = np.eye(4)
-    X_TE[:3, :3] = R.T
-    X_TE[:3, 3] = -R.T @ X_ET[:3, 3]
-    return ik_flange(X_BT @ X_TE, q_lower, q_upper, q_seed)
+    A = _pose_rows(X_BT, "X_BT")
+    B = _pose_rows(X_ET, "X_ET")
+    seed = None if q_seed is None else _seed_list(q_seed)
+    return _ik_rows(_compose_inv(A, B), _limits(q_lower, q_upper), seed)
+
+
+def _compose_inv(A: list[list[float]], B: list[list[float]]) -> list[list[float]]:
+    """A @ inv(B) for rigid poses given as nested lists (4 rows of 4)."""
+    # inv(B) = [R^T, -R^T p]; (A inv(B))[i][j] = sum_k A[i][k] R[j][k], t = A p_A - (...) p_B.
+    out = []
+    for i in range(3):
+        a0, a1, a2, a3 = A[i]
+        r = [a0 * B[j][0] + a1 * B[j][1] + a2 * B[j][2] for j in range(3)]
+        t = a3 - (r[0] * B[0][3] + r[1] * B[1][3] + r[2] * B[2][3])
+        out.append([r[0], r[1], r[2], t])
+    out.append([0.0, 0.0, 0.0, 1.0])
+    return out
 
 
 def ik_closest(
@@ -606,7 +628,7 @@ def ik_closest(
     """
     Xl = _pose_rows(X_BE, "X_BE")
     lims = _limits(q_lower, q_upper)
-    seed = _as_q(q_seed, "q_seed").tolist()
+    seed = _seed_list(q_seed)
     if weights is None:
         w = (1.0,) * 6
     else:
@@ -671,7 +693,7 @@ def closest_to_seed(
     ``config`` (shoulder, elbow, wrist) restricts the choice to that configuration;
     ``weights`` (6,) defaults to ones. Ties go to the first solution in ``solutions``.
     """
-    seed = _as_q(q_seed, "q_seed")
+    seed = np.array(_seed_list(q_seed))
     w = np.ones(6) if weights is None else np.asarray(weights, dtype=float)
     if w.shape != (6,) or np.any(w < 0):
         raise ValueError(f"weights: expected 6 non-negative values, got {w}")
@@ -727,6 +749,8 @@ def ik_flange_batch(
             raise ValueError(
                 f"q_seed: expected shape (6,) or ({n}, 6), got {np.shape(q_seed)}"
             ) from None
+        if not np.all(np.isfinite(seed)):
+            raise ValueError("q_seed: non-finite joint values")
     R = X[:, :3, :3]
     w = X[:, :3, 3] - D6 * R[:, :, 2]
     h = w[:, 2] - D1
