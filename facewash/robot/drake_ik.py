@@ -10,10 +10,15 @@ Formulation (measured on this pydrake, see ``bench/ik.py``): Drake's trace-based
 ``AddOrientationConstraint`` is flat at the optimum, so SNOPT cannot meet ``theta_bound`` below
 ~1e-5 rad. The orientation is therefore pinned by position constraints on two more points of
 {T} (at ``L`` along x_T and y_T), which are linear in the rotation error. Quadratic costs on the
-same three points (``pose_weight``) pull the answer into the middle of the tolerance boxes; a
-tiny cost on ``q - q_seed`` (``seed_weight``) keeps it near the seed. Typical result: ~1e-9 m,
-~1e-9 rad. ``polish=True`` adds Gauss-Newton steps on the 6-D pose error with the plant's
-spatial Jacobian (~1e-15 m), then re-checks limits and clearance.
+same three points (``pose_weight``) pull the answer into the middle of the tolerance boxes; an
+optional cost on ``q - q_seed`` (``seed_weight``, default 0: the arm is not redundant, the
+initial guess already picks the branch) trades pose accuracy for staying near the seed.
+SNOPT runs with feasibility 1e-10 / optimality 1e-12; its status is not trusted either way,
+the answer is re-checked (pose, limits, clearance). Typical result: ~1e-13 rad joint agreement
+with the closed form, a few ms per solve. ``orientation="theta"`` selects the textbook
+formulation instead (``AddOrientationConstraint(theta_bound=rot_tol)``, no pose costs), kept
+as the benchmark baseline. ``polish=True`` adds Gauss-Newton steps on the 6-D pose error with
+the plant's spatial Jacobian (~1e-15 m), then re-checks limits and clearance.
 
 Solver: SNOPT when this pydrake has it (the pip wheels do), else IPOPT.
 """
@@ -21,6 +26,7 @@ Solver: SNOPT when this pydrake has it (the pip wheels do), else IPOPT.
 from __future__ import annotations
 
 import numpy as np
+from pydrake.math import RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
@@ -80,11 +86,15 @@ class DrakeIk:
         min_clearance: float = 0.01,
         pos_tol: float = 1e-6,
         rot_tol: float = 1e-5,
-        seed_weight: float = 1e-6,
+        seed_weight: float = 0.0,
         pose_weight: float = 1e4,
         polish: bool = False,
         solver: str | None = None,
+        orientation: str = "points",
     ) -> None:
+        if orientation not in ("points", "theta"):
+            raise DrakeIkError(f"orientation={orientation!r}: use 'points' or 'theta'")
+        self.orientation = orientation
         if not (pos_tol > 0.0 and rot_tol > 0.0):
             raise DrakeIkError(f"pos_tol={pos_tol} m and rot_tol={rot_tol} rad must be > 0")
         self.config = config
@@ -102,8 +112,8 @@ class DrakeIk:
         self._options = SolverOptions()
         sid = self._solver.solver_id()
         if name == "SNOPT":
-            self._options.SetOption(sid, "Major feasibility tolerance", 1e-8)
-            self._options.SetOption(sid, "Major optimality tolerance", 1e-10)
+            self._options.SetOption(sid, "Major feasibility tolerance", 1e-10)
+            self._options.SetOption(sid, "Major optimality tolerance", 1e-12)
             self._options.SetOption(sid, "Major iterations limit", 500)
         else:
             self._options.SetOption(sid, "tol", 1e-10)
@@ -177,47 +187,59 @@ class DrakeIk:
             p_AQ_lower=p - self.pos_tol,
             p_AQ_upper=p + self.pos_tol,
         )
-        # Orientation as the positions of two points L along x_T and y_T: linear in the
-        # rotation error, unlike the trace-based orientation constraint (flat at the optimum,
-        # so solvers cannot meet theta_bound below ~1e-5 rad).
-        # Both points share the origin's box half-width pos_tol, so the angle error is at most
-        # ~2 sqrt(3) pos_tol / L: L is chosen to keep that below rot_tol.
-        L = max(_ORIENT_ARM, 4.0 * self.pos_tol / self.rot_tol)
-        h = self.pos_tol
-        for axis in (0, 1):
-            p_TQ = np.zeros(3)
-            p_TQ[axis] = L
-            p_BQ = X[:3, :3] @ p_TQ + p
-            ik.AddPositionConstraint(
-                frameB=cell.tool_frame,
-                p_BQ=p_TQ,
-                frameA=cell.base_frame,
-                p_AQ_lower=p_BQ - h,
-                p_AQ_upper=p_BQ + h,
+        if self.orientation == "theta":
+            ik.AddOrientationConstraint(
+                frameAbar=cell.base_frame,
+                R_AbarA=RotationMatrix(X[:3, :3]),
+                frameBbar=cell.tool_frame,
+                R_BbarB=RotationMatrix(),
+                theta_bound=self.rot_tol,
             )
-        # Pose costs on the same three points pull the answer to the centre of the boxes
-        # (without them the solver stops on the box boundary nearest the seed).
-        if self.pose_weight > 0.0:
-            for p_TQ in (np.zeros(3), [L, 0.0, 0.0], [0.0, L, 0.0]):
-                ik.AddPositionCost(
-                    frameA=cell.base_frame,
-                    p_AP=X[:3, :3] @ np.asarray(p_TQ) + p,
+        else:
+            # Orientation as the positions of two points L along x_T and y_T: linear in the
+            # rotation error, unlike the trace-based orientation constraint (flat at the optimum,
+            # so solvers cannot meet theta_bound below ~1e-5 rad).
+            # Both points share the origin's box half-width pos_tol, so the angle error is at most
+            # ~2 sqrt(3) pos_tol / L: L is chosen to keep that below rot_tol.
+            L = max(_ORIENT_ARM, 4.0 * self.pos_tol / self.rot_tol)
+            h = self.pos_tol
+            for axis in (0, 1):
+                p_TQ = np.zeros(3)
+                p_TQ[axis] = L
+                p_BQ = X[:3, :3] @ p_TQ + p
+                ik.AddPositionConstraint(
                     frameB=cell.tool_frame,
-                    p_BQ=np.asarray(p_TQ, dtype=float),
-                    C=self.pose_weight * np.eye(3),
+                    p_BQ=p_TQ,
+                    frameA=cell.base_frame,
+                    p_AQ_lower=p_BQ - h,
+                    p_AQ_upper=p_BQ + h,
                 )
+            # Pose costs on the same three points pull the answer to the centre of the boxes
+            # (without them the solver stops on the box boundary nearest the seed).
+            if self.pose_weight > 0.0:
+                for p_TQ in (np.zeros(3), [L, 0.0, 0.0], [0.0, L, 0.0]):
+                    ik.AddPositionCost(
+                        frameA=cell.base_frame,
+                        p_AP=X[:3, :3] @ np.asarray(p_TQ) + p,
+                        frameB=cell.tool_frame,
+                        p_BQ=np.asarray(p_TQ, dtype=float),
+                        C=self.pose_weight * np.eye(3),
+                    )
         if self.min_clearance > 0.0:
             ik.AddMinimumDistanceLowerBoundConstraint(
                 bound=self.min_clearance, influence_distance_offset=0.05
             )
         prog = ik.get_mutable_prog()
-        prog.AddQuadraticErrorCost(self.seed_weight * np.eye(6), q_seed, qv)
+        if self.seed_weight > 0.0:
+            prog.AddQuadraticErrorCost(self.seed_weight * np.eye(6), q_seed, qv)
         prog.SetInitialGuess(qv, np.clip(q_seed, Q_LOWER, Q_UPPER))
         result = self._solver.Solve(prog, None, self._options)
         self.last_result = result
-        if not result.is_success():
-            return None
+        # SNOPT often stops with "requested accuracy could not be achieved" / "current point
+        # cannot be improved" right at a good answer; the verification below is the criterion.
         q = result.GetSolution(qv)
+        if not np.all(np.isfinite(q)):
+            return None
         if self.polish:
             q = self._polish(q, X)
         return q if self.accept(q, X) else None
