@@ -364,3 +364,35 @@ def test_bad_seed_and_weights_raise():
             call()
     with pytest.raises(ValueError, match="weights"):
         K.ik_closest(X, np.zeros(6), weights=-np.ones(6))
+
+
+@pytest.mark.parametrize("which", ["q5", "q3", "rho"])
+def test_ik_accurate_near_singularities(which):
+    """Poses within 1e-13..1e-4 of each singularity, on both sides of the IK's singular
+    thresholds: every solution reaches the pose and is labelled by its own flags."""
+    rng = np.random.default_rng(17)
+    for eps in (1e-4, 1e-7, 1e-9, 1e-10, 3e-11, 1e-13, 0.0):
+        for _ in range(8):
+            q = rng.uniform(-1.5, 1.5, 6)
+            sign = rng.choice([-1.0, 1.0])
+            if which == "q5":
+                q[4] = sign * eps
+            elif which == "q3":
+                q[2] = sign * eps
+            else:  # wrist centre eps from the J1 axis: rho = 0 solved for q2, then nudged
+                q[2] = rng.uniform(-2.3, -0.3)
+                q[1] = math.atan2(-0.210 * math.sin(q[2]), 0.256 + 0.210 * math.cos(q[2]))
+                h = 0.256 * math.cos(q[1]) + 0.210 * math.cos(q[1] + q[2])
+                q[1] -= sign * eps / h
+            X = K.fk_flange(q)
+            sols = K.ik_flange(X, q_seed=q)
+            assert sols, (which, eps, q)
+            for s in sols:
+                Xs = K.fk_flange(s.q)
+                assert np.abs(Xs[:3, 3] - X[:3, 3]).max() < 1e-9, (which, eps, q)
+                assert _rot_err(Xs[:3, :3], X[:3, :3]) < 1e-9, (which, eps, q)
+                assert s.config == K.config_flags(s.q)
+            # The seed's own solution is found (up to the ill-conditioned q4/q6 split).
+            d = np.abs(sols[0].q - q)
+            assert d[[0, 1, 2, 4]].max() < 1e-6
+            assert abs((sols[0].q[3] + sols[0].q[5]) - (q[3] + q[5])) < 1e-6
