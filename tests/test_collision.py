@@ -137,6 +137,33 @@ def test_mesh_head_uses_the_hull(tmp_path):
     assert role in ("link_2", "link_3")  # both carry an elbow cylinder
 
 
+def _segment_distance(a0, a1, b0, b1, n=2001):
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    A = a0 + t * (a1 - a0)
+    B = b0 + t * (b1 - b0)
+    return min(np.linalg.norm(B - a, axis=1).min() for a in A[::10])
+
+
+def test_self_collision_device_into_upper_arm(checker):
+    assert checker.self_clearance(np.zeros(6))[0] > 0.05
+    # Elbow folded, wrist bent back: the housing comes down onto the upper arm.
+    q = np.array([-2.586, -0.803, 2.015, -0.17, 1.767, -0.507])
+    d, key = checker.self_clearance(q)
+    assert d < -0.02 and key == "housing/link_2"
+    # Independent check: housing axis (flange -> brush base) vs upper-arm axis
+    # (shoulder -> elbow) closer than the two radii (housing 32 mm + upper arm 50 mm).
+    plant, ctx = checker.cell.plant, checker._cd.plant_context
+    checker.cell.set_q(ctx, q)
+    p = {
+        n: plant.EvalBodyPoseInWorld(ctx, plant.GetBodyByName(n)).translation()
+        for n in ("link_2", "link_3")
+    }
+    X_BE = kinematics.fk_flange(q)
+    h0 = X_BE[:3, 3]
+    h1 = h0 + X_BE[:3, 2] * checker.config.tool.housing_length
+    assert _segment_distance(h0, h1, p["link_2"], p["link_3"]) < 0.032 + 0.05
+
+
 def test_bad_input_is_rejected(checker):
     with pytest.raises(CollisionQueryError, match="q"):
         checker.distances(np.zeros(5))

@@ -18,14 +18,26 @@ With ``CellConfig.head_mesh`` the head is the mesh's convex hull for these queri
 from __future__ import annotations
 
 import numpy as np
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 
 from facewash.models.cell import CLEARANCE_ROLES, build_cell
 from facewash.models.cell_config import CellConfig
 
-__all__ = ["CollisionQueryError", "HeadClearanceChecker", "MOVING_ROLES"]
+__all__ = ["CollisionQueryError", "HeadClearanceChecker", "MOVING_ROLES", "SELF_PAIRS"]
 
 # The roles whose head distance is reported (base_link is static, see the module docstring).
 MOVING_ROLES: tuple[str, ...] = tuple(r for r in CLEARANCE_ROLES if r != "base_link")
+
+# Self-collision pairs checked by ``self_clearance``: the device and the wrist against the
+# proximal links. Neighbouring links overlap by construction (the shapes are enclosures that
+# share the joint axes) and are not checked; neither is link_2 vs the base (0.5 mm apart at
+# the shoulder by construction, kept apart by the joint-2 limit on the real arm).
+SELF_PAIRS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
+    (("housing", "brush", "camera"), ("base_link", "link_1", "link_2", "link_3")),
+    (("link_5", "link_6"), ("base_link", "link_1", "link_2")),
+    (("link_4",), ("base_link", "link_1", "link_2")),
+    (("link_3",), ("base_link", "link_1")),
+)
 
 
 class CollisionQueryError(ValueError):
@@ -73,6 +85,7 @@ class HeadClearanceChecker:
         self._role_of = dict(cell.roles)
         self._brush = cell.ids("brush")
         self._head = cell.ids("head")
+        self._self_ctx = None  # second diagram context, built on first self_clearance() call
 
     # ------------------------------------------------------------------ internals
     def _set(self, q: np.ndarray) -> None:
@@ -121,7 +134,10 @@ class HeadClearanceChecker:
     def in_collision(self, q: np.ndarray) -> bool:
         """True if any link/housing/camera is closer to the head than ``clearance`` at ``q``."""
         self._set(_as_q(q))
-        return any(p.distance < self.clearance for p in self._pairs())
+        qo = self._cd.query_object()
+        # Pairs beyond the clearance cannot matter: a tighter cut-off prunes more pairs.
+        pairs = qo.ComputeSignedDistancePairwiseClosestPoints(self.clearance)
+        return any(p.distance < self.clearance for p in pairs)
 
     def brush_head_distance(self, q: np.ndarray) -> float:
         """Signed distance (m) from the brush cylinder to the head at ``q``; negative = the
@@ -146,3 +162,41 @@ class HeadClearanceChecker:
             f.CalcPose(ctx, base).GetAsMatrix4()
             for f in (cell.flange_frame, cell.tool_frame, cell.camera_frame)
         )  # type: ignore[return-value]
+
+    # ------------------------------------------------------------------ self collision
+    def _self_contexts(self):
+        if self._self_ctx is None:
+            cd, cell = self._cd, self.cell
+            root = cd.diagram.CreateDefaultContext()
+            sg_ctx = cell.scene_graph.GetMyMutableContextFromRoot(root)
+            everything = GeometrySet(list(cell.roles))
+            decl = CollisionFilterDeclaration().ExcludeWithin(everything)
+            cell.scene_graph.collision_filter_manager(sg_ctx).Apply(decl)
+            allow = CollisionFilterDeclaration()
+            for a, b in SELF_PAIRS:
+                allow.AllowBetween(GeometrySet(cell.ids(*a)), GeometrySet(cell.ids(*b)))
+            cell.scene_graph.collision_filter_manager(sg_ctx).Apply(allow)
+            self._self_ctx = (root, cell.plant.GetMyMutableContextFromRoot(root), sg_ctx)
+        return self._self_ctx
+
+    def self_distances(self, q: np.ndarray) -> dict[str, float]:
+        """Signed distance (m) of each :data:`SELF_PAIRS` role pair at ``q``, keyed
+        ``"role_a/role_b"``; only pairs within ``max_distance`` appear."""
+        q = _as_q(q)
+        _, plant_ctx, sg_ctx = self._self_contexts()
+        self.cell.set_q(plant_ctx, q)
+        qo = self.cell.scene_graph.get_query_output_port().Eval(sg_ctx)
+        out: dict[str, float] = {}
+        for p in qo.ComputeSignedDistancePairwiseClosestPoints(self.max_distance):
+            key = "/".join(sorted((self._role_of[p.id_A], self._role_of[p.id_B])))
+            out[key] = min(out.get(key, np.inf), float(p.distance))
+        return out
+
+    def self_clearance(self, q: np.ndarray) -> tuple[float, str]:
+        """Smallest self-collision distance (m) at ``q`` over :data:`SELF_PAIRS` and its
+        ``"role_a/role_b"`` key; ``(inf, "")`` when all pairs are beyond ``max_distance``."""
+        d = self.self_distances(q)
+        if not d:
+            return float("inf"), ""
+        key = min(d, key=d.get)
+        return d[key], key
