@@ -326,24 +326,21 @@ def _wrap(a: float) -> float:
     return a - _PI
 
 
-def _base_solutions(
+def _arm_branches(
     R: list[list[float]],
     p: list[float],
     seed: list[float] | None,
     config: tuple[int, int, int] | None = None,
-) -> list[tuple[float, float, float, float, float, float]]:
-    """Principal-value IK solutions (up to 8) for flange rotation ``R`` and position ``p``.
+) -> list[tuple[float, float, float]]:
+    """Principal (q1, q2, q3) of the arm branches (up to 4) placing the wrist centre.
 
-    With ``config``, branches whose flag is determined and different are skipped (the
-    singular branches are always kept; callers filter on the computed flags).
+    With ``config``, shoulder/elbow branches whose flag is determined and different are skipped
+    (the singular branches are always kept; callers filter on the computed flags).
     """
-    r00, r01, r02 = R[0]
-    r10, r11, r12 = R[1]
-    r20, r21, r22 = R[2]
     # Wrist centre p_BW = p_BE - D6 z_E.
-    wx = p[0] - D6 * r02
-    wy = p[1] - D6 * r12
-    h = p[2] - D6 * r22 - D1
+    wx = p[0] - D6 * R[0][2]
+    wy = p[1] - D6 * R[1][2]
+    h = p[2] - D6 * R[2][2] - D1
     r_h = math.hypot(wx, wy)
     c3 = (r_h * r_h + h * h - A2 * A2 - D4 * D4) / (2.0 * A2 * D4)
     if c3 > 1.0 + _REACH_TOL or c3 < -1.0 - _REACH_TOL:
@@ -362,52 +359,81 @@ def _base_solutions(
         elbows = [0.0]  # stretched arm: the two elbow branches coincide
     else:
         elbows = [q3a, -q3a] if config is None else [config[1] * q3a]
-    k1s = A2 + D4 * c3
-
+    k1 = A2 + D4 * c3
     out = []
     for q1, rho in shoulders:
-        c1, s1 = math.cos(q1), math.sin(q1)
-        # A = Rz(q1)^T R (rows a0, a1, R[2]); B = Rx(-pi/2) A has rows (a0, R[2], -a1).
-        a00, a01, a02 = c1 * r00 + s1 * r10, c1 * r01 + s1 * r11, c1 * r02 + s1 * r12
-        a10, a11, a12 = c1 * r10 - s1 * r00, c1 * r11 - s1 * r01, c1 * r12 - s1 * r02
         phi0 = math.atan2(-rho, h)
         for q3 in elbows:
-            q2 = _wrap(phi0 - math.atan2(D4 * math.sin(q3), k1s))
-            u = q2 + q3
-            # C = Rz(u + pi)^T B with cos(u + pi) = -cos u, sin(u + pi) = -sin u.
-            cu, su = -math.cos(u), -math.sin(u)
-            # M = C Rx(-pi/2): columns (C0, -C2, C1); M = Ry(-q4) Rz(q5) Ry(-q6).
-            m00 = cu * a00 + su * r20
-            m01 = -(cu * a02 + su * r22)
-            m02 = cu * a01 + su * r21
-            m10 = cu * r20 - su * a00
-            m11 = su * a02 - cu * r22
-            m12 = cu * r21 - su * a01
-            m20, m21, m22 = -a10, a12, -a11
-            sb = math.hypot(m10, m12)
-            if sb < WRIST_SINGULAR_TOL:
-                # J4 and J6 coaxial: with q5 = 0, M = Ry(-(q4 + q6)). Split q4 + q6 as close
-                # to the seed as possible (q5 = pi, outside the RM65 limits, keeps seed q4).
-                if seed is not None and m11 > 0:
-                    delta = _wrap(-math.atan2(m02, m00) - seed[3] - seed[5])
-                    a = -_wrap(seed[3] + 0.5 * delta)
-                else:
-                    a = -seed[3] if seed is not None else 0.0
-                wrists = [(a, 0.0 if m11 > 0 else _PI)]
-            else:
-                b = math.atan2(sb, m11)
-                if config is None:
-                    wrists = [(math.atan2(m21, -m01), b), (math.atan2(-m21, m01), -b)]
-                elif config[2] > 0:
-                    wrists = [(math.atan2(m21, -m01), b)]
-                else:
-                    wrists = [(math.atan2(-m21, m01), -b)]
-            for a, b in wrists:
-                sa, ca = math.sin(a), math.cos(a)
-                # Ry(-a) M = Rz(b) Ry(c): its last row is (-sin c, 0, cos c).
-                c = math.atan2(-(sa * m00 + ca * m20), sa * m02 + ca * m22)
-                out.append((q1, q2, q3, _wrap(-a), b, _wrap(-c)))
+            out.append((q1, _wrap(phi0 - math.atan2(D4 * math.sin(q3), k1)), q3))
     return out
+
+
+def _wrist_branches(
+    R: list[list[float]],
+    q1: float,
+    q2: float,
+    q3: float,
+    seed: list[float] | None,
+    config: tuple[int, int, int] | None = None,
+) -> list[tuple[float, float, float]]:
+    """Principal (q4, q5, q6) of the wrist branches (up to 2) for one arm branch."""
+    r00, r01, r02 = R[0]
+    r10, r11, r12 = R[1]
+    r20, r21, r22 = R[2]
+    c1, s1 = math.cos(q1), math.sin(q1)
+    # A = Rz(q1)^T R (rows a0, a1, R[2]); B = Rx(-pi/2) A has rows (a0, R[2], -a1).
+    a00, a01, a02 = c1 * r00 + s1 * r10, c1 * r01 + s1 * r11, c1 * r02 + s1 * r12
+    a10, a11, a12 = c1 * r10 - s1 * r00, c1 * r11 - s1 * r01, c1 * r12 - s1 * r02
+    u = q2 + q3
+    # C = Rz(u + pi)^T B with cos(u + pi) = -cos u, sin(u + pi) = -sin u.
+    cu, su = -math.cos(u), -math.sin(u)
+    # M = C Rx(-pi/2): columns (C0, -C2, C1); M = Ry(-q4) Rz(q5) Ry(-q6).
+    m00 = cu * a00 + su * r20
+    m01 = -(cu * a02 + su * r22)
+    m02 = cu * a01 + su * r21
+    m10 = cu * r20 - su * a00
+    m11 = su * a02 - cu * r22
+    m12 = cu * r21 - su * a01
+    m20, m21, m22 = -a10, a12, -a11
+    sb = math.hypot(m10, m12)
+    if sb < WRIST_SINGULAR_TOL:
+        # J4 and J6 coaxial: with q5 = 0, M = Ry(-(q4 + q6)). Split q4 + q6 as close
+        # to the seed as possible (q5 = pi, outside the RM65 limits, keeps seed q4).
+        if seed is not None and m11 > 0:
+            delta = _wrap(-math.atan2(m02, m00) - seed[3] - seed[5])
+            a = -_wrap(seed[3] + 0.5 * delta)
+        else:
+            a = -seed[3] if seed is not None else 0.0
+        wrists = [(a, 0.0 if m11 > 0 else _PI)]
+    else:
+        b = math.atan2(sb, m11)
+        if config is None:
+            wrists = [(math.atan2(m21, -m01), b), (math.atan2(-m21, m01), -b)]
+        elif config[2] > 0:
+            wrists = [(math.atan2(m21, -m01), b)]
+        else:
+            wrists = [(math.atan2(-m21, m01), -b)]
+    out = []
+    for a, b in wrists:
+        sa, ca = math.sin(a), math.cos(a)
+        # Ry(-a) M = Rz(b) Ry(c): its last row is (-sin c, 0, cos c).
+        c = math.atan2(-(sa * m00 + ca * m20), sa * m02 + ca * m22)
+        out.append((_wrap(-a), b, _wrap(-c)))
+    return out
+
+
+def _base_solutions(
+    R: list[list[float]],
+    p: list[float],
+    seed: list[float] | None,
+    config: tuple[int, int, int] | None = None,
+) -> list[tuple[float, float, float, float, float, float]]:
+    """Principal-value IK solutions (up to 8) for flange rotation ``R`` and position ``p``."""
+    return [
+        arm + wr
+        for arm in _arm_branches(R, p, seed, config)
+        for wr in _wrist_branches(R, *arm, seed, config)
+    ]
 
 
 def _clip(v: float, lo: float, hi: float) -> float:
@@ -609,6 +635,32 @@ def _compose_inv(A: list[list[float]], B: list[list[float]]) -> list[list[float]
     return out
 
 
+def _nearest_turns(
+    v: tuple[float, ...],
+    j0: int,
+    seed: list[float],
+    lo: list[float],
+    hi: list[float],
+    multi: list[bool],
+) -> list[float] | None:
+    """Joints ``j0..j0+len(v)-1`` moved by the 2 pi turns nearest the seed within the limits,
+    clipped onto the limits; ``None`` if one of them cannot be placed within its limits."""
+    out = []
+    tol = _LIMIT_TOL
+    for i, x in enumerate(v):
+        j = j0 + i
+        lj, hj = lo[j], hi[j]
+        if multi[j] or not (lj - tol <= x <= hj + tol):
+            k = round((seed[j] - x) / _TWO_PI)
+            k_lo = math.ceil((lj - tol - x) / _TWO_PI)
+            k_hi = math.floor((hj + tol - x) / _TWO_PI)
+            x += max(k_lo, min(k_hi, k)) * _TWO_PI
+            if not (lj - tol <= x <= hj + tol):
+                return None
+        out.append(x if lj <= x <= hj else (lj if x < lj else hj))
+    return out
+
+
 def ik_closest(
     X_BE: np.ndarray,
     q_seed: np.ndarray,
@@ -637,43 +689,33 @@ def ik_closest(
             raise ValueError(f"weights: expected 6 non-negative values, got {w}")
     if config is not None:
         config = tuple(config)
-    base = _base_solutions(
-        [Xl[0][:3], Xl[1][:3], Xl[2][:3]], [Xl[0][3], Xl[1][3], Xl[2][3]], seed, config
-    )
-    lo, hi, multi, tol = lims.lo, lims.hi, lims.multi, _LIMIT_TOL
+    R = [Xl[0][:3], Xl[1][:3], Xl[2][:3]]
+    lo, hi, multi = lims.lo, lims.hi, lims.multi
+    # Branch and bound: arm branches in order of their (q1, q2, q3) distance to the seed, a
+    # lower bound of the full distance; the wrist is solved only while it can still win.
+    arms = []
+    for arm in _arm_branches(R, [Xl[0][3], Xl[1][3], Xl[2][3]], seed, config):
+        x = _nearest_turns(arm, 0, seed, lo, hi, multi)
+        if x is not None:
+            arms.append((sum(w[j] * (x[j] - seed[j]) ** 2 for j in range(3)), x, arm))
+    arms.sort(key=lambda z: z[0])
     best, best_d = None, math.inf
-    for qb in base:
-        q = []
-        k6 = 0
-        d = 0.0
-        for j in range(6):
-            v = qb[j]
-            lj, hj = lo[j], hi[j]
-            if not multi[j] and lj - tol <= v <= hj + tol:
-                x = v if lj <= v <= hj else (lj if v < lj else hj)
-                k = 0
-            else:
-                # Turn count nearest the seed, clamped to the turns that fit in the limits.
-                k = round((seed[j] - v) / _TWO_PI)
-                k = max(
-                    math.ceil((lj - tol - v) / _TWO_PI),
-                    min(math.floor((hj + tol - v) / _TWO_PI), k),
-                )
-                x = v + k * _TWO_PI
-                if not (lj - tol <= x <= hj + tol):
-                    break
-                x = _clip(x, lj, hj)
-            q.append(x)
-            d += w[j] * (x - seed[j]) ** 2
+    for d_arm, x_arm, arm in arms:
+        if d_arm >= best_d:
+            break
+        for wr in _wrist_branches(R, arm[0], arm[1], arm[2], seed, config):
+            x_wr = _nearest_turns(wr, 3, seed, lo, hi, multi)
+            if x_wr is None:
+                continue
+            d = d_arm + sum(w[3 + j] * (x_wr[j] - seed[3 + j]) ** 2 for j in range(3))
             if d >= best_d:
-                break
-            k6 = k
-        if len(q) < 6:
-            continue
-        flags = _flags(q)
-        if config is not None and flags != config:
-            continue
-        best, best_d = (q, k6, flags), d
+                continue
+            q = x_arm + x_wr
+            flags = _flags(q)
+            if config is not None and flags != config:
+                continue
+            k6 = round((q[5] - wr[2]) / _TWO_PI)
+            best, best_d = (q, k6, flags), d
     if best is None:
         return None
     q, k6, f = best
