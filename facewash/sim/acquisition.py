@@ -1,0 +1,320 @@
+"""Surround acquisition: three anchor camera poses and one joint-space path left -> front -> right.
+
+Plain functions (numpy + the closed-form IK + a Drake clearance query); used by the simulator
+and, unchanged, by the real acquisition on the arm.
+
+Geometry (see ``shared/reference/cell_geometry.md``): the camera {C} looks at an aim point on
+the face (``AcquisitionConfig.target_H``, in the head frame {H}) from ``distance`` metres. The
+camera position is on a sphere about the aim point, parameterised in {H} by a yaw about y_H
+(positive = towards the person's left, +x_H) and a pitch (positive = camera above the aim point,
+looking down). Anchors: ``left`` (yaw +side_yaw, pitch side_pitch), ``front`` (yaw 0, pitch
+front_pitch), ``right`` (yaw -side_yaw). The image is kept upright (image up = y_H), rolled
+about the optical axis by one common ``roll`` chosen for reachability and clearance.
+
+The path follows the arc densely, solved with the closed-form IK in ONE configuration
+(shoulder, elbow, wrist) for the whole arc, then re-timed to a constant joint-space speed (the
+time of each step is set by its slowest joint relative to the joint speed limits), so joint 1
+is not overdriven near the front shoulder singularity. Camera pose -> flange pose:
+``X_BE = X_BC @ inv(X_EC)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from facewash.models.cell_config import CellConfig
+from facewash.robot.kinematics import closest_to_seed, fk_flange, ik_flange
+from facewash.robot.rm65 import QD_MAX
+from facewash.robot.transforms import invert, is_rigid, look_at, make_pose, transform_points
+
+__all__ = [
+    "AcquisitionError",
+    "AcquisitionConfig",
+    "SurroundPath",
+    "camera_pose_on_arc",
+    "plan_anchor_poses",
+    "plan_surround_path",
+    "head_clearance",
+]
+
+ANCHORS = ("left", "front", "right")
+
+
+class AcquisitionError(ValueError):
+    """No reachable, collision-free surround path for this head pose (the message says why)."""
+
+
+@dataclass(frozen=True)
+class AcquisitionConfig:
+    """Surround acquisition parameters. Lengths m, angles rad, times s.
+
+    ``target_H``: aim point in {H} (default 4.5 cm in front of the head centre, between the
+    face's centroid and the nose tip); ``distance``: camera to aim point; ``side_yaw``,
+    ``side_pitch``, ``front_pitch``: anchor angles (see module doc); ``rolls``: image rolls
+    about the optical axis tried, in order of preference; ``n_frames``/``fps``: the recorded
+    frames; ``n_path_samples``: IK samples along the arc; ``speed_fraction``: the path's peak
+    joint speed as a fraction of the RM65 limits, at most (the motion is slowed, never sped
+    up, to honour it); ``min_clearance``: link/housing/camera-to-head clearance required;
+    ``max_joint_step``: largest joint change between neighbouring path samples (continuity);
+    ``ik_config``: force one (shoulder, elbow, wrist) configuration (None: best found).
+    """
+
+    target_H: tuple[float, float, float] = (0.0, 0.0, 0.045)
+    distance: float = 0.34
+    side_yaw: float = float(np.deg2rad(38.0))
+    side_pitch: float = float(np.deg2rad(8.0))
+    front_pitch: float = float(np.deg2rad(20.0))
+    rolls: tuple[float, ...] = tuple(
+        float(np.deg2rad(a)) for a in (0, 10, -10, 20, -20, 30, -30, 45, -45)
+    )
+    n_frames: int = 60
+    fps: float = 30.0
+    n_path_samples: int = 121
+    speed_fraction: float = 0.5
+    min_clearance: float = 0.015
+    max_joint_step: float = 0.2
+    ik_config: tuple[int, int, int] | None = None
+
+    def __post_init__(self) -> None:
+        if not (0.15 <= self.distance <= 0.8):
+            raise ValueError(f"AcquisitionConfig.distance={self.distance} m outside [0.15, 0.8]")
+        if self.n_frames < 3:
+            raise ValueError(f"AcquisitionConfig.n_frames={self.n_frames} must be >= 3")
+        if self.fps <= 0:
+            raise ValueError(f"AcquisitionConfig.fps={self.fps} must be positive")
+        if self.n_path_samples < 9 or self.n_path_samples % 2 == 0:
+            raise ValueError("AcquisitionConfig.n_path_samples must be odd and >= 9")
+        if not (0 < self.speed_fraction <= 1):
+            raise ValueError("AcquisitionConfig.speed_fraction must be in (0, 1]")
+
+
+@dataclass
+class SurroundPath:
+    """A timed surround path.
+
+    ``times`` (n,) s of the recorded frames; ``Q`` (n,6) rad joints at those times;
+    ``anchor_index`` frame index of each anchor; ``X_BC`` (n,4,4) nominal camera poses
+    (FK of ``Q`` with the planning ``X_EC``); ``knot_times``/``knot_Q``: the dense re-timed
+    path (for a trajectory source); ``ik_config`` the configuration used; ``roll`` the image
+    roll (rad); ``min_clearance`` the smallest link-to-head clearance found (m);
+    ``peak_speed`` (6,) rad/s.
+    """
+
+    times: np.ndarray
+    Q: np.ndarray
+    anchor_index: dict[str, int]
+    X_BC: np.ndarray
+    knot_times: np.ndarray
+    knot_Q: np.ndarray
+    ik_config: tuple[int, int, int]
+    roll: float
+    min_clearance: float
+    peak_speed: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+
+def _rotz(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return make_pose(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+
+
+def camera_pose_on_arc(
+    X_BH: np.ndarray, yaw: float, pitch: float, roll: float, config: AcquisitionConfig
+) -> np.ndarray:
+    """``X_BC`` of the camera at (yaw, pitch) rad about the aim point, rolled by ``roll`` rad.
+
+    Yaw about y_H (positive: towards the person's left), pitch positive = looking down.
+    """
+    t_H = np.asarray(config.target_H, float)
+    d_H = np.array([np.sin(yaw) * np.cos(pitch), np.sin(pitch), np.cos(yaw) * np.cos(pitch)])
+    p_BC = transform_points(X_BH, (t_H + config.distance * d_H)[None])[0]
+    p_BT = transform_points(X_BH, t_H[None])[0]
+    return look_at(p_BC, p_BT, X_BH[:3, 1]) @ _rotz(roll)
+
+
+def _arc_angles(s: np.ndarray, config: AcquisitionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Yaw, pitch along the arc parameter s in [0,1] (0 left, 0.5 front, 1 right)."""
+    yaw = config.side_yaw * (1.0 - 2.0 * s)
+    pitch = config.side_pitch + (config.front_pitch - config.side_pitch) * np.sin(np.pi * s) ** 2
+    return yaw, pitch
+
+
+def plan_anchor_poses(
+    X_BH: np.ndarray,
+    cell_config: CellConfig | None = None,
+    config: AcquisitionConfig | None = None,
+    roll: float = 0.0,
+) -> dict[str, np.ndarray]:
+    """The three anchor camera poses ``{"left", "front", "right"} -> X_BC`` (4x4, {C} in {B}).
+
+    ``X_BH``: head in base (4x4, m). ``roll`` rad about the optical axis (0 = upright image).
+    """
+    config = config or AcquisitionConfig()
+    X_BH = _check_pose(X_BH, "X_BH")
+    yaw, pitch = _arc_angles(np.array([0.0, 0.5, 1.0]), config)
+    return {
+        name: camera_pose_on_arc(X_BH, float(y), float(p), roll, config)
+        for name, y, p in zip(ANCHORS, yaw, pitch, strict=True)
+    }
+
+
+def _check_pose(X: np.ndarray, name: str) -> np.ndarray:
+    X = np.asarray(X, dtype=float)
+    if X.shape != (4, 4) or not is_rigid(X):
+        raise AcquisitionError(f"{name}: not a rigid 4x4 transform")
+    return X
+
+
+class _Clearance:
+    """Link/housing/camera-to-head clearance of joint vectors (Drake distance queries)."""
+
+    def __init__(self, cell_config: CellConfig) -> None:
+        from facewash.models.cell import CLEARANCE_ROLES, build_cell
+
+        self.cd = build_cell(cell_config, head_only=True)
+        self.head = set(self.cd.cell.ids("head"))
+        self.others = set(self.cd.cell.ids(*CLEARANCE_ROLES))
+
+    def __call__(self, q: np.ndarray, max_distance: float = 0.5) -> float:
+        self.cd.cell.set_q(self.cd.plant_context, q)
+        qo = self.cd.query_object()
+        best = max_distance
+        for p in qo.ComputeSignedDistancePairwiseClosestPoints(max_distance):
+            a, b = p.id_A, p.id_B
+            if (a in self.head and b in self.others) or (b in self.head and a in self.others):
+                best = min(best, float(p.distance))
+        return best
+
+
+def head_clearance(cell_config: CellConfig, Q: np.ndarray) -> np.ndarray:
+    """Smallest clearance (m, capped at 0.5) between the head and the arm links, housing and
+    camera for each joint vector in ``Q`` (n,6) rad. Negative = penetration."""
+    c = _Clearance(cell_config)
+    return np.array([c(q) for q in np.atleast_2d(Q)])
+
+
+def _solve_arc(
+    X_BE: np.ndarray, ik_config: tuple[int, int, int], max_step: float
+) -> np.ndarray | None:
+    """IK along the arc in one configuration, seeded by the previous sample; None if broken."""
+    Q = np.empty((len(X_BE), 6))
+    seed = None
+    for i, X in enumerate(X_BE):
+        sols = [s for s in ik_flange(X, q_seed=seed) if s.config == ik_config]
+        if not sols:
+            return None
+        s = sols[0] if seed is None else closest_to_seed(sols, seed)
+        if seed is None:
+            # Start with the J6 turn nearest zero.
+            s = min(sols, key=lambda z: abs(z.q[5]))
+        Q[i] = s.q
+        if seed is not None and np.max(np.abs(Q[i] - seed)) > max_step:
+            return None
+        seed = Q[i]
+    return Q
+
+
+def plan_surround_path(
+    X_BH: np.ndarray,
+    cell_config: CellConfig | None = None,
+    config: AcquisitionConfig | None = None,
+    X_EC: np.ndarray | None = None,
+    check_clearance: bool = True,
+) -> SurroundPath:
+    """Plan the surround acquisition for a head at ``X_BH`` (4x4, m).
+
+    ``X_EC`` (default ``cell_config.camera.X_EC``) is the hand-eye transform used to turn
+    camera poses into flange poses. Tries every (roll, configuration) pair (rolls in the order
+    of ``config.rolls``), keeps the continuous ones whose sampled clearance (arm vs. head,
+    ``cell_config`` geometry) is at least ``min_clearance``, and picks the shortest in joint
+    space; the first roll that admits a path wins. Raises ``AcquisitionError`` if none works.
+    """
+    config = config or AcquisitionConfig()
+    cell_config = cell_config or CellConfig(X_BH=np.asarray(X_BH, float))
+    X_BH = _check_pose(X_BH, "X_BH")
+    X_EC = _check_pose(cell_config.camera.X_EC if X_EC is None else X_EC, "X_EC")
+    X_CE = invert(X_EC)
+    s = np.linspace(0.0, 1.0, config.n_path_samples)
+    yaw, pitch = _arc_angles(s, config)
+    configs = (
+        [tuple(config.ik_config)]
+        if config.ik_config is not None
+        else [(a, b, c) for a in (1, -1) for b in (1, -1) for c in (1, -1)]
+    )
+    clear = _Clearance(cell_config) if check_clearance else None
+    reasons: list[str] = []
+    for roll in config.rolls:
+        X_BE = np.array(
+            [
+                camera_pose_on_arc(X_BH, float(y), float(p), roll, config) @ X_CE
+                for y, p in zip(yaw, pitch, strict=True)
+            ]
+        )
+        best = None
+        for cfg in configs:
+            Q = _solve_arc(X_BE, cfg, config.max_joint_step)
+            if Q is None:
+                continue
+            length = float(np.sum(np.max(np.abs(np.diff(Q, axis=0)) / QD_MAX, axis=1)))
+            min_c = np.inf
+            if clear is not None:
+                idx = np.unique(np.r_[np.arange(0, len(Q), 4), len(Q) - 1])
+                min_c = min(clear(Q[i]) for i in idx)
+                if min_c < config.min_clearance:
+                    reasons.append(
+                        f"roll {np.rad2deg(roll):.0f} deg, config {cfg}: clearance {min_c:.3f} m"
+                    )
+                    continue
+            if best is None or length < best[0]:
+                best = (length, cfg, Q, min_c)
+        if best is not None:
+            _, cfg, Qd, min_c = best
+            return _retime(Qd, cfg, roll, float(min_c), config, X_EC)
+        reasons.append(f"roll {np.rad2deg(roll):.0f} deg: no continuous one-configuration path")
+    raise AcquisitionError(
+        "plan_surround_path: no reachable collision-free surround path for the head at "
+        f"p_BH={np.round(X_BH[:3, 3], 3).tolist()} ({'; '.join(reasons[-4:])})"
+    )
+
+
+def _retime(
+    Qd: np.ndarray,
+    cfg: tuple[int, int, int],
+    roll: float,
+    min_c: float,
+    config: AcquisitionConfig,
+    X_EC: np.ndarray,
+) -> SurroundPath:
+    """Constant joint-space speed: step k takes time proportional to max_j |dq_j| / QD_MAX_j."""
+    dq = np.abs(np.diff(Qd, axis=0))
+    w = np.max(dq / QD_MAX, axis=1)  # s per step at full speed
+    w = np.maximum(w, 1e-9)
+    T_nominal = (config.n_frames - 1) / config.fps
+    T_min = float(w.sum()) / config.speed_fraction
+    T = max(T_nominal, T_min)
+    knot_t = np.r_[0.0, np.cumsum(w)] * (T / w.sum())
+    mid = (len(Qd) - 1) // 2  # the front anchor sample (s = 0.5)
+    t_front = float(knot_t[mid])
+    n = config.n_frames
+    n1 = int(np.clip(round((n - 1) * t_front / T), 1, n - 2))
+    times = np.r_[np.linspace(0.0, t_front, n1 + 1), np.linspace(t_front, T, n - n1)[1:]]
+    Q = np.column_stack([np.interp(times, knot_t, Qd[:, j]) for j in range(6)])
+    X_BC = np.array([fk_flange(q) @ X_EC for q in Q])
+    speed = np.max(np.abs(np.diff(Qd, axis=0)) / np.diff(knot_t)[:, None], axis=0)
+    return SurroundPath(
+        times=times,
+        Q=Q,
+        anchor_index={"left": 0, "front": n1, "right": n - 1},
+        X_BC=X_BC,
+        knot_times=knot_t,
+        knot_Q=Qd,
+        ik_config=cfg,
+        roll=roll,
+        min_clearance=min_c,
+        peak_speed=speed,
+    )
