@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from pydrake.geometry import (
     ClippingRange,
+    ColorRenderCamera,
     DepthRange,
     DepthRenderCamera,
     MakeRenderEngineVtk,
@@ -178,16 +179,13 @@ def test_bad_config_is_rejected(tmp_path):
         build_cell(CellConfig(X_BH=bad))
 
 
-def test_rgbd_sensor_on_camera_frame_with_position_driven_plant():
-    """The simulation's use: plant poses from MultibodyPositionToGeometryPose, an RgbdSensor on
-    the d435 body. The camera looks at the head front from 0.35 m: centre depth = 0.35 - c."""
-    X_BH = head_pose(0.75, 0.0, 0.37)
-    config = CellConfig(X_BH=X_BH)
+def _render(config: CellConfig):
+    """Render colour/depth/label (64x48) from a camera 0.35 m in front of the head along z_H,
+    with the plant poses driven by MultibodyPositionToGeometryPose (the simulation's use)."""
+    X_BH = config.X_BH
     p_BH = X_BH[:3, 3]
-    p_BC = p_BH + 0.35 * X_BH[:3, 2]
-    X_BC = look_at(p_BC, p_BH)
-    X_BE = X_BC @ np.linalg.inv(config.camera.X_EC)
-    sols = kinematics.ik_flange(X_BE)
+    X_BC = look_at(p_BH + 0.35 * X_BH[:3, 2], p_BH)
+    sols = kinematics.ik_flange(X_BC @ np.linalg.inv(config.camera.X_EC))
     assert sols, "camera pose must be reachable for this test"
     q = sols[0].q
 
@@ -208,6 +206,7 @@ def test_rgbd_sensor_on_camera_frame_with_position_driven_plant():
         RgbdSensor(
             plant.GetBodyFrameIdOrThrow(cell.camera_body.index()),
             RigidTransform(),
+            ColorRenderCamera(core),
             DepthRenderCamera(core, DepthRange(0.05, 2.0)),
         )
     )
@@ -215,8 +214,16 @@ def test_rgbd_sensor_on_camera_frame_with_position_driven_plant():
     diagram = builder.Build()
     ctx = diagram.CreateDefaultContext()
     sctx = sensor.GetMyContextFromRoot(ctx)
+    rgb = np.asarray(sensor.color_image_output_port().Eval(sctx).data)[:, :, :3]
     depth = np.asarray(sensor.depth_image_32F_output_port().Eval(sctx).data)[:, :, 0]
     label = np.asarray(sensor.label_image_output_port().Eval(sctx).data)[:, :, 0]
+    return rgb, depth, label, cell
+
+
+def test_rgbd_sensor_on_camera_frame_with_position_driven_plant():
+    """An RgbdSensor on the d435 body: centre depth = 0.35 m - c (the ellipsoid's front)."""
+    config = CellConfig(X_BH=head_pose(0.75, 0.0, 0.37))
+    rgb, depth, label, cell = _render(config)
     c_front = config.head_ellipsoid[2]
     assert depth[24, 32] == pytest.approx(0.35 - c_front, abs=2e-3)
     assert label[24, 32] == int(cell.head_body.index())
@@ -226,3 +233,38 @@ def test_rgbd_sensor_on_camera_frame_with_position_driven_plant():
     # Taller than wide: y_H (0.11 m) maps to the image vertical, x_H (0.075 m) horizontal.
     rows, cols = np.nonzero(head)
     assert np.ptp(rows) > 1.3 * np.ptp(cols)
+    # Skin colour (lit): red > green > blue.
+    r, g, b = (int(v) for v in rgb[24, 32])
+    assert r > g > b
+
+
+def _quad_obj(path, with_mtl: bool) -> None:
+    """A 0.3 m square at z_H = 0.1 facing +z_H, with texture coordinates."""
+    head = "mtllib m.mtl\nusemtl mat\n" if with_mtl else ""
+    path.write_text(
+        head
+        + "v -0.15 -0.15 0.1\nv 0.15 -0.15 0.1\nv 0.15 0.15 0.1\nv -0.15 0.15 0.1\n"
+        + "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1 4/4/1\n"
+    )
+
+
+def test_head_mesh_texture_and_own_materials_render(tmp_path):
+    import cv2
+
+    red = np.zeros((8, 8, 3), np.uint8)
+    red[:, :, 2] = 255  # BGR
+    green = np.zeros((8, 8, 3), np.uint8)
+    green[:, :, 1] = 255
+    cv2.imwrite(str(tmp_path / "red.png"), red)
+    cv2.imwrite(str(tmp_path / "green.png"), green)
+    (tmp_path / "m.mtl").write_text("newmtl mat\nKd 1 1 1\nmap_Kd red.png\n")
+    _quad_obj(tmp_path / "own.obj", with_mtl=True)
+    _quad_obj(tmp_path / "bare.obj", with_mtl=False)
+    X_BH = head_pose(0.75, 0.0, 0.37)
+    rgb, depth, _, _ = _render(CellConfig(X_BH=X_BH, head_mesh=tmp_path / "own.obj"))
+    assert depth[24, 32] == pytest.approx(0.25, abs=2e-3)
+    assert rgb[24, 32].tolist() == [255, 0, 0]  # the OBJ's own material (textures are unlit)
+    rgb, _, _, _ = _render(
+        CellConfig(X_BH=X_BH, head_mesh=tmp_path / "bare.obj", head_texture=tmp_path / "green.png")
+    )
+    assert rgb[24, 32].tolist() == [0, 255, 0]

@@ -19,6 +19,10 @@ Geometry (collision and visual share the shapes; see ``rm65_6f.urdf`` for the li
   true surface, so link clearance to the hull is a lower bound of the true clearance
   (conservative). The brush-to-head distance against the hull is only a rough check of press
   depth, because concave spots (eye sockets, the sides of the nose) are filled in.
+  Appearance: ``config.head_texture`` as the diffuse map; an OBJ that names its own ``mtllib``
+  keeps its own materials (Drake gives them precedence and would ignore a texture property);
+  otherwise a skin colour. The head carries render label ``int(cell.head_body.index())``.
+  The OBJ must be in metres in {H} (the shipped canonical_face_model.obj is in centimetres).
 
 The plant is finalized here. Use ``head_only_filter`` to keep only the head-vs-arm pairs that
 matter for clearance queries.
@@ -88,6 +92,15 @@ CAMERA_MASS = 0.072
 # Geometry roles reported by ``Cell.roles``.
 ARM_ROLES: tuple[str, ...] = LINK_NAMES
 CLEARANCE_ROLES: tuple[str, ...] = LINK_NAMES + ("housing", "camera")
+
+
+SKIN = Rgba(0.87, 0.72, 0.62, 1.0)  # head colour when no texture / materials are given
+
+
+def _obj_has_materials(path: Path) -> bool:
+    """True if the OBJ file names a material library (``mtllib``)."""
+    with open(path, encoding="utf-8", errors="replace") as f:
+        return any(line.lstrip().startswith("mtllib") for line in f)
 
 
 class CellModelError(ValueError):
@@ -306,15 +319,18 @@ def add_cell(
     X_I = RigidTransform()
     gid = plant.RegisterCollisionGeometry(head_body, X_I, head_shape, "head", _proximity())
     roles[gid] = "head"
-    skin = Rgba(0.87, 0.72, 0.62, 1.0)
+    # Head appearance: head_texture (diffuse map) if given; else the OBJ's own materials if it
+    # names an .mtl (Drake ignores, with a warning, phong properties on such meshes); else skin.
     illus = IllustrationProperties()
-    illus.AddProperty("phong", "diffuse", skin)
     percep = PerceptionProperties()
-    percep.AddProperty("phong", "diffuse", skin)
     percep.AddProperty("label", "id", RenderLabel(int(head_body.index())))
     if config.head_texture is not None:
-        percep.AddProperty("phong", "diffuse_map", str(Path(config.head_texture).resolve()))
-        illus.AddProperty("phong", "diffuse_map", str(Path(config.head_texture).resolve()))
+        tex = str(Path(config.head_texture).resolve())
+        percep.AddProperty("phong", "diffuse_map", tex)
+        illus.AddProperty("phong", "diffuse_map", tex)
+    elif config.head_mesh is None or not _obj_has_materials(Path(config.head_mesh)):
+        percep.AddProperty("phong", "diffuse", SKIN)
+        illus.AddProperty("phong", "diffuse", SKIN)
     head_visual = GeometryInstance(X_I, head_shape, "head_visual")
     head_visual.set_illustration_properties(illus)
     head_visual.set_perception_properties(percep)
