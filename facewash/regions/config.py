@@ -1,0 +1,60 @@
+"""Configuration of the regions stage."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["RegionConfig"]
+
+
+@dataclass(frozen=True)
+class RegionConfig:
+    """Parameters of :func:`facewash.regions.pipeline.segment`. Lengths in metres, angles in
+    degrees.
+
+    min_landmarks: fewest located (non-NaN) landmarks accepted; below it segmentation fails.
+    min_region_points: a region with fewer points is flagged (and gets no features).
+    zbuffer_cell_px: z-buffer cell size in pixels; 0 = automatic (about two point spacings).
+    zbuffer_tolerance_m: a point is visible in a view if it lies at most this far behind the
+        nearest point of its z-buffer cell (the front surface layer of the fused cloud).
+    max_view_angle_deg: a point is visible only if its normal is within this angle of the
+        direction to the camera.
+    max_surface_distance_m: points farther than this from the landmark surface are outliers.
+    outlier_neighbours, outlier_std_ratio: per-region statistical outlier removal (mean distance
+        to the k nearest region neighbours above mean + ratio * std).
+    fill_neighbours: points visible in no view take the majority label of this many nearest
+        labelled points (if the nearest is within ``fill_max_distance_m``).
+    fill_max_distance_m: see ``fill_neighbours``.
+    connection_cost: fixed cost of one region-to-region connection in the complexity score.
+    connection_length_m: path length that costs as much as one unit in the complexity score.
+    spread_reference_rad: normal spread that costs one unit in the complexity score.
+    """
+
+    min_landmarks: int = 120
+    min_region_points: int = 30
+    zbuffer_cell_px: int = 0
+    zbuffer_tolerance_m: float = 0.004
+    max_view_angle_deg: float = 80.0
+    max_surface_distance_m: float = 0.015
+    outlier_neighbours: int = 8
+    outlier_std_ratio: float = 3.0
+    fill_neighbours: int = 5
+    fill_max_distance_m: float = 0.006
+    connection_cost: float = 1.0
+    connection_length_m: float = 0.05
+    spread_reference_rad: float = 0.35
+
+    def __post_init__(self) -> None:
+        for name in (
+            "zbuffer_tolerance_m",
+            "max_surface_distance_m",
+            "fill_max_distance_m",
+            "connection_length_m",
+            "spread_reference_rad",
+        ):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"RegionConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not 0 < self.max_view_angle_deg <= 90:
+            raise ValueError("RegionConfig.max_view_angle_deg must be in (0, 90]")
+        if self.min_landmarks < 3 or self.min_region_points < 6:
+            raise ValueError("RegionConfig.min_landmarks >= 3 and min_region_points >= 6")

@@ -1,0 +1,177 @@
+"""Complexity thresholds and the merge of the 16 anatomical into the 9 cleaning regions.
+
+Thresholds (the method's rule): for each feature f in (surface variation, |H|, |K|) the
+threshold is mean + 1 standard deviation (population std, ddof = 0) of f over the anatomical
+regions that have features. A region is *complex* if any of its features exceeds its threshold.
+
+Medial/lateral split of the zygomatic and buccal regions: a point is *medial* when its lateral
+distance from the face's mid-sagittal plane, measured along the fitted face frame's x axis
+(:mod:`facewash.regions.face_frame`), is smaller than that of the lateral eye corner (landmark
+263 left, 33 right, taken from the fitted canonical model), i.e. the split is the sagittal plane
+through the outer canthus. Medial parts join the infraorbital cleaning region, lateral parts the
+lateral one. Features of the merged regions are recomputed from their points.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from facewash.regions.curvature import region_features
+from facewash.regions.definitions import CLEANING_MEMBERS, LATERAL_CANTHUS, split_key
+from facewash.regions.face_frame import FaceFrame
+from facewash.regions.topology import load_canonical_face
+from facewash.regions.types import Region, RegionFeatures
+
+__all__ = [
+    "FEATURES",
+    "METHOD_THRESHOLDS",
+    "METHOD_TABLE",
+    "compute_thresholds",
+    "is_complex",
+    "split_medial_lateral",
+    "merge_cleaning",
+    "comparison_table",
+]
+
+FEATURES: tuple[str, ...] = ("surface_variation", "mean_curvature", "gaussian_curvature")
+
+#: The method's thresholds (surface variation, |H| 1/m, |K| 1/m^2), for comparison only.
+METHOD_THRESHOLDS: dict[str, float] = {
+    "surface_variation": 0.018,
+    "mean_curvature": 15.0,
+    "gaussian_curvature": 200.0,
+}
+
+#: The method's per-region features (surface variation, |H| 1/m, |K| 1/m^2); None = not given.
+METHOD_TABLE: dict[str, tuple[float | None, float | None, float | None]] = {
+    "forehead": (0.015, 13.13, 168.84),
+    "orbital": (None, None, 410.97),
+    "nasal": (0.044, None, 701.76),
+    "infraorbital": (0.005, 16.84, 68.23),
+    "zygomatic": (0.007, 11.00, 112.85),
+    "buccal": (0.008, 8.73, 32.83),
+    "labial": (0.027, 20.40, 350.30),
+    "mental": (0.018, 40.58, 1312.61),
+    "temporal": (0.007, 5.05, 9.73),
+    "mandibular": (0.002, 1.83, 39.37),
+}
+
+
+def compute_thresholds(features: dict[str, RegionFeatures | None]) -> dict[str, float]:
+    """mean + 1 std of (surface variation, |H|, |K|) over the regions with features."""
+    rows = [f.magnitudes() for f in features.values() if f is not None]
+    if not rows:
+        raise ValueError("no anatomical region has features: cannot compute thresholds")
+    out = {}
+    for name in FEATURES:
+        v = np.array([r[name] for r in rows])
+        out[name] = float(v.mean() + v.std())
+    return out
+
+
+def is_complex(features: RegionFeatures | None, thresholds: dict[str, float]) -> bool:
+    """True if any feature magnitude exceeds its threshold (False without features)."""
+    if features is None:
+        return False
+    m = features.magnitudes()
+    return any(m[k] > thresholds[k] for k in FEATURES)
+
+
+def split_medial_lateral(
+    point_indices: np.ndarray, points_B: np.ndarray, frame: FaceFrame, side: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Split a zygomatic/buccal region's point indices into (medial, lateral) at the sagittal
+    plane through the lateral eye corner of ``side`` ("left"/"right") (see module docstring)."""
+    V, _ = load_canonical_face()
+    x_canthus = abs(float(V[LATERAL_CANTHUS[side], 0]))
+    idx = np.asarray(point_indices, dtype=np.int64)
+    x = frame.to_face(points_B[idx])[:, 0]
+    medial = np.abs(x) < x_canthus
+    return idx[medial], idx[~medial]
+
+
+def _features_or_none(P: np.ndarray, N: np.ndarray, min_points: int) -> RegionFeatures | None:
+    if len(P) < min_points:
+        return None
+    return region_features(P, N)
+
+
+def merge_cleaning(
+    anatomical: dict[str, Region],
+    points_B: np.ndarray,
+    normals_B: np.ndarray,
+    frame: FaceFrame,
+    thresholds: dict[str, float],
+    min_points: int = 30,
+) -> dict[str, Region]:
+    """The 9 cleaning regions from the 16 anatomical ones (see module docstring); features
+    recomputed on the merged points, complex flag by the same thresholds."""
+    parts: dict[str, np.ndarray] = {}
+    for key, reg in anatomical.items():
+        name, side = split_key(key)
+        if name in ("zygomatic", "buccal") and side is not None:
+            med, lat = split_medial_lateral(reg.point_indices, points_B, frame, side)
+            parts["medial_" + key], parts["lateral_" + key] = med, lat
+        else:
+            parts[key] = np.asarray(reg.point_indices, dtype=np.int64)
+    out: dict[str, Region] = {}
+    for key, members in CLEANING_MEMBERS.items():
+        idx = np.unique(np.concatenate([parts[m] for m in members])).astype(np.int64)
+        anat_keys = []
+        for m in members:
+            base = m.split("_", 1)[1] if m.startswith(("medial_", "lateral_")) else m
+            if base not in anat_keys:
+                anat_keys.append(base)
+        feats = _features_or_none(points_B[idx], normals_B[idx], min_points)
+        name, side = split_key(key)
+        warnings = [w for a in anat_keys for w in anatomical[a].warnings]
+        flagged = feats is None or any(anatomical[a].flagged for a in anat_keys)
+        if feats is None:
+            warnings.append(f"cleaning region {key}: only {len(idx)} points")
+        views = []
+        for a in anat_keys:
+            if anatomical[a].view and anatomical[a].view not in views:
+                views.append(anatomical[a].view)
+        out[key] = Region(
+            key=key,
+            name=name,
+            side=side,
+            point_indices=idx,
+            features=feats,
+            complex=is_complex(feats, thresholds),
+            members=list(members),
+            view="+".join(views) if views else None,
+            flagged=flagged,
+            warnings=warnings,
+        )
+    return out
+
+
+def comparison_table(anatomical: dict[str, Region], thresholds: dict[str, float]) -> str:
+    """A text table of our features (left/right averaged) and thresholds beside the method's."""
+
+    def fmt(v: float | None, p: int) -> str:
+        return "-" if v is None else f"{v:.{p}f}"
+
+    lines = [
+        f"{'region':<13}{'SV ours':>9}{'SV paper':>9}{'|H| ours':>10}{'|H| paper':>10}"
+        f"{'|K| ours':>10}{'|K| paper':>11}",
+    ]
+    for name, paper in METHOD_TABLE.items():
+        rows = [
+            r.features.magnitudes()
+            for k, r in anatomical.items()
+            if split_key(k)[0] == name and r.features is not None
+        ]
+        ours = [float(np.mean([r[f] for r in rows])) if rows else None for f in FEATURES]
+        lines.append(
+            f"{name:<13}{fmt(ours[0], 3):>9}{fmt(paper[0], 3):>9}{fmt(ours[1], 2):>10}"
+            f"{fmt(paper[1], 2):>10}{fmt(ours[2], 1):>10}{fmt(paper[2], 2):>11}"
+        )
+    t = [thresholds[f] for f in FEATURES]
+    m = [METHOD_THRESHOLDS[f] for f in FEATURES]
+    lines.append(
+        f"{'threshold':<13}{t[0]:>9.3f}{m[0]:>9.3f}{t[1]:>10.2f}{m[1]:>10.2f}"
+        f"{t[2]:>10.1f}{m[2]:>11.2f}"
+    )
+    return "\n".join(lines)
