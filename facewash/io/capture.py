@@ -303,8 +303,11 @@ def load_truth(path: str | Path) -> Truth:
     jpath = path / "truth.json" if path.is_dir() else path
     if not jpath.is_file():
         raise CaptureError(f"{jpath}: missing (only simulated captures carry ground truth)")
-    raw = json.loads(jpath.read_text())
-    if raw.get("format") != TRUTH_FORMAT:
+    try:
+        raw = json.loads(jpath.read_text())
+    except json.JSONDecodeError as e:
+        raise CaptureError(f"{jpath}: not valid JSON ({e})") from None
+    if not isinstance(raw, dict) or raw.get("format") != TRUTH_FORMAT:
         raise CaptureError(f"{jpath}: field 'format' must be '{TRUTH_FORMAT}'")
     X_BH = _pose(raw.get("T_base_head"), f"{jpath}: T_base_head")
     lm = np.array(raw.get("landmarks_base"), dtype=float)
