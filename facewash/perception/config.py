@@ -1,0 +1,92 @@
+"""``ReconConfig``: every parameter of the perception stage (metres, radians, pixels)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+REGISTRATIONS = ("model", "chain", "arm")
+ANCHORINGS = ("handeye", "front", "reference")
+
+
+class ReconConfigError(ValueError):
+    """A ``ReconConfig`` field is out of range (the message names the field)."""
+
+
+@dataclass(frozen=True)
+class ReconConfig:
+    """Parameters of the reconstruction (fusion + 3D landmarks).
+
+    Registration:
+      ``registration``: ``"model"`` registers each frame to the growing fused model (default;
+      lowest drift measured, see bench/perception.py), ``"chain"`` frame-to-frame ICP (the
+      method's baseline), ``"arm"`` the arm's reported poses through the hand-eye transform only.
+      ``anchoring``: how the fused model is placed in {B}: ``"handeye"`` jointly re-estimates the
+      hand-eye transform X_EC and the model-to-base pose from all registered frames (default),
+      ``"front"`` puts the front anchor at its reported pose, ``"reference"`` keeps frame 0 at
+      its reported pose.
+    Cropping (per frame, camera frame {C}): depth in [``depth_min``, ``depth_max``] m, and points
+    within ``head_radius`` m of the head centre estimated on the front anchor.
+    """
+
+    registration: str = "model"
+    anchoring: str = "handeye"
+    # cropping
+    depth_min: float = 0.12  # m
+    depth_max: float = 1.0  # m
+    head_radius: float = 0.13  # m, sphere around the estimated head centre
+    head_depth_offset: float = 0.07  # m, head centre behind the face surface along the view
+    pixel_stride: int = 1  # back-project every n-th pixel (1 = all)
+    # per-frame cloud for ICP
+    frame_voxel: float = 0.0025  # m
+    normal_radius: float = 0.007  # m, normal estimation radius
+    # ICP (point-to-plane, Open3D)
+    icp_max_distance: float = 0.006  # m, correspondence distance
+    icp_max_iterations: int = 30
+    icp_coarse_distance: float = 0.015  # m, first coarse pass (0 disables)
+    # validity of a registration
+    min_fitness: float = 0.4  # fraction of source points with a correspondence
+    max_rmse: float = 0.003  # m, inlier RMSE
+    max_prior_translation: float = 0.008  # m, ICP vs arm motion disagreement
+    max_prior_rotation: float = math.radians(2.0)  # rad
+    # fusion
+    voxel_size: float = 0.0015  # m, fused-cloud voxel
+    min_voxel_count: int = 2  # observations a voxel needs to be kept
+    sor_neighbors: int = 20  # statistical outlier removal
+    sor_std_ratio: float = 2.5
+    sor_every: int = 15  # frames between outlier removals while the model grows
+    # landmarks
+    landmark_radius_px: float = 3.0  # px, neighbourhood of a landmark in the projected cloud
+    front_surface_depth: float = 0.004  # m, points this far behind the nearest are kept
+    min_landmark_points: int = 3
+    min_view_cos: float = 0.35  # cos of max angle between view ray and surface normal
+    face_min_detection_confidence: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.registration not in REGISTRATIONS:
+            raise ReconConfigError(
+                f"ReconConfig.registration must be one of {REGISTRATIONS}, "
+                f"got {self.registration!r}"
+            )
+        if self.anchoring not in ANCHORINGS:
+            raise ReconConfigError(
+                f"ReconConfig.anchoring must be one of {ANCHORINGS}, got {self.anchoring!r}"
+            )
+        if not 0 <= self.depth_min < self.depth_max:
+            raise ReconConfigError("ReconConfig.depth_min/depth_max: need 0 <= min < max (m)")
+        for name in (
+            "head_radius",
+            "frame_voxel",
+            "normal_radius",
+            "icp_max_distance",
+            "max_rmse",
+            "voxel_size",
+            "landmark_radius_px",
+            "front_surface_depth",
+        ):
+            if not getattr(self, name) > 0:
+                raise ReconConfigError(f"ReconConfig.{name} must be positive")
+        if self.pixel_stride < 1 or self.icp_max_iterations < 1:
+            raise ReconConfigError("ReconConfig.pixel_stride/icp_max_iterations must be >= 1")
+        if not 0 <= self.min_fitness <= 1:
+            raise ReconConfigError("ReconConfig.min_fitness must be in [0, 1]")

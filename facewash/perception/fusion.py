@@ -1,0 +1,151 @@
+"""Voxel accumulation of registered frames into one fused cloud (any fixed frame, metres).
+
+Each voxel keeps the running sums of the points, colours, unit normals and unit view
+directions (point -> camera) that fell into it, so the fused point is the mean of all its
+observations (averaging the depth noise across frames) and the normal can be oriented
+outward (towards the cameras that saw it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+
+__all__ = ["VoxelAccumulator", "estimate_normals", "remove_statistical_outliers"]
+
+_OFF = 1 << 20
+_BITS = 21
+
+
+def _keys(points: np.ndarray, voxel: float) -> np.ndarray:
+    ijk = np.floor(points / voxel).astype(np.int64) + _OFF
+    if ijk.min(initial=0) < 0 or ijk.max(initial=0) >= (1 << _BITS):
+        raise ValueError("VoxelAccumulator: points out of the representable range")
+    return (ijk[:, 0] << (2 * _BITS)) | (ijk[:, 1] << _BITS) | ijk[:, 2]
+
+
+class VoxelAccumulator:
+    """Accumulates points (N,3) in one frame into voxels of ``voxel`` m."""
+
+    def __init__(self, voxel: float) -> None:
+        if voxel <= 0:
+            raise ValueError("VoxelAccumulator: voxel must be positive (m)")
+        self.voxel = float(voxel)
+        self.keys = np.zeros(0, np.int64)
+        self.sum_p = np.zeros((0, 3))
+        self.sum_c = np.zeros((0, 3))
+        self.sum_n = np.zeros((0, 3))
+        self.sum_view = np.zeros((0, 3))
+        self.count = np.zeros(0, np.int64)
+        self.count_n = np.zeros(0, np.int64)
+
+    def __len__(self) -> int:
+        return int(self.keys.size)
+
+    def _slots(self, keys: np.ndarray) -> np.ndarray:
+        """Indices of ``keys`` in the (sorted) key array, inserting new voxels."""
+        uk = np.unique(keys)
+        pos = np.searchsorted(self.keys, uk)
+        found = pos < self.keys.size
+        found[found] = self.keys[pos[found]] == uk[found]
+        new = uk[~found]
+        if new.size:
+            allk = np.concatenate([self.keys, new])
+            order = np.argsort(allk, kind="stable")
+
+            def grow(a: np.ndarray) -> np.ndarray:
+                z = np.zeros((new.size,) + a.shape[1:], a.dtype)
+                return np.concatenate([a, z])[order]
+
+            self.sum_p, self.sum_c = grow(self.sum_p), grow(self.sum_c)
+            self.sum_n, self.sum_view = grow(self.sum_n), grow(self.sum_view)
+            self.count, self.count_n = grow(self.count), grow(self.count_n)
+            self.keys = allk[order]
+        return np.searchsorted(self.keys, keys)
+
+    def add(
+        self,
+        points: np.ndarray,
+        colors: np.ndarray | None = None,
+        camera_position: np.ndarray | None = None,
+    ) -> None:
+        """Add points (N,3) (with colours (N,3) in [0,1]); ``camera_position`` (3,) in the same
+        frame is used for the view directions (outward orientation of normals)."""
+        if len(points) == 0:
+            return
+        slots = self._slots(_keys(points, self.voxel))
+        np.add.at(self.sum_p, slots, points)
+        if colors is not None:
+            np.add.at(self.sum_c, slots, colors)
+        if camera_position is not None:
+            view = np.asarray(camera_position, float) - points
+            view /= np.linalg.norm(view, axis=1, keepdims=True) + 1e-12
+            np.add.at(self.sum_view, slots, view)
+        np.add.at(self.count, slots, 1)
+
+    def add_normals(self, points: np.ndarray, normals: np.ndarray) -> None:
+        """Add unit normals (N,3) at points (N,3) (e.g. from a down-sampled frame) to the voxels
+        that already hold points (others are skipped)."""
+        if len(points) == 0:
+            return
+        keys = _keys(points, self.voxel)
+        pos = np.searchsorted(self.keys, keys)
+        ok = pos < self.keys.size
+        ok[ok] = self.keys[pos[ok]] == keys[ok]
+        np.add.at(self.sum_n, pos[ok], normals[ok])
+        np.add.at(self.count_n, pos[ok], 1)
+
+    def remove(self, keep: np.ndarray) -> None:
+        """Keep only the voxels where the boolean mask ``keep`` is True."""
+        for name in ("keys", "sum_p", "sum_c", "sum_n", "sum_view", "count", "count_n"):
+            setattr(self, name, getattr(self, name)[keep])
+
+    def occupied(self, min_count: int = 1) -> np.ndarray:
+        """Boolean mask of the voxels holding at least ``min_count`` points."""
+        return self.count >= min_count
+
+    def points(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Mean point (M,3) of each voxel (of ``mask``)."""
+        m = self.count >= 1 if mask is None else mask
+        return self.sum_p[m] / self.count[m, None]
+
+    def colors(self, mask: np.ndarray | None = None) -> np.ndarray:
+        m = self.count >= 1 if mask is None else mask
+        return np.clip(self.sum_c[m] / self.count[m, None], 0.0, 1.0)
+
+    def normals(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Mean unit normal (M,3) of each voxel (zero where no normal was added)."""
+        m = self.count >= 1 if mask is None else mask
+        n = self.sum_n[m]
+        return n / (np.linalg.norm(n, axis=1, keepdims=True) + 1e-12)
+
+    def view_dirs(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Mean unit direction (M,3) from the voxel towards the cameras that saw it."""
+        m = self.count >= 1 if mask is None else mask
+        v = self.sum_view[m]
+        return v / (np.linalg.norm(v, axis=1, keepdims=True) + 1e-12)
+
+
+def estimate_normals(
+    points: np.ndarray, radius: float, toward: np.ndarray, max_nn: int = 30
+) -> np.ndarray:
+    """Unit normals (N,3) by local PCA (Open3D), flipped to agree with ``toward`` (N,3 or 3,:
+    directions pointing outward, e.g. towards the camera)."""
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_nn))
+    n = np.asarray(pc.normals).copy()
+    t = np.broadcast_to(np.asarray(toward, float), n.shape)
+    flip = np.einsum("ij,ij->i", n, t) < 0
+    n[flip] *= -1
+    return n
+
+
+def remove_statistical_outliers(points: np.ndarray, nb: int, std_ratio: float) -> np.ndarray:
+    """Boolean mask of the inliers of Open3D statistical outlier removal."""
+    if len(points) <= nb:
+        return np.ones(len(points), bool)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
+    _, idx = pc.remove_statistical_outlier(nb_neighbors=nb, std_ratio=std_ratio)
+    mask = np.zeros(len(points), bool)
+    mask[np.asarray(idx, int)] = True
+    return mask

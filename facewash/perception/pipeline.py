@@ -1,0 +1,418 @@
+"""The perception stage: capture -> fused face cloud + 3D landmarks in the base frame {B}.
+
+``reconstruct(capture, ReconConfig())`` runs: per frame back-projection and head crop,
+registration (``"model"`` frame-to-model ICP, ``"chain"`` frame-to-frame ICP, or ``"arm"``
+reported poses only) with the arm's motion through the hand-eye transform as initial guess and
+as the check, voxel fusion with statistical outlier removal, placement of the model in {B}
+(hand-eye re-estimation by default), outward normals, then Face Mesh on the three anchor
+images and landmark lifting on the cloud.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from facewash.io.capture import Capture, CaptureFrame, load_capture
+from facewash.perception.config import ReconConfig
+from facewash.perception.facemesh import detect_landmarks_px
+from facewash.perception.fusion import (
+    VoxelAccumulator,
+    estimate_normals,
+    remove_statistical_outliers,
+)
+from facewash.perception.handeye import solve_robot_world_hand_eye
+from facewash.perception.landmarks import lift_landmarks_view, select_best_view
+from facewash.perception.registration import (
+    IcpResult,
+    check_registration,
+    icp_point_to_plane,
+    make_cloud,
+)
+from facewash.perception.rgbd import backproject, crop_sphere, pixel_rays
+from facewash.perception.types import AnchorView, Reconstruction
+from facewash.robot.transforms import invert, transform_points
+
+__all__ = [
+    "ReconConfig",
+    "reconstruct",
+    "reconstruct_from_cli",
+    "estimate_head_center",
+    "FrameCloud",
+    "prepare_frame",
+    "Fuser",
+]
+
+
+def estimate_head_center(
+    depth_m: np.ndarray,
+    capture_or_intr: Any,
+    X_BC: np.ndarray,
+    landmarks_px: np.ndarray | None,
+    config: ReconConfig,
+) -> np.ndarray:
+    """Head centre p_BH (3,) in {B} from one (front) frame: the face surface depth at the Face
+    Mesh landmarks (or, without a face, the nearest surface in the image centre), pushed
+    ``head_depth_offset`` m further along the camera ray."""
+    intr = getattr(capture_or_intr, "camera", capture_or_intr)
+    h, w = depth_m.shape
+    if landmarks_px is not None:
+        uv = np.round(landmarks_px).astype(int)
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        z = depth_m[uv[inside, 1], uv[inside, 0]]
+        z = z[np.isfinite(z) & (z > config.depth_min) & (z < config.depth_max)]
+        if z.size >= 20:
+            c = landmarks_px[inside].mean(axis=0)
+            d_face = float(np.median(z))
+            ray = pixel_rays(intr, c[:1], c[1:])[0]
+            p = ray * d_face + ray / np.linalg.norm(ray) * config.head_depth_offset
+            return transform_points(X_BC, p[None])[0]
+    win = depth_m[h // 3 : 2 * h // 3, w // 3 : 2 * w // 3]
+    z = win[np.isfinite(win) & (win > config.depth_min) & (win < config.depth_max)]
+    if z.size == 0:
+        raise ValueError("estimate_head_center: no depth in the centre of the front anchor image")
+    d_face = float(np.percentile(z, 10))
+    ray = pixel_rays(intr, np.array([(w - 1) / 2]), np.array([(h - 1) / 2]))[0]
+    p = ray * d_face + ray / np.linalg.norm(ray) * config.head_depth_offset
+    return transform_points(X_BC, p[None])[0]
+
+
+@dataclass
+class FrameCloud:
+    """One cropped frame in its camera frame {C}: full-resolution points/colours for fusion and
+    the down-sampled cloud with normals (towards the camera) for ICP."""
+
+    points_C: np.ndarray
+    colors: np.ndarray
+    down_C: np.ndarray
+    down_normals_C: np.ndarray
+
+
+def prepare_frame(
+    depth_m: np.ndarray,
+    color: np.ndarray,
+    intr: Any,
+    X_BC_prior: np.ndarray,
+    p_B_head: np.ndarray | None,
+    config: ReconConfig,
+) -> FrameCloud:
+    """Back-project, crop (depth range + head sphere around ``p_B_head`` in {B}, using the
+    prior camera pose ``X_BC_prior``) and down-sample one frame."""
+    pts, cols, _ = backproject(
+        depth_m, intr, color, config.depth_min, config.depth_max, config.pixel_stride
+    )
+    if p_B_head is not None and len(pts):
+        p_C_head = transform_points(invert(X_BC_prior), np.asarray(p_B_head)[None])[0]
+        keep = crop_sphere(pts, p_C_head, config.head_radius)
+        pts, cols = pts[keep], cols[keep]
+    if len(pts) < 50:
+        return FrameCloud(pts, cols, np.zeros((0, 3)), np.zeros((0, 3)))
+    down = np.asarray(make_cloud(pts).voxel_down_sample(config.frame_voxel).points)
+    nrm = estimate_normals(down, config.normal_radius, toward=-down)
+    return FrameCloud(pts, cols, down, nrm)
+
+
+class Fuser:
+    """Incremental registration + fusion of frames into a model frame {W} (metres).
+
+    {W} is the prior camera pose of the first frame mapped to {B}: ``X_WC_0 = X_BE_0 X_EC``, so
+    {W} coincides with {B} up to the drift/hand-eye error that anchoring removes later.
+    """
+
+    def __init__(self, config: ReconConfig) -> None:
+        self.config = config
+        self.acc = VoxelAccumulator(config.voxel_size)
+        self.X_WC: list[np.ndarray | None] = []
+        self.X_BC_prior: list[np.ndarray] = []
+        self.reports: list[dict[str, Any]] = []
+        self._last: int | None = None  # index of the last valid frame
+        self._last_cloud: Any = None
+        self._target: Any = None
+        self._frames_since_sor = 0
+
+    def _model_target(self):
+        m = self.acc.count_n >= 1
+        return make_cloud(self.acc.points(m), self.acc.normals(m))
+
+    def add(self, fc: FrameCloud, X_BC_prior: np.ndarray, **report: Any) -> dict[str, Any]:
+        """Register and fuse one frame; returns its report (fitness, RMSE, validity)."""
+        cfg = self.config
+        i = len(self.X_WC)
+        self.X_BC_prior.append(X_BC_prior)
+        rep: dict[str, Any] = {"index": i, **report, "n_points": int(len(fc.points_C))}
+        src = make_cloud(fc.down_C, fc.down_normals_C)
+        X = None
+        if len(fc.down_C) < 50:
+            rep.update(valid=False, reason="too few points after cropping")
+        elif self._last is None:
+            X = X_BC_prior.copy()  # reference frame
+            rep.update(valid=True, reason="reference", fitness=1.0, rmse=0.0)
+        else:
+            X_W_last = self.X_WC[self._last]
+            arm_rel = invert(self.X_BC_prior[self._last]) @ X_BC_prior  # X_{C_last C_i}
+            X_pred = X_W_last @ arm_rel
+            if cfg.registration == "arm":
+                X = X_BC_prior.copy()
+                rep.update(valid=True, reason="arm", fitness=np.nan, rmse=np.nan)
+            else:
+                if cfg.registration == "chain":
+                    res = icp_point_to_plane(
+                        src,
+                        self._last_cloud,
+                        arm_rel,
+                        cfg.icp_max_distance,
+                        cfg.icp_max_iterations,
+                        cfg.icp_coarse_distance,
+                    )
+                    X_cand = X_W_last @ res.X_TS  # cumulative, right-multiplied
+                else:
+                    res = icp_point_to_plane(
+                        src,
+                        self._target,
+                        X_pred,
+                        cfg.icp_max_distance,
+                        cfg.icp_max_iterations,
+                        cfg.icp_coarse_distance,
+                    )
+                    X_cand = res.X_TS
+                check_registration(
+                    res,
+                    cfg.min_fitness,
+                    cfg.max_rmse,
+                    cfg.max_prior_translation,
+                    cfg.max_prior_rotation,
+                )
+                rep.update(_icp_report(res))
+                if res.valid:
+                    X = X_cand
+        self.X_WC.append(X)
+        if X is not None:
+            R, t = X[:3, :3], X[:3, 3]
+            self.acc.add(fc.points_C @ R.T + t, fc.colors, camera_position=t)
+            self.acc.add_normals(fc.down_C @ R.T + t, fc.down_normals_C @ R.T)
+            self._last = i
+            self._last_cloud = src
+            self._frames_since_sor += 1
+            if cfg.sor_every and self._frames_since_sor >= cfg.sor_every:
+                self.clean()
+            if cfg.registration == "model":
+                self._target = self._model_target()
+        self.reports.append(rep)
+        return rep
+
+    def clean(self) -> None:
+        """Statistical outlier removal on the current model (voxels)."""
+        cfg = self.config
+        keep = remove_statistical_outliers(self.acc.points(), cfg.sor_neighbors, cfg.sor_std_ratio)
+        self.acc.remove(keep)
+        self._frames_since_sor = 0
+
+    def pose(self, i: int) -> np.ndarray:
+        """X_WC of frame i; for a dropped frame, the arm-predicted one from the nearest valid
+        earlier frame (or its prior if none)."""
+        if self.X_WC[i] is not None:
+            return self.X_WC[i]
+        for j in range(i - 1, -1, -1):
+            if self.X_WC[j] is not None:
+                return self.X_WC[j] @ invert(self.X_BC_prior[j]) @ self.X_BC_prior[i]
+        return self.X_BC_prior[i]
+
+
+def _icp_report(res: IcpResult) -> dict[str, Any]:
+    return {
+        "valid": bool(res.valid),
+        "reason": res.reason,
+        "fitness": res.fitness,
+        "rmse": res.rmse,
+        "d_translation": res.d_translation,
+        "d_rotation": res.d_rotation,
+    }
+
+
+def _as_capture(capture: Capture | str | Path) -> Capture:
+    if isinstance(capture, Capture):
+        return capture
+    return load_capture(capture)
+
+
+def reconstruct(
+    capture: Capture | str | Path, config: ReconConfig | None = None, progress: bool = False
+) -> Reconstruction:
+    """Fused face cloud (points, outward normals, colours) and the 468 3D landmarks, all in the
+    base frame {B} (metres), from a capture (loaded or its folder).
+
+    Frame reports give per-frame fitness, inlier RMSE (m), deviation from the arm motion
+    (m, rad), validity with the reason, and processing time (s). ``info`` carries the
+    anchoring (estimated hand-eye ``X_EC``, ``X_BW``) and counts.
+    """
+    cap = _as_capture(capture)
+    cfg = config if config is not None else ReconConfig()
+    t_start = time.perf_counter()
+    anchors = cap.anchors()
+    X_EC = cap.X_EC
+    # Face Mesh on the anchor images (also gives the head crop).
+    colors: dict[str, np.ndarray] = {}
+    lms: dict[str, np.ndarray | None] = {}
+    for name, fr in anchors.items():
+        colors[name] = cap.load_color(fr)
+        lms[name] = detect_landmarks_px(colors[name], cfg.face_min_detection_confidence)
+    front = anchors["front"]
+    p_B_head = estimate_head_center(
+        cap.load_depth(front), cap, front.X_BE @ X_EC, lms["front"], cfg
+    )
+
+    fuser = Fuser(cfg)
+    frames: list[CaptureFrame] = cap.frames
+    it = frames
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(frames, desc=f"reconstruct ({cfg.registration})", unit="frame")
+    for fr in it:
+        t0 = time.perf_counter()
+        X_BC_prior = fr.X_BE @ X_EC
+        fc = prepare_frame(
+            cap.load_depth(fr),
+            colors.get(fr.anchor) if fr.anchor else cap.load_color(fr),
+            cap.camera,
+            X_BC_prior,
+            p_B_head,
+            cfg,
+        )
+        rep = fuser.add(fc, X_BC_prior, t=fr.t, anchor=fr.anchor)
+        rep["time"] = time.perf_counter() - t0
+    t_fuse = time.perf_counter() - t_start
+
+    # Place the model in {B}.
+    valid = [i for i, X in enumerate(fuser.X_WC) if X is not None]
+    X_BW = np.eye(4)
+    X_EC_est = X_EC.copy()
+    handeye_info: dict[str, Any] = {}
+    if cfg.registration != "arm":
+        if cfg.anchoring == "handeye" and len(valid) >= 3:
+            he = solve_robot_world_hand_eye(
+                [frames[i].X_BE for i in valid], [fuser.X_WC[i] for i in valid], X_EC, np.eye(4)
+            )
+            if he.ok:
+                X_BW, X_EC_est = he.X_BW, he.X_EC
+            handeye_info = {
+                "ok": he.ok,
+                "rms_translation": he.rms_translation,
+                "rms_rotation": he.rms_rotation,
+            }
+        elif cfg.anchoring == "front":
+            i = front.index
+            X_BW = fuser.X_BC_prior[i] @ invert(fuser.pose(i))
+
+    # Final cloud in {B}.
+    acc = fuser.acc
+    keep = acc.occupied(cfg.min_voxel_count)
+    if keep.sum() < 100:
+        keep = acc.occupied(1)
+    pts_W = acc.points(keep)
+    cols = acc.colors(keep)
+    view_W = acc.view_dirs(keep)
+    inl = remove_statistical_outliers(pts_W, cfg.sor_neighbors, cfg.sor_std_ratio)
+    pts_W, cols, view_W = pts_W[inl], cols[inl], view_W[inl]
+    points_B = transform_points(X_BW, pts_W)
+    view_B = view_W @ X_BW[:3, :3].T
+    normals_B = estimate_normals(points_B, cfg.normal_radius, toward=view_B)
+
+    # Landmarks.
+    anchor_views: dict[str, AnchorView] = {}
+    views = []
+    for name, fr in anchors.items():
+        X_BC = X_BW @ fuser.pose(fr.index)
+        anchor_views[name] = AnchorView(name, X_BC, cap.camera, colors[name], lms[name])
+        views.append(
+            lift_landmarks_view(
+                name,
+                lms[name],
+                X_BC,
+                cap.camera,
+                points_B,
+                normals_B,
+                cfg.landmark_radius_px,
+                cfg.front_surface_depth,
+                cfg.min_landmark_points,
+            )
+        )
+    landmarks_B, landmark_view = select_best_view(views, cfg.min_view_cos)
+
+    n_valid = sum(1 for r in fuser.reports if r.get("valid"))
+    info: dict[str, Any] = {
+        "config": asdict(cfg),
+        "capture": str(cap.root),
+        "frames": len(frames),
+        "frames_fused": n_valid,
+        "frames_dropped": [r["index"] for r in fuser.reports if not r.get("valid")],
+        "points": int(len(points_B)),
+        "landmarks_located": int(np.isfinite(landmarks_B[:, 0]).sum()),
+        "X_BW": X_BW.tolist(),
+        "X_EC_reported": X_EC.tolist(),
+        "X_EC_estimated": X_EC_est.tolist(),
+        "handeye": handeye_info,
+        "p_B_head": p_B_head.tolist(),
+        "time_fusion": t_fuse,
+        "time_total": time.perf_counter() - t_start,
+        "X_BC": [(X_BW @ fuser.pose(i)).tolist() for i in range(len(frames))],
+    }
+    return Reconstruction(
+        points_B=points_B,
+        normals_B=normals_B,
+        colors=cols,
+        landmarks_B=landmarks_B,
+        landmark_view=landmark_view,
+        anchors=anchor_views,
+        frame_reports=fuser.reports,
+        info=info,
+    )
+
+
+def summarize_reports(reports: list[dict[str, Any]]) -> str:
+    """A short text summary of per-frame registration statistics."""
+    fit = np.array([r.get("fitness", np.nan) for r in reports[1:]], float)
+    rmse = np.array([r.get("rmse", np.nan) for r in reports[1:]], float)
+    tms = np.array([r.get("time", np.nan) for r in reports], float)
+    bad = [r for r in reports if not r.get("valid")]
+    lines = [
+        f"frames: {len(reports)}, fused: {len(reports) - len(bad)}, dropped: {len(bad)}",
+    ]
+    if np.isfinite(fit).any():
+        lines.append(
+            f"ICP fitness: median {np.nanmedian(fit):.3f}, min {np.nanmin(fit):.3f}; "
+            f"inlier RMSE: median {np.nanmedian(rmse) * 1e3:.2f} mm, "
+            f"max {np.nanmax(rmse) * 1e3:.2f} mm"
+        )
+    lines.append(f"time per frame: median {np.nanmedian(tms) * 1e3:.1f} ms")
+    for r in bad:
+        lines.append(f"  dropped frame {r['index']}: {r.get('reason', '')}")
+    return "\n".join(lines)
+
+
+def reconstruct_from_cli(args: Any) -> int:
+    """``facewash reconstruct CAPTURE --out DIR [--registration model|chain|arm]``."""
+    from facewash.io.capture import ensure_empty_dir
+    from facewash.io.recon_io import save_reconstruction
+
+    out = Path(args.out)
+    ensure_empty_dir(out, "reconstruction", overwrite=getattr(args, "overwrite", False))
+    cap = load_capture(args.capture)
+    cfg = ReconConfig(registration=getattr(args, "registration", "model"))
+    recon = reconstruct(cap, cfg, progress=True)
+    save_reconstruction(recon, out, overwrite=True)
+    print(summarize_reports(recon.frame_reports))
+    print(
+        f"cloud: {len(recon.points_B)} points; landmarks located: "
+        f"{recon.info['landmarks_located']}/468; written to {out}"
+    )
+    if (cap.root / "truth.json").is_file():
+        from facewash.io.capture import load_truth
+        from facewash.perception.evaluate import evaluate, format_evaluation
+
+        print(format_evaluation(evaluate(recon, load_truth(cap.root))))
+    return 0
