@@ -113,7 +113,22 @@ def _add_arm_sim(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("arm-sim", help="RM65 JSON protocol simulator on 127.0.0.1")
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8080)
-    p.add_argument("--fault", action="append", default=[], help="fault injection, e.g. drop=20")
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        help="fault injection (repeatable): drop=N, delay=T[@command], error=command:CODE, "
+        "estop=T[:CODE], hang[=command]",
+    )
+    p.add_argument(
+        "--speed-factor", type=float, default=1.0, help="planned moves run this much faster"
+    )
+    p.add_argument(
+        "--error-shape",
+        choices=["arm_err", "err", "err_array"],
+        default="arm_err",
+        help="error fields of current_arm_state (old arm_err+sys_err, scalar err, array err)",
+    )
     p.set_defaults(func=_cmd_arm_sim)
 
 
@@ -129,6 +144,12 @@ def _add_execute(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--arm", required=True, help="HOST:PORT of the arm controller")
     p.add_argument("--regions", type=str, default=None, help="comma-separated cleaning regions")
     p.add_argument("--move", action="store_true", help="really move the arm (default: dry run)")
+    p.add_argument(
+        "--period",
+        type=float,
+        default=None,
+        help="movej_canfd period in s (<= 0.01 high-follow, <= 0.02 low-follow; default 0.01)",
+    )
     p.set_defaults(func=_cmd_execute)
 
 
@@ -141,8 +162,20 @@ def _cmd_execute(args: argparse.Namespace) -> int:
 def _add_acquire(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("acquire", help="real surround acquisition into a capture folder")
     p.add_argument("--arm", required=True, help="HOST:PORT of the arm controller")
-    p.add_argument("--camera", default="realsense", help="'realsense' or a .bag recording")
+    p.add_argument(
+        "--camera",
+        default="realsense",
+        help="'realsense' (live D435) or a recording (.bag, or .db3 from librealsense >= 2.57)",
+    )
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument(
+        "--head-pose",
+        type=str,
+        default=None,
+        help="x,y,z[,yaw_deg[,pitch_deg]] of the head centre in the base frame (m, deg)",
+    )
+    p.add_argument("--frames", type=int, default=None, help="frames to record (default ~60)")
+    p.add_argument("--move", action="store_true", help="really move the arm (default: dry run)")
     p.set_defaults(func=_cmd_acquire)
 
 

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from facewash.hardware.client import RM65Client, parse_host_port
-from facewash.hardware.plan_file import LoadedPlan, PlanRefused, RegionTrajectory, load_plan
+from facewash.hardware.plan_file import PlanRefused, RegionTrajectory, load_plan
 from facewash.hardware.protocol import (
     ArmFault,
     CommandValidationError,
@@ -40,6 +41,7 @@ __all__ = [
     "ExecutionReport",
     "TrackingError",
     "ArmNotReady",
+    "ArmSession",
     "resample_joints",
     "execute_plan",
     "execute_from_cli",
@@ -169,11 +171,13 @@ def _movej_time(dq: np.ndarray, v: float) -> float:
     return float(np.max(1.5 * np.abs(dq) / (v / 100.0 * rm65.QD_MAX)))
 
 
-class _Session:
-    """One connection's worth of execution state, with the stop-on-anything logic."""
+class ArmSession:
+    """One connection to the arm with the checks shared by execution and acquisition: state
+    polls that raise on an arm error, movej with a bounded wait, joint-path streaming with
+    tracking checks, and a stop that retries over a fresh connection."""
 
-    def __init__(self, plan: LoadedPlan, host: str, port: int, cfg: ExecuteConfig, log: SessionLog):
-        self.plan, self.host, self.port, self.cfg, self.log = plan, host, port, cfg, log
+    def __init__(self, host: str, port: int, cfg: ExecuteConfig, log: SessionLog) -> None:
+        self.host, self.port, self.cfg, self.log = host, port, cfg, log
         self.client = RM65Client(
             host,
             port,
@@ -215,18 +219,34 @@ class _Session:
             )
 
     def run_region(self, tr: RegionTrajectory, rep: RegionReport) -> None:
+        """Approach, stream and settle one plan region; fills ``rep``."""
+        self.run_joint_path(tr.name, tr.t, tr.q, rep)
+
+    def run_joint_path(
+        self,
+        name: str,
+        t: np.ndarray,
+        q: np.ndarray,
+        rep: RegionReport,
+        hook: Callable[[int, float, np.ndarray], None] | None = None,
+    ) -> None:
+        """movej to ``q[0]``, stream ``q`` (N,6 rad at times ``t`` s) resampled at the period
+        with tracking checks, wait for arrival at ``q[-1]``. ``hook(k, t_k, q_k)`` runs after
+        frame k is sent (an exception aborts)."""
         cfg = self.cfg
-        self.log.note("region_start", region=tr.name)
-        self.movej(tr.q[0], cfg.approach_speed, f"region {tr.name}: approach movej")
-        qs = resample_joints(tr.t, tr.q, cfg.period)
+        self.log.note("region_start", region=name)
+        self.movej(q[0], cfg.approach_speed, f"{name}: approach movej")
+        qs = resample_joints(t, q, cfg.period)
         poll_every = max(1, int(round(cfg.state_poll / cfg.period)))
         t_meas: list[float] = []
         q_meas: list[np.ndarray] = []
         max_err = 0.0
         self.client.begin_canfd(self.state().q)
 
-        def on_frame(k: int, q: np.ndarray) -> None:
+        def on_frame(k: int, q_k: np.ndarray) -> None:
             nonlocal max_err
+            if hook is not None:
+                hook(k, t[0] + k * cfg.period, q_k)
             if k % poll_every != 0 and k != len(qs) - 1:
                 return
             st = self.state()
@@ -237,7 +257,7 @@ class _Session:
             max_err = max(max_err, err)
             if err > cfg.tracking_tol:
                 raise TrackingError(
-                    f"region {tr.name}: frame {k}: measured joints {np.rad2deg(err):.2f} deg from"
+                    f"{name}: frame {k}: measured joints {np.rad2deg(err):.2f} deg from"
                     f" the commanded ones (bound {np.rad2deg(cfg.tracking_tol):.2f} deg)"
                 )
 
@@ -248,7 +268,7 @@ class _Session:
             rep.q_measured = np.array(q_meas).reshape(-1, 6)
             rep.q_commanded = qs
             rep.max_tracking_error = max_err
-        self.log.note("stream_done", region=tr.name, **stats)
+        self.log.note("stream_done", region=name, **stats)
         # arrival at the retreat stand-off
         deadline = time.monotonic() + cfg.settle_timeout
         while True:
@@ -258,15 +278,16 @@ class _Session:
                 break
             if time.monotonic() > deadline:
                 raise TrackingError(
-                    f"region {tr.name}: arm did not settle at the last sample "
+                    f"{name}: arm did not settle at the last sample "
                     f"({np.rad2deg(err):.2f} deg away after {cfg.settle_timeout:.1f} s)"
                 )
             time.sleep(cfg.state_poll)
         rep.executed = True
-        self.log.note("region_done", region=tr.name, max_tracking_error=max_err)
+        self.log.note("region_done", region=name, max_tracking_error=max_err)
 
-    def stop(self, report: ExecutionReport) -> None:
-        """Best-effort stop; on a dead connection, try once more over a fresh one."""
+    def stop(self) -> str | None:
+        """Best-effort ``set_arm_stop``; on a dead connection, once more over a fresh one.
+        Returns None when the stop was acknowledged, else why it was not (never raises)."""
         reason = None
         if self.client.connected:
             reason = self.client.stop_best_effort(timeout=self.cfg.reply_timeout)
@@ -281,9 +302,14 @@ class _Session:
                     reason = c2.stop_best_effort(timeout=self.cfg.reply_timeout)
             except RM65Error as e:
                 reason = f"{reason}; reconnect failed: {e}"
+        self.log.note("stop", ok=reason is None, error=reason)
+        return reason
+
+    def stop_into(self, report: ExecutionReport) -> None:
+        """:meth:`stop` and record the outcome in ``report``."""
+        reason = self.stop()
         report.stop_sent = reason is None
         report.stop_error = reason
-        self.log.note("stop", ok=reason is None, error=reason)
 
 
 def execute_plan(
@@ -324,9 +350,9 @@ def execute_plan(
         arm=f"{host}:{port}",
         config={k: v for k, v in cfg.__dict__.items()},
     )
-    sess: _Session | None = None
+    sess: ArmSession | None = None
     try:
-        sess = _Session(plan, host, port, cfg, log)
+        sess = ArmSession(host, port, cfg, log)
         c = sess.client
         powered = c.get_arm_power_state()
         if not powered:
@@ -373,7 +399,7 @@ def execute_plan(
         report.message = "interrupted by Ctrl-C"
         log.note("interrupted")
         if sess is not None:
-            sess.stop(report)
+            sess.stop_into(report)
         raise
     except (RM65Error, PlanRefused, CommandValidationError, OSError) as e:
         report.ok = False
@@ -381,7 +407,7 @@ def execute_plan(
         report.message = f"{kind}: {e}"
         log.note("fault", kind=kind, error=str(e))
         if sess is not None:
-            sess.stop(report)
+            sess.stop_into(report)
         elif isinstance(e, ConnectionLost):
             report.stop_error = "never connected"
     finally:

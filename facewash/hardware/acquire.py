@@ -1,0 +1,302 @@
+"""Real surround acquisition: move the arm left -> front -> right through the three anchors at
+constant joint-space speed while recording RealSense frames and the arm's flange poses into a
+capture folder (``shared/spec/formats.md``).
+
+The path is :func:`facewash.sim.acquisition.plan_surround_path` (the same one the simulator
+uses) for a head at ``X_BH``; motion goes through :class:`facewash.hardware.execute.ArmSession`
+(approach movej, movej_canfd stream with tracking checks, stop on any fault). Frames come from
+a live D435 (``camera="realsense"``) or a ``.bag`` recording played back in real time; each
+frame is paired with the arm state read at that moment (``q`` and the reported flange pose).
+Frames are buffered in memory during the motion and written afterwards, so disk I/O never
+disturbs the 10 ms stream. Dry run by default. Units: m, rad, s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from facewash.hardware.client import parse_host_port
+from facewash.hardware.execute import ArmSession, ExecuteConfig, RegionReport, resample_joints
+from facewash.hardware.protocol import RM65Error
+from facewash.hardware.session_log import SessionLog, new_log_path
+from facewash.io.capture import CameraIntrinsics, CaptureWriter, ensure_empty_dir
+from facewash.models.cell_config import CellConfig, head_pose
+from facewash.robot import rm65
+from facewash.robot.kinematics import fk_flange
+from facewash.robot.transforms import pose_distance
+
+__all__ = [
+    "CameraError",
+    "RealSenseSource",
+    "AcquireReport",
+    "parse_head_pose",
+    "acquire_capture",
+    "acquire_from_cli",
+]
+
+
+class CameraError(RuntimeError):
+    """The camera (or the recording) could not be opened or stopped delivering frames."""
+
+
+def parse_head_pose(text: str | None) -> np.ndarray:
+    """``"x,y,z[,yaw_deg[,pitch_deg]]"`` (m, deg) -> ``X_BH`` (4x4); None -> the default."""
+    if text is None:
+        return head_pose()
+    try:
+        v = [float(a) for a in text.split(",")]
+    except ValueError as e:
+        raise ValueError(f"--head-pose {text!r}: expected numbers x,y,z[,yaw_deg[,pitch]]") from e
+    if not 3 <= len(v) <= 5:
+        raise ValueError(f"--head-pose {text!r}: expected 3 to 5 comma-separated numbers")
+    yaw = np.deg2rad(v[3]) if len(v) > 3 else 0.0
+    pitch = np.deg2rad(v[4]) if len(v) > 4 else 0.0
+    return head_pose(v[0], v[1], v[2], yaw, pitch)
+
+
+class RealSenseSource:
+    """Aligned colour (RGB uint8) + depth (uint16, aligned to colour) frames from a D435 or a
+    ``.bag`` file (pyrealsense2). ``intrinsics`` are read from the stream (colour camera)."""
+
+    def __init__(self, camera: str | Path, width: int = 640, height: int = 480, fps: int = 30):
+        import pyrealsense2 as rs
+
+        self._rs = rs
+        self.name = str(camera)
+        cfg = rs.config()
+        self.is_file = self.name != "realsense"
+        if self.is_file:
+            path = Path(camera)
+            if not path.is_file():
+                raise FileNotFoundError(f"--camera {path}: recording not found")
+            cfg.enable_device_from_file(str(path), repeat_playback=False)
+        else:
+            cfg.enable_stream(rs.stream.color, width, height, rs.format.rgb8, fps)
+            cfg.enable_stream(rs.stream.depth, width, height, rs.format.z16, fps)
+        self._pipe = rs.pipeline()
+        try:
+            profile = self._pipe.start(cfg)
+        except RuntimeError as e:
+            raise CameraError(
+                f"--camera {self.name}: cannot start the RealSense pipeline: {e}"
+            ) from e
+        if self.is_file:
+            profile.get_device().as_playback().set_real_time(True)
+        self._align = rs.align(rs.stream.color)
+        vp = profile.get_stream(rs.stream.color).as_video_stream_profile()
+        intr = vp.get_intrinsics()
+        try:
+            scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
+        except RuntimeError:
+            scale = 0.001
+        coeffs = tuple(float(c) for c in list(intr.coeffs)[:5])
+        self.intrinsics = CameraIntrinsics(
+            width=int(intr.width),
+            height=int(intr.height),
+            fx=float(intr.fx),
+            fy=float(intr.fy),
+            cx=float(intr.ppx),
+            cy=float(intr.ppy),
+            depth_scale=scale,
+            distortion=coeffs + (0.0,) * (5 - len(coeffs)),
+        )
+
+    def poll(self) -> bool:
+        """Fetch the newest frameset if one arrived (cheap; no alignment). True if new."""
+        fs = self._pipe.poll_for_frames()
+        if not fs:
+            return False
+        fs.keep()
+        self._latest = fs
+        self._latest_t = time.monotonic()
+        return True
+
+    def latest(self, max_age: float = 0.1) -> tuple[np.ndarray, np.ndarray] | None:
+        """The newest frameset aligned to colour: (RGB (H,W,3) uint8, depth (H,W) uint16), or
+        None if there is none younger than ``max_age`` s."""
+        rs = self._rs
+        fs = getattr(self, "_latest", None)
+        if fs is None or time.monotonic() - self._latest_t > max_age:
+            return None
+        fs = self._align.process(fs)
+        c, d = fs.get_color_frame(), fs.get_depth_frame()
+        if not c or not d:
+            return None
+        color = np.asanyarray(c.get_data()).copy()
+        if c.get_profile().format() == rs.format.bgr8:
+            color = color[:, :, ::-1].copy()
+        self._latest = None  # each frameset is used at most once
+        return color, np.asanyarray(d.get_data()).astype(np.uint16)
+
+    def close(self) -> None:
+        """Stop the pipeline."""
+        try:
+            self._pipe.stop()
+        except RuntimeError:
+            pass
+
+
+@dataclass
+class AcquireReport:
+    """Outcome of :func:`acquire_capture`. ``frames`` recorded, ``anchors`` frame indices."""
+
+    out_dir: Path
+    dry_run: bool
+    ok: bool = False
+    message: str = ""
+    frames: int = 0
+    duration: float = 0.0
+    anchors: dict[str, int] = field(default_factory=dict)
+    max_tracking_error: float = float("nan")
+    log_path: Path | None = None
+    stop_sent: bool = False
+
+
+def acquire_capture(
+    out_dir: Path,
+    host: str,
+    port: int,
+    camera: str | Path = "realsense",
+    X_BH: np.ndarray | None = None,
+    move: bool = False,
+    n_frames: int | None = None,
+    config: ExecuteConfig | None = None,
+    cell_config: CellConfig | None = None,
+    overwrite: bool = False,
+) -> AcquireReport:
+    """Record a surround capture on the arm at host:port into ``out_dir`` (see module doc).
+
+    ``X_BH``: head pose in {B} (4x4; default ``head_pose()``); ``n_frames``: frames to record
+    (default: the acquisition config's). Without ``move`` only plans the path, connects, checks
+    the arm's state and reports. The session log goes into ``out_dir``.
+    """
+    from facewash.sim.acquisition import AcquisitionConfig, plan_surround_path
+
+    cfg = config or ExecuteConfig()
+    X_BH = head_pose() if X_BH is None else np.asarray(X_BH, dtype=float)
+    cell = cell_config or CellConfig(X_BH=X_BH)
+    acfg = AcquisitionConfig() if n_frames is None else AcquisitionConfig(n_frames=int(n_frames))
+    path = plan_surround_path(X_BH, cell, acfg)
+    t_path = np.asarray(path.knot_times, dtype=float)
+    q_path = np.asarray(path.knot_Q, dtype=float)
+    if np.any(q_path < rm65.Q_LOWER) or np.any(q_path > rm65.Q_UPPER):
+        raise ValueError("acquisition path: joints outside the RM65 limits")
+    qs = resample_joints(t_path, q_path, cfg.period)
+    if len(qs) > 1 and np.max(np.abs(np.diff(qs, axis=0))) > rm65.CANFD_MAX_SPEED * cfg.period:
+        raise ValueError("acquisition path: faster than 180 deg/s at the stream period")
+    out_dir = Path(out_dir)
+    report = AcquireReport(out_dir=out_dir, dry_run=not move, duration=float(t_path[-1]))
+    if move:
+        ensure_empty_dir(out_dir, "capture", overwrite)
+        log = SessionLog(new_log_path(out_dir, "session"))
+    else:
+        log = SessionLog(None)
+    report.log_path = log.path
+    log.note("acquire_start", arm=f"{host}:{port}", camera=str(camera), move=bool(move))
+    sess: ArmSession | None = None
+    cam: RealSenseSource | None = None
+    try:
+        sess = ArmSession(host, port, cfg, log)
+        st = sess.state()
+        if not sess.client.get_arm_power_state():
+            raise RM65Error(f"the arm at {host}:{port} is not powered")
+        if not move:
+            report.ok = True
+            report.message = (
+                f"dry run: surround path {report.duration:.1f} s, {len(path.times)} frames, "
+                f"approach {np.rad2deg(np.max(np.abs(q_path[0] - st.q))):.1f} deg; no motion"
+            )
+            return report
+        cam = RealSenseSource(camera)
+        frame_t = np.asarray(path.times, dtype=float)
+        buf: list[tuple] = []
+        nxt = 0
+        t0 = [0.0]
+
+        def grab() -> bool:
+            got = cam.latest(max_age=0.1)
+            if got is None:
+                return False
+            s = sess.state()
+            X_BE = s.X_pose
+            if pose_distance(X_BE, fk_flange(s.q)) > 2e-3:
+                X_BE = fk_flange(s.q)  # a tool frame is active: report the flange from FK
+            buf.append((got[0], got[1], time.monotonic() - t0[0], X_BE, s.q))
+            return True
+
+        def hook(k: int, t_k: float, q_k: np.ndarray) -> None:
+            nonlocal nxt
+            if k == 0:
+                t0[0] = time.monotonic()
+            cam.poll()
+            if nxt < len(frame_t) and t_k + 1e-9 >= frame_t[nxt] and grab():
+                nxt += 1
+
+        rep = RegionReport("surround", len(t_path), report.duration, len(qs), 0.0, 0.0)
+        sess.run_joint_path("surround", t_path, q_path, rep, hook=hook)
+        report.max_tracking_error = rep.max_tracking_error
+        # the arm rests at the end of the arc: frames still due are taken there
+        deadline = time.monotonic() + 1.0
+        while nxt < len(frame_t) and time.monotonic() < deadline:
+            if cam.poll() and grab():
+                nxt += 1
+            time.sleep(0.005)
+        if len(buf) < len(frame_t):
+            raise CameraError(
+                f"--camera {camera}: only {len(buf)} of {len(frame_t)} frames arrived"
+            )
+        writer = CaptureWriter(out_dir, cam.intrinsics, cell.camera.X_EC, overwrite=True)
+        by_index = {i: a for a, i in path.anchor_index.items()}
+        for i, (c, d, t, X_BE, q) in enumerate(buf):
+            writer.add(c, d, t, X_BE, q, by_index.get(i))
+        writer.close(
+            extra={"source": "rm65", "arm": f"{host}:{port}", "camera_source": str(camera)}
+        )
+        report.frames = len(buf)
+        report.anchors = dict(path.anchor_index)
+        report.ok = True
+        report.message = f"recorded {len(buf)} frames in {report.duration:.1f} s"
+    except (RM65Error, CameraError, OSError, ValueError) as e:
+        report.message = f"{type(e).__name__}: {e}"
+        log.note("fault", kind=type(e).__name__, error=str(e))
+        if sess is not None:
+            report.stop_sent = sess.stop() is None
+    except KeyboardInterrupt:
+        log.note("interrupted")
+        if sess is not None:
+            sess.stop()
+        raise
+    finally:
+        if cam is not None:
+            cam.close()
+        if sess is not None:
+            sess.client.close()
+        log.note("acquire_end", ok=report.ok, message=report.message)
+        log.close()
+    return report
+
+
+def acquire_from_cli(args: argparse.Namespace) -> int:
+    """``facewash acquire --arm HOST:PORT --camera realsense|FILE.bag --out DIR [--move]``."""
+    host, port = parse_host_port(args.arm)
+    t0 = time.monotonic()
+    report = acquire_capture(
+        args.out,
+        host,
+        port,
+        camera=args.camera,
+        X_BH=parse_head_pose(getattr(args, "head_pose", None)),
+        move=bool(getattr(args, "move", False)),
+        n_frames=getattr(args, "frames", None),
+    )
+    print(
+        f"acquire: {'OK' if report.ok else 'STOPPED'} - {report.message} "
+        f"({time.monotonic() - t0:.1f} s)"
+        + (f"\n  session log: {report.log_path}" if report.log_path else "")
+    )
+    return 0 if report.ok else 1
