@@ -77,7 +77,12 @@ class DrakeIk:
     """A reusable Drake IK for one cell: builds the diagram once, solves many targets.
 
     ``min_clearance`` (m) is the link/housing/camera-to-head lower bound; 0 or negative
-    disables the distance constraint. ``pos_tol`` (m) / ``rot_tol`` (rad) are the pose bounds.
+    disables the distance constraint. ``pos_tol`` (m, per axis) / ``rot_tol`` (rad) are the
+    pose bounds. ``pose_weight`` (1/m^2) weights the pose-point costs, ``seed_weight``
+    (1/rad^2) an optional cost to the seed; ``polish`` adds Jacobian Gauss-Newton steps;
+    ``restarts`` re-runs a stalled solve from where it stopped; ``orientation`` is
+    ``"points"`` (default, precise) or ``"theta"`` (Drake's orientation constraint);
+    ``solver`` "SNOPT" or "IPOPT" (default: SNOPT if available).
     """
 
     def __init__(
@@ -91,10 +96,12 @@ class DrakeIk:
         polish: bool = False,
         solver: str | None = None,
         orientation: str = "points",
+        restarts: int = 2,
     ) -> None:
         if orientation not in ("points", "theta"):
             raise DrakeIkError(f"orientation={orientation!r}: use 'points' or 'theta'")
         self.orientation = orientation
+        self.restarts = int(restarts)
         if not (pos_tol > 0.0 and rot_tol > 0.0):
             raise DrakeIkError(f"pos_tol={pos_tol} m and rot_tol={rot_tol} rad must be > 0")
         self.config = config
@@ -232,17 +239,22 @@ class DrakeIk:
         prog = ik.get_mutable_prog()
         if self.seed_weight > 0.0:
             prog.AddQuadraticErrorCost(self.seed_weight * np.eye(6), q_seed, qv)
-        prog.SetInitialGuess(qv, np.clip(q_seed, Q_LOWER, Q_UPPER))
-        result = self._solver.Solve(prog, None, self._options)
-        self.last_result = result
+        guess = np.clip(q_seed, Q_LOWER, Q_UPPER)
         # SNOPT often stops with "requested accuracy could not be achieved" / "current point
-        # cannot be improved" right at a good answer; the verification below is the criterion.
-        q = result.GetSolution(qv)
-        if not np.all(np.isfinite(q)):
-            return None
-        if self.polish:
-            q = self._polish(q, X)
-        return q if self.accept(q, X) else None
+        # cannot be improved" at or next to a good answer: its status is not the criterion,
+        # the verification is. A stalled answer is restarted from where it stopped.
+        for _ in range(1 + self.restarts):
+            result = self._solver.Solve(prog, guess, self._options)
+            self.last_result = result
+            q = result.GetSolution(qv)
+            if not np.all(np.isfinite(q)):
+                return None
+            if self.polish:
+                q = self._polish(q, X)
+            if self.accept(q, X):
+                return q
+            guess = np.clip(q, Q_LOWER, Q_UPPER)
+        return None
 
     def accept(self, q: np.ndarray, X_BT_target: np.ndarray) -> bool:
         """Whether ``q`` meets the pose tolerances, joint limits and clearance (with 1 % slack)."""
