@@ -138,6 +138,15 @@ def test_inertias_physical_and_mass_matches_spec():
     np.testing.assert_allclose(com1, [0.000491, 0.007803, -0.010744], atol=1e-12)
 
 
+def test_device_and_camera_inertias_physical(cd):
+    for body in (cd.cell.device_body, cd.cell.camera_body):
+        M = body.default_spatial_inertia()
+        assert M.IsPhysicallyValid() and M.get_mass() > 0.0, body.name()
+    # The device COM sits on the tool axis, half way to the brush face.
+    com = cd.cell.device_body.default_com()
+    np.testing.assert_allclose(com, [0.0, 0.0, cd.cell.config.tool.tool_length / 2], atol=1e-12)
+
+
 def test_link_geometry_encloses_the_kinematic_skeleton(cd):
     """Points along base -> shoulder -> elbow -> wrist -> flange lie inside the link shapes."""
     c = cd.cell
