@@ -1,0 +1,51 @@
+"""The hardware CLI end to end: ``facewash arm-sim`` in a subprocess on 127.0.0.1 (port 0),
+``facewash execute`` dry run and --move against it, then Ctrl-C (SIGINT) ends the simulator."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from facewash.cli import main
+from facewash.hardware.plan_file import write_joint_plan
+from facewash.hardware.session_log import read_log
+from facewash.robot.tool import ToolConfig
+
+Q_A = np.deg2rad([0.0, -20.0, 100.0, 0.0, 70.0, 0.0])  # the simulator's default start
+
+
+def test_arm_sim_and_execute_from_the_command_line(tmp_path: Path, capsys) -> None:
+    t = np.linspace(0.0, 0.5, 11)
+    q = Q_A + 0.1 * np.sin(np.pi * t / 1.0)[:, None] * np.array([1, -1, 1, -1, 1, -1])
+    plan = write_joint_plan(tmp_path / "plan", {"nasal": (t, q)}, ToolConfig().X_ET())
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "facewash.cli", "arm-sim", "--port", "0", "--speed-factor", "10"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        line = proc.stdout.readline()
+        assert "127.0.0.1:" in line, line + proc.stderr.read()
+        port = int(line.split("127.0.0.1:")[1].split()[0])
+        arm = f"127.0.0.1:{port}"
+        assert main(["execute", str(plan), "--arm", arm]) == 0
+        out = capsys.readouterr().out
+        assert "dry run" in out and "OK" in out and "nasal" in out
+        assert main(["execute", str(plan), "--arm", arm, "--move", "--period", "0.01"]) == 0
+        out = capsys.readouterr().out
+        assert "execution" in out and "OK" in out and "max tracking error" in out
+        assert main(["execute", str(plan), "--arm", arm, "--regions", "forehead"]) == 2
+        assert "no trajectory for region" in capsys.readouterr().err
+        logs = sorted(plan.glob("session_*.jsonl"))
+        assert len(logs) == 2
+        sent = [e["msg"]["command"] for e in read_log(logs[1]) if e["dir"] == "tx"]
+        assert sent.count("movej_canfd") == 51 and "set_manual_tool_frame" in sent
+    finally:
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=10)
+    assert rc == 0
