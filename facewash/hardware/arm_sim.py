@@ -35,6 +35,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from facewash.hardware.protocol import (
+    ACK_FIELDS,
     CommandValidationError,
     FrameSplitter,
     ProtocolError,
@@ -70,18 +71,6 @@ ERR_COLLISION = 0x100D
 ERR_NO_TOOL = 0x100F
 ERR_DISABLED = 0x1010
 
-_ACKS = {
-    "movej": "receive_state",
-    "movel": "receive_state",
-    "set_arm_stop": "arm_stop",
-    "set_arm_slow_stop": "arm_slow_stop",
-    "set_arm_pause": "arm_pause",
-    "set_arm_continue": "arm_continue",
-    "set_arm_power": "arm_power",
-    "set_manual_tool_frame": "manual_tool_frame",
-    "set_change_tool_frame": "change_tool_frame",
-    "clear_system_err": "clear_state",
-}
 _FAULT_KINDS = ("drop", "delay", "error", "estop", "hang")
 
 
@@ -521,7 +510,7 @@ class ArmSimServer:
         conn.send(msg)
 
     def _ack(self, conn: _Conn, command: str, ok: bool, code: int = 0) -> None:
-        msg = {"command": command, _ACKS.get(command, "receive_state"): bool(ok)}
+        msg = {"command": command, ACK_FIELDS.get(command, "receive_state"): bool(ok)}
         if code:
             msg["err"] = int(code)
         self._reply(conn, command, msg)
@@ -566,7 +555,7 @@ class ArmSimServer:
             self._reply(conn, cmd, {"state": "current_arm_state", "arm_state": st})
             return
         if code:
-            if cmd in _ACKS:
+            if cmd in ACK_FIELDS:
                 self._ack(conn, cmd, False, code)
             else:
                 self._reply(conn, cmd, {"command": cmd, "err": code})

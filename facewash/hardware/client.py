@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from facewash.hardware.protocol import (
+    ACK_FIELDS,
     ArmErrorReply,
     ArmFault,
     ArmState,
@@ -39,22 +40,8 @@ from facewash.hardware.protocol import (
 )
 from facewash.hardware.session_log import SessionLog
 
-__all__ = ["RM65Client", "ACK_FIELDS", "parse_host_port", "MAX_HIGH_FOLLOW_PERIOD"]
+__all__ = ["RM65Client", "parse_host_port", "MAX_HIGH_FOLLOW_PERIOD", "MAX_LOW_FOLLOW_PERIOD"]
 
-# Ack messages: {"command": NAME, FIELD: true|false}.
-ACK_FIELDS: dict[str, str] = {
-    "movej": "receive_state",
-    "movel": "receive_state",
-    "movej_p": "receive_state",
-    "set_arm_stop": "arm_stop",
-    "set_arm_slow_stop": "arm_slow_stop",
-    "set_arm_pause": "arm_pause",
-    "set_arm_continue": "arm_continue",
-    "set_arm_power": "arm_power",
-    "set_manual_tool_frame": "manual_tool_frame",
-    "set_change_tool_frame": "change_tool_frame",
-    "clear_system_err": "clear_state",
-}
 MAX_HIGH_FOLLOW_PERIOD = 0.010  # s: high-follow pass-through needs a period <= 10 ms
 MAX_LOW_FOLLOW_PERIOD = 0.020  # s: low-follow on a normal Ethernet link, 20 ms
 

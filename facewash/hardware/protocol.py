@@ -35,6 +35,7 @@ __all__ = [
     "EULER_UNITS_PER_RAD",
     "QUAT_UNITS",
     "ERROR_CODES",
+    "ACK_FIELDS",
     "RM65Error",
     "ProtocolError",
     "CommandValidationError",
@@ -65,6 +66,21 @@ POS_UNITS_PER_M = 1_000_000  # 1 um
 EULER_UNITS_PER_RAD = 1000  # 0.001 rad
 QUAT_UNITS = 1_000_000  # 1e-6
 MAX_MESSAGE_BYTES = 1 << 20  # a controller message is < 1 kB; anything this big is garbage
+
+# Acknowledgements: {"command": NAME, FIELD: true|false} (section 2.3, 2.4, 2.6).
+ACK_FIELDS: dict[str, str] = {
+    "movej": "receive_state",
+    "movel": "receive_state",
+    "movej_p": "receive_state",
+    "set_arm_stop": "arm_stop",
+    "set_arm_slow_stop": "arm_slow_stop",
+    "set_arm_pause": "arm_pause",
+    "set_arm_continue": "arm_continue",
+    "set_arm_power": "arm_power",
+    "set_manual_tool_frame": "manual_tool_frame",
+    "set_change_tool_frame": "change_tool_frame",
+    "clear_system_err": "clear_state",
+}
 
 # System / arm error codes (errorList.md), the ones the driver and the simulator use by name.
 ERROR_CODES: dict[int, str] = {
