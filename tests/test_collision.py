@@ -150,6 +150,7 @@ def test_self_collision_device_into_upper_arm(checker):
     q = np.array([-2.586, -0.803, 2.015, -0.17, 1.767, -0.507])
     d, key = checker.self_clearance(q)
     assert d < -0.02 and key == "housing/link_2"
+    assert checker.self_in_collision(q) and not checker.self_in_collision(np.zeros(6))
     # Independent check: housing axis (flange -> brush base) vs upper-arm axis
     # (shoulder -> elbow) closer than the two radii (housing 32 mm + upper arm 50 mm).
     plant, ctx = checker.cell.plant, checker._cd.plant_context

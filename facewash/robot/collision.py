@@ -200,3 +200,11 @@ class HeadClearanceChecker:
             return float("inf"), ""
         key = min(d, key=d.get)
         return d[key], key
+
+    def self_in_collision(self, q: np.ndarray) -> bool:
+        """True if any :data:`SELF_PAIRS` pair penetrates at ``q`` (no margin; a boolean
+        broad/narrow-phase test, several times cheaper than :meth:`self_clearance`)."""
+        q = _as_q(q)
+        _, plant_ctx, sg_ctx = self._self_contexts()
+        self.cell.set_q(plant_ctx, q)
+        return bool(self.cell.scene_graph.get_query_output_port().Eval(sg_ctx).HasCollisions())
