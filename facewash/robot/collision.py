@@ -10,6 +10,10 @@ reused, so a query costs tens of microseconds.
 ``base_link`` is welded to the world like the head, so Drake never pairs them; it cannot move,
 and a head that overlaps the base is a cell-setup error, not a planning one.
 
+Self-collision (:meth:`HeadClearanceChecker.self_clearance`, ``self_in_collision``) uses a
+second context of the same diagram with its own filter: the device and the wrist against the
+proximal links (:data:`SELF_PAIRS`). Speeds: ``bench/collision.py``.
+
 Frames: joint vectors ``q`` (rad, controller convention = URDF), poses 4x4 in the base {B}.
 With ``CellConfig.head_mesh`` the head is the mesh's convex hull for these queries (see
 ``facewash.models.cell``): conservative for link clearance.
