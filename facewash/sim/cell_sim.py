@@ -115,7 +115,7 @@ class SimCell:
     scene_graph: SceneGraph
     cell: Cell
     to_pose: MultibodyPositionToGeometryPose
-    sensor: RgbdSensor
+    sensor: RgbdSensor | None
     q_input: InputPort
     arm: object | None = None
 
@@ -130,12 +130,14 @@ def add_sim_cell(
     intrinsics: CameraIntrinsics,
     cam: SimCameraConfig | None = None,
     arm: ArmFactory | None = None,
+    with_camera: bool = True,
 ) -> SimCell:
     """Add plant + SceneGraph (with a VTK renderer) + position-to-pose + RgbdSensor.
 
     Without ``arm`` the joint positions go straight into ``MultibodyPositionToGeometryPose``;
     with it, ``arm(builder, cell)`` adds the arm system and its ``q_measured`` output poses the
-    geometry, while ``SimCell.q_input`` is its ``q_commanded`` input.
+    geometry, while ``SimCell.q_input`` is its ``q_commanded`` input. ``with_camera=False``
+    leaves out the renderer and the sensor (``SimCell.sensor`` is then None).
     """
     cam = cam or SimCameraConfig()
     plant = builder.AddSystem(MultibodyPlant(0.0))
@@ -144,19 +146,21 @@ def add_sim_cell(
     scene_graph.set_name("scene_graph")
     plant.RegisterAsSourceForSceneGraph(scene_graph)
     cell = add_cell(builder, cell_config, plant=plant, scene_graph=scene_graph)
-    params = RenderEngineVtkParams()
-    params.default_clear_color = np.asarray(cam.background, dtype=float)
-    scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(params))
     to_pose = builder.AddSystem(MultibodyPositionToGeometryPose(plant))
     to_pose.set_name("position_to_pose")
     builder.Connect(
         to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id())
     )
-    color_cam, depth_cam = render_cameras(intrinsics, cam)
-    parent = plant.GetBodyFrameIdOrThrow(cell.camera_body.index())
-    sensor = builder.AddSystem(RgbdSensor(parent, RigidTransform(), color_cam, depth_cam))
-    sensor.set_name("d435")
-    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    sensor = None
+    if with_camera:
+        params = RenderEngineVtkParams()
+        params.default_clear_color = np.asarray(cam.background, dtype=float)
+        scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(params))
+        color_cam, depth_cam = render_cameras(intrinsics, cam)
+        parent = plant.GetBodyFrameIdOrThrow(cell.camera_body.index())
+        sensor = builder.AddSystem(RgbdSensor(parent, RigidTransform(), color_cam, depth_cam))
+        sensor.set_name("d435")
+        builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
     arm_system = None
     if arm is None:
         q_input = to_pose.get_input_port()
