@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from facewash.models.cell import build_cell
 from facewash.models.cell_config import CellConfig, head_pose
 from facewash.robot import kinematics
 from facewash.robot.collision import MOVING_ROLES, CollisionQueryError, HeadClearanceChecker
@@ -215,6 +216,17 @@ def test_drake_ik_refuses_a_target_that_needs_the_housing_in_the_head(checker):
     assert solve_ik_drake(cfg, X_BT, seed, min_clearance=0.01) is None
     # Without the clearance constraint the same target is solved.
     assert solve_ik_drake(cfg, X_BT, seed, min_clearance=0.0) is not None
+
+
+def test_drake_ik_uses_a_given_scene(checker):
+    """With a caller's scene (head parked far away) the housing-in-head target is solvable."""
+    cfg = checker.config
+    X_BT = make_pose(R_INTO_FACE, [FACE_X + 0.05, 0.0, 0.37])
+    seed = _q_for_tcp(X_BT, cfg)
+    far = build_cell(CellConfig(X_BH=head_pose(0.0, 0.0, -5.0)), head_only=True)
+    q = DrakeIk(cfg, min_clearance=0.01, cell_diagram=far).solve(X_BT, seed)
+    assert q is not None
+    assert checker.min_clearance(q)[0] < 0.0  # ... and it collides with the real head
 
 
 def test_drake_ik_polish_reaches_machine_precision(checker):

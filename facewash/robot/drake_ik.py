@@ -31,7 +31,7 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
 
-from facewash.models.cell import build_cell
+from facewash.models.cell import CellDiagram, build_cell
 from facewash.models.cell_config import CellConfig
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER
 from facewash.robot.transforms import is_rigid
@@ -82,7 +82,9 @@ class DrakeIk:
     (1/rad^2) an optional cost to the seed; ``polish`` adds Jacobian Gauss-Newton steps;
     ``restarts`` re-runs a stalled solve from where it stopped; ``orientation`` is
     ``"points"`` (default, precise) or ``"theta"`` (Drake's orientation constraint);
-    ``solver`` "SNOPT" or "IPOPT" (default: SNOPT if available).
+    ``solver`` "SNOPT" or "IPOPT" (default: SNOPT if available). ``cell_diagram``: solve in
+    this already-built scene instead of ``build_cell(config)``; the minimum-distance
+    constraint then applies to every pair its scene-graph context leaves unfiltered.
     """
 
     def __init__(
@@ -97,6 +99,7 @@ class DrakeIk:
         solver: str | None = None,
         orientation: str = "points",
         restarts: int = 2,
+        cell_diagram: CellDiagram | None = None,
     ) -> None:
         if orientation not in ("points", "theta"):
             raise DrakeIkError(f"orientation={orientation!r}: use 'points' or 'theta'")
@@ -126,7 +129,9 @@ class DrakeIk:
             self._options.SetOption(sid, "tol", 1e-10)
             self._options.SetOption(sid, "constr_viol_tol", 1e-10)
             self._options.SetOption(sid, "print_level", 0)
-        self._cd = build_cell(config, head_only=True, include_brush=False)
+        # A caller may pass its own scene (e.g. a head made of spheres): the clearance
+        # constraint then covers every unfiltered pair of that scene-graph context.
+        self._cd = cell_diagram or build_cell(config, head_only=True, include_brush=False)
         self.cell = self._cd.cell
         self.last_result = None
 
