@@ -237,3 +237,17 @@ def test_sim_refuses_non_loopback_and_power_off_motion() -> None:
             cl.set_arm_power(True)
             assert cl.get_arm_power_state()
     assert rm65.CANFD_MAX_STEP == pytest.approx(np.deg2rad(10))
+
+
+def test_late_reply_to_a_timed_out_request_is_not_taken_for_the_next_one() -> None:
+    cfg = ArmSimConfig(q_initial=Q_A, speed_factor=1.0)
+    slow = Fault("delay", delay_s=0.3, command="get_joint_degree")
+    with ArmSimServer(config=cfg, faults=[slow]) as sim, RM65Client(*sim.address) as cl:
+        cl.movej(Q_A + 0.3, v=5)  # ~3 s move: every state snapshot differs
+        with pytest.raises(ReplyTimeout):
+            cl.get_joint_degree(timeout=0.1)  # snapshot taken now, answered at +0.3 s
+        q = cl.get_joint_degree(timeout=2.0)  # answered at +0.6 s, snapshot at +0.3 s
+        assert np.all(q - Q_A > 1e-3), "got the stale snapshot of the timed-out request"
+        assert any(e["msg"].get("event") == "stale_reply_dropped" for e in cl.log.events)
+        sim.clear_faults()
+        cl.set_arm_stop()

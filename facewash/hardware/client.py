@@ -89,6 +89,8 @@ class RM65Client:
         self.follow = bool(follow)
         self._cond = threading.Condition()
         self._queues: dict[tuple[str, str], deque] = {}
+        # replies still owed to requests that timed out: the next one on that key is stale
+        self._stale: dict[tuple[str, str], int] = {}
         self._lost: ConnectionLost | None = None
         self._protocol_errors: list[str] = []
         self._send_lock = threading.Lock()
@@ -152,6 +154,12 @@ class RM65Client:
             self.log.note("unroutable", msg=msg)
             return
         with self._cond:
+            if self._stale.get(key, 0) > 0:
+                # the late answer to a request that already timed out: never hand it to a
+                # newer request (the protocol has no request ids; replies come in order)
+                self._stale[key] -= 1
+                self.log.note("stale_reply_dropped", key=list(key))
+                return
             self._queues.setdefault(key, deque(maxlen=512)).append(msg)
             self._cond.notify_all()
 
@@ -224,7 +232,13 @@ class RM65Client:
             keys.insert(0, ("state", reply_state))
         self._drain(*keys)
         self.send(msg)
-        reply = self.wait_for(keys, timeout, what=f"reply to '{name}'")
+        try:
+            reply = self.wait_for(keys, timeout, what=f"reply to '{name}'")
+        except ReplyTimeout:
+            with self._cond:
+                k = keys[0]
+                self._stale[k] = self._stale.get(k, 0) + 1
+            raise
         if reply_state is not None and reply.get("state") == reply_state:
             return reply
         field = ACK_FIELDS.get(name)
