@@ -62,3 +62,9 @@ def test_look_at_is_optical_frame() -> None:
     assert tf.is_rigid(X)
     with pytest.raises(ValueError):
         tf.look_at([0, 0, 0], [0, 0, 1], up_A=[0, 0, 1])
+
+
+def test_rotation_angle_is_accurate_for_tiny_and_large_angles() -> None:
+    for angle in (1e-12, 1e-9, 1e-6, 0.3, np.pi - 1e-6):
+        R = Rotation.from_rotvec(angle * np.array([0.6, -0.8, 0.0])).as_matrix()
+        assert tf.rotation_angle(R) == pytest.approx(angle, rel=1e-6)

@@ -58,8 +58,10 @@ def is_rigid(X: np.ndarray, tol: float = 1e-6) -> bool:
 
 def rotation_angle(R_AB: np.ndarray) -> float:
     """Geodesic angle (rad) of a rotation matrix: the norm of its SO(3) log."""
+    # atan2(|sin|, cos) stays accurate near 0 and pi, where arccos of the trace does not.
     c = (np.trace(R_AB) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+    w = np.array([R_AB[2, 1] - R_AB[1, 2], R_AB[0, 2] - R_AB[2, 0], R_AB[1, 0] - R_AB[0, 1]])
+    return float(np.arctan2(0.5 * np.linalg.norm(w), c))
 
 
 def pose_distance(X_A: np.ndarray, X_B: np.ndarray, L: float = 0.1) -> float:
