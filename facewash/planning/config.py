@@ -1,0 +1,148 @@
+"""Configuration of the planning stage (``PlanConfig``) and its error type.
+
+Every length is in metres, every angle in radians, every time in seconds. Frames: the arm base
+{B} is the world of every plan; the tool TCP {T} has z pointing from the brush into the skin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from facewash.robot.tool import ToolConfig
+
+__all__ = ["PlanningError", "PlanConfig", "METHODS"]
+
+METHODS: tuple[str, ...] = ("ours", "paper")
+
+
+class PlanningError(ValueError):
+    """Planning input is malformed (names the region, file or field)."""
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """Parameters of the cleaning-trajectory planner (defaults in brackets).
+
+    Waypoints (``ours``: coverage raster on the region surface):
+        overlap [0.25]: share of the brush diameter that neighbouring raster lines overlap; the
+            line spacing is ``2 * brush_radius * (1 - overlap)`` (m).
+        waypoint_step [0.005 m]: spacing of waypoints along a raster line.
+        keepout_margin [0.008 m]: minimum distance from the brush edge to a keep-out zone
+            (eyes, nostrils, mouth opening); the brush centre stays ``brush_radius + margin``
+            away from every keep-out polygon (measured in the region's PCA plane, which can only
+            under-estimate the 3D distance: conservative).
+        min_line_length [0.004 m]: raster pieces shorter than this become a single waypoint.
+    Normals (growing spherical neighbourhood + PCA):
+        normal_k [30], normal_r0 [0.003 m], normal_dr [0.001 m], normal_rmax [0.03 m].
+    Attitude:
+        bisect_eps [0.01]: tolerance on the Slerp weight between the initial (anchor view) and
+            the ideal (normal-aligned) attitude.
+        z_samples [24]: samples of the free rotation about the brush axis (ours only).
+        singularity_margin [10 deg]: waypoint rungs keep |q5| and |q3| at least this far from
+            0 (wrist / elbow singularities) so interpolation between them stays well-conditioned.
+        dp_rot_weight [0.02 m/rad]: DP cost per radian of rotation about z, added to the joint
+            motion (rad) so equal-motion choices prefer a steady brush.
+    Interpolation:
+        L [0.1 m]: characteristic length of the SE(3) distance sqrt(|dp|^2 + (L dtheta)^2).
+        max_step [0.0012 m], max_rot_step [0.5 deg]: bounds on the TCP step between samples.
+        standoff [0.030 m]: approach / retreat distance along the tool axis.
+        press_depth [0.001 m]: the TCP goes this far below the surface along the inward normal.
+        hop_height [0.030 m]: lift-off between raster pieces separated by a keep-out zone.
+    Joint trajectory and timing:
+        max_joint_step [1 deg]: bound on any joint's change between samples (rad).
+        qd_scale [0.5]: share of the RM65 joint speed limits used.
+        qdd_max [2.0 rad/s^2]: joint acceleration bound (the vendor publishes none).
+        tcp_speed [0.050 m/s]: TCP speed limit near the face; tcp_rot_speed [0.8 rad/s].
+        repair_iterations [6]: passes of the per-sample repair loop (ours only).
+    Collision:
+        clearance [0.010 m]: minimum distance of any arm link, the camera or the housing to
+            the head (the brush may touch).
+        head_voxel [0.005 m], head_sphere_radius [0.005 m]: the head from the fused cloud is a
+            union of spheres centred on the voxel-downsampled cloud; clearances are lower bounds
+            of the true clearance by at most ``head_sphere_radius``.
+    Coverage:
+        coverage_min [0.95]: share of the region's cleanable points (those outside the
+            keep-out margin) within the brush radius of the contact path needed for ``valid``.
+    """
+
+    tool: ToolConfig = field(default_factory=ToolConfig)
+    overlap: float = 0.25
+    waypoint_step: float = 0.005
+    keepout_margin: float = 0.008
+    min_line_length: float = 0.004
+    normal_k: int = 30
+    normal_r0: float = 0.003
+    normal_dr: float = 0.001
+    normal_rmax: float = 0.03
+    bisect_eps: float = 0.01
+    z_samples: int = 24
+    singularity_margin: float = math.radians(10.0)
+    dp_rot_weight: float = 0.02
+    L: float = 0.1
+    max_step: float = 0.0012
+    max_rot_step: float = math.radians(0.5)
+    standoff: float = 0.030
+    press_depth: float = 0.001
+    hop_height: float = 0.030
+    max_joint_step: float = math.radians(1.0)
+    qd_scale: float = 0.5
+    qdd_max: float = 2.0
+    tcp_speed: float = 0.050
+    tcp_rot_speed: float = 0.8
+    repair_iterations: int = 6
+    clearance: float = 0.010
+    head_voxel: float = 0.005
+    head_sphere_radius: float = 0.005
+    coverage_min: float = 0.95
+
+    def __post_init__(self) -> None:
+        positive = (
+            "waypoint_step",
+            "normal_r0",
+            "normal_dr",
+            "normal_rmax",
+            "bisect_eps",
+            "L",
+            "max_step",
+            "max_rot_step",
+            "max_joint_step",
+            "qd_scale",
+            "qdd_max",
+            "tcp_speed",
+            "tcp_rot_speed",
+            "head_voxel",
+            "head_sphere_radius",
+        )
+        for name in positive:
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise PlanningError(f"PlanConfig.{name}={v} must be > 0")
+        for name in ("keepout_margin", "standoff", "press_depth", "hop_height", "clearance"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise PlanningError(f"PlanConfig.{name}={v} must be >= 0")
+        if not (0.0 <= self.overlap < 1.0):
+            raise PlanningError(f"PlanConfig.overlap={self.overlap} must be in [0, 1)")
+        if not (0.0 < self.coverage_min <= 1.0):
+            raise PlanningError(f"PlanConfig.coverage_min={self.coverage_min} not in (0, 1]")
+        if self.normal_k < 3:
+            raise PlanningError(f"PlanConfig.normal_k={self.normal_k} must be >= 3")
+        if self.z_samples < 1:
+            raise PlanningError(f"PlanConfig.z_samples={self.z_samples} must be >= 1")
+        if self.qd_scale > 1.0:
+            raise PlanningError(f"PlanConfig.qd_scale={self.qd_scale} must be <= 1")
+
+    @property
+    def line_spacing(self) -> float:
+        """Raster line spacing (m): brush diameter times (1 - overlap)."""
+        return 2.0 * self.tool.brush_radius * (1.0 - self.overlap)
+
+    def to_json(self) -> dict[str, Any]:
+        """The parameters as a JSON-ready dict (tool included)."""
+        d = asdict(self)
+        d["tool"] = asdict(self.tool)
+        return d
