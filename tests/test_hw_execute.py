@@ -213,3 +213,38 @@ def test_fault_spec_parsing() -> None:
     for bad in ("explode=1", "drop=x", "error=movej", "estop=1:zz"):
         with pytest.raises(ValueError, match="--fault"):
             parse_fault(bad)
+
+
+def test_transfer_through_the_head_is_refused_before_any_motion(tmp_path: Path) -> None:
+    from facewash.models.cell_config import default_X_BH
+
+    # both ends clear the default head by > 2 cm, the joint-space line between them does not
+    q_from = np.deg2rad([46.62, -68.34, -36.31, -98.69, -118.83, -171.02])
+    q_to = np.deg2rad([27.62, -3.12, -56.01, -33.69, -84.67, -230.48])
+    t = np.linspace(0.0, 0.4, 9)
+    q = q_to + 0.05 * (t / 0.4)[:, None] * np.array([0, -1, 1, 0, 0, 0])
+    p = write_joint_plan(tmp_path / "plan", {"forehead": (t, q)}, X_ET)
+    meta = json.loads((p / "plan.json").read_text())
+    meta["T_base_head"] = default_X_BH().tolist()
+    (p / "plan.json").write_text(json.dumps(meta))
+    cfg = ArmSimConfig(q_initial=q_from, speed_factor=10.0)
+    with ArmSimServer("127.0.0.1", 0, cfg).start() as server:
+        dry = execute_plan(p, *server.address, config=FAST)
+        report = execute_plan(p, *server.address, move=True, config=FAST)
+        moves = [m for m in server.received if m["command"].startswith("move")]
+    for r in (dry, report):
+        assert not r.ok and "TransferBlocked" in r.message and "from the head" in r.message
+        assert r.regions[0].approach_clearance < FAST.transfer_clearance
+    assert not moves
+    # the same plan starting from where the region begins is fine (and checked)
+    cfg = ArmSimConfig(q_initial=q_to, speed_factor=10.0)
+    with ArmSimServer("127.0.0.1", 0, cfg).start() as server:
+        ok = execute_plan(p, *server.address, config=FAST)
+    assert ok.ok and not ok.warnings and ok.regions[0].approach_clearance > 0.01
+
+
+def test_unknown_head_pose_is_reported_as_a_warning(plan_dir: Path) -> None:
+    with sim() as server:
+        r = execute_plan(plan_dir, *server.address)
+    assert r.ok and any("not checked" in w for w in r.warnings)
+    assert "warning: head pose unknown" in r.summary()

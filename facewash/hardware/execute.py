@@ -42,6 +42,8 @@ __all__ = [
     "TrackingError",
     "ArmNotReady",
     "ArmSession",
+    "TransferBlocked",
+    "transfer_clearances",
     "resample_joints",
     "execute_plan",
     "execute_from_cli",
@@ -54,6 +56,11 @@ class TrackingError(RM65Error):
 
 class ArmNotReady(RM65Error):
     """The arm is not powered or reports an error before any motion."""
+
+
+class TransferBlocked(RM65Error):
+    """A movej between regions (or from the start pose) would bring the arm too close to the
+    head; nothing moved."""
 
 
 @dataclass(frozen=True)
@@ -69,7 +76,9 @@ class ExecuteConfig:
     ``reply_timeout``: bound on every reply; ``completion_margin``: added to the estimated movej
     time to bound the wait for ``current_trajectory_state``; ``q_safe``: optional joint pose to
     movej to after the last region; ``tool_name``: tool frame name set on the controller;
-    ``power_on``: power the arm if it is off (only with move=True).
+    ``power_on``: power the arm if it is off (only with move=True); ``transfer_clearance``
+    (m): link/housing/camera-to-head clearance required along every movej between regions
+    (checked every ``transfer_check_step`` rad of joint motion, when the head pose is known).
     """
 
     period: float = 0.01
@@ -87,6 +96,8 @@ class ExecuteConfig:
     tool_name: str = "fw_brush"
     power_on: bool = False
     require_hashes: bool = True
+    transfer_clearance: float = 0.010
+    transfer_check_step: float = 0.02
 
     def __post_init__(self) -> None:
         if not (0 < self.tracking_tol < 0.5):
@@ -107,6 +118,7 @@ class RegionReport:
     frames: int
     approach_joint_distance: float
     approach_time_estimate: float
+    approach_clearance: float = float("nan")
     executed: bool = False
     max_tracking_error: float = float("nan")
     t_measured: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -128,6 +140,7 @@ class ExecutionReport:
     stop_sent: bool = False
     stop_error: str | None = None
     interrupted: bool = False
+    warnings: list[str] = field(default_factory=list)
 
     def summary(self) -> str:
         """A few human-readable lines."""
@@ -137,7 +150,12 @@ class ExecutionReport:
             lines.append(
                 f"  {r.name}: {r.samples} samples, {r.duration:.2f} s, {r.frames} frames, "
                 f"approach {np.rad2deg(r.approach_joint_distance):.1f} deg "
-                f"(~{r.approach_time_estimate:.1f} s)"
+                f"(~{r.approach_time_estimate:.1f} s"
+                + (
+                    f", clearance {r.approach_clearance * 1000:.0f} mm)"
+                    if np.isfinite(r.approach_clearance)
+                    else ")"
+                )
                 + (
                     f", executed, max tracking error {np.rad2deg(r.max_tracking_error):.2f} deg"
                     if r.executed
@@ -150,6 +168,7 @@ class ExecutionReport:
                 if self.stop_sent
                 else f"  STOP FAILED: {self.stop_error}"
             )
+        lines += [f"  warning: {w}" for w in self.warnings]
         if self.log_path:
             lines.append(f"  session log: {self.log_path}")
         return "\n".join(lines)
@@ -164,6 +183,43 @@ def resample_joints(t: np.ndarray, q: np.ndarray, period: float) -> np.ndarray:
     if len(ts) == 0 or t[-1] - ts[-1] > 1e-9:
         ts = np.append(ts, t[-1])
     return np.stack([np.interp(ts, t, q[:, j]) for j in range(6)], axis=1)
+
+
+def transfer_clearances(
+    checker, transfers: list[tuple[np.ndarray, np.ndarray]], step: float = 0.02
+) -> list[float]:
+    """Minimum link-to-head clearance (m; ``inf`` beyond the checker's range) along each
+    joint-interpolated move ``(q_from, q_to)`` (rad), sampled every ``step`` rad (max joint).
+    ``checker`` is a :class:`facewash.robot.collision.HeadClearanceChecker`. A controller
+    movej interpolates in joint space, so these samples are the arm's path."""
+    out = []
+    for qa, qb in transfers:
+        n = max(2, int(np.ceil(np.max(np.abs(qb - qa)) / step)) + 1)
+        out.append(float(np.min(checker.check_path(np.linspace(qa, qb, n)))))
+    return out
+
+
+def _head_cell(plan, cell_config):
+    """The cell to check transfers in: the given one, or plan.json ``T_base_head`` (the head
+    ellipsoid of :class:`CellConfig` at that pose, the plan's tool); None if unknown."""
+    from facewash.models.cell_config import CellConfig
+    from facewash.robot.tool import ToolConfig
+    from facewash.robot.transforms import is_rigid
+
+    if cell_config is not None:
+        return cell_config
+    X_BH = plan.meta.get("T_base_head")
+    if X_BH is None:
+        return None
+    X_BH = np.asarray(X_BH, dtype=float)
+    if X_BH.shape != (4, 4) or not is_rigid(X_BH, tol=1e-5):
+        raise PlanRefused(f"{plan.root / 'plan.json'}: T_base_head is not a rigid 4x4")
+    X_ET = plan.X_ET
+    tool = ToolConfig()
+    if np.allclose(X_ET[:3, :3], np.eye(3), atol=1e-9) and np.allclose(X_ET[:2, 3], 0):
+        r = plan.brush_radius if np.isfinite(plan.brush_radius) else tool.brush_radius
+        tool = ToolConfig(brush_radius=r, tool_length=float(X_ET[2, 3]))
+    return CellConfig(tool=tool, X_BH=X_BH)
 
 
 def _movej_time(dq: np.ndarray, v: float) -> float:
@@ -320,6 +376,7 @@ def execute_plan(
     move: bool = False,
     config: ExecuteConfig | None = None,
     log_dir: Path | None = None,
+    cell_config=None,
 ) -> ExecutionReport:
     """Execute (or dry-run) the cleaning regions of a plan directory on the arm at host:port.
 
@@ -327,10 +384,14 @@ def execute_plan(
     Faults during the session do not raise: the arm is stopped and the returned report has
     ``ok=False`` and a message; Ctrl-C stops the arm, then re-raises KeyboardInterrupt.
     The session log is a new file ``session_*.jsonl`` in ``log_dir`` (default: the plan dir).
+    ``cell_config`` (a :class:`facewash.models.cell_config.CellConfig`, default: from
+    plan.json ``T_base_head``) is the head the movej transfers between regions are checked
+    against; without either, the transfers are not checked (a warning in the report).
     """
     cfg = config or ExecuteConfig()
     plan_dir = Path(plan_dir)
     plan = load_plan(plan_dir, regions, require_hashes=cfg.require_hashes)
+    head_cell = _head_cell(plan, cell_config)
     # the resampled streams must pass the pass-through rule frame to frame
     for tr in plan.trajectories.values():
         qs = resample_joints(tr.t, tr.q, cfg.period)
@@ -379,6 +440,38 @@ def execute_plan(
                 )
             )
             q_prev = tr.q[-1]
+        transfers = []
+        q_prev = st.q
+        for tr in plan.trajectories.values():
+            transfers.append((q_prev, tr.q[0]))
+            q_prev = tr.q[-1]
+        if cfg.q_safe is not None:
+            transfers.append((q_prev, np.asarray(cfg.q_safe, dtype=float)))
+        if head_cell is None:
+            report.warnings.append("head pose unknown: movej transfers not checked for clearance")
+            log.note("transfers_unchecked")
+        else:
+            from facewash.robot.collision import HeadClearanceChecker
+
+            checker = HeadClearanceChecker(
+                head_cell, clearance=cfg.transfer_clearance, max_distance=0.2
+            )
+            clear = transfer_clearances(checker, transfers, cfg.transfer_check_step)
+            for rep, c_min in zip(report.regions, clear, strict=False):
+                rep.approach_clearance = c_min
+            log.note("transfer_clearances", clearances=clear)
+            bad = [i for i, c_min in enumerate(clear) if c_min < cfg.transfer_clearance]
+            if bad:
+                i = bad[0]
+                what = (
+                    f"approach to region {report.regions[i].name!r}"
+                    if i < len(report.regions)
+                    else "move to the safe pose"
+                )
+                raise TransferBlocked(
+                    f"{what}: the movej passes {clear[i] * 1000:.1f} mm from the head "
+                    f"(< {cfg.transfer_clearance * 1000:.0f} mm); move the arm clear first"
+                )
         if not move:
             report.ok = True
             report.message = (
