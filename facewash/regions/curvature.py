@@ -23,7 +23,14 @@ import numpy as np
 
 from facewash.regions.types import RegionFeatures
 
-__all__ = ["CurvatureError", "pca_frame", "surface_variation", "fit_quadric", "region_features"]
+__all__ = [
+    "CurvatureError",
+    "pca_normals",
+    "pca_frame",
+    "surface_variation",
+    "fit_quadric",
+    "region_features",
+]
 
 
 class CurvatureError(ValueError):
@@ -51,6 +58,31 @@ def pca_frame(points: np.ndarray, normals: np.ndarray | None = None):
     x = np.cross(y, z)
     R = np.column_stack([x / np.linalg.norm(x), y / np.linalg.norm(y), z])
     return c, R, np.clip(w, 0.0, None)
+
+
+def pca_normals(
+    points: np.ndarray, normals: np.ndarray, k: int = 64, chunk: int = 20000
+) -> np.ndarray:
+    """Unit normals (N, 3) of points (N, 3) by PCA over their ``k`` nearest neighbours, each
+    turned to agree with the given (outward) ``normals`` (N, 3); rows whose given normal is zero
+    keep the PCA sign."""
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(points, float)
+    G = np.asarray(normals, float)
+    k = min(k, len(P))
+    out = np.zeros_like(P)
+    tree = cKDTree(P)
+    for s in range(0, len(P), chunk):
+        _, j = tree.query(P[s : s + chunk], k=k)
+        Q = P[j] - P[j].mean(axis=1, keepdims=True)
+        C = np.einsum("nki,nkj->nij", Q, Q)
+        _, U = np.linalg.eigh(C)
+        n = U[:, :, 0]
+        flip = np.einsum("ij,ij->i", n, G[s : s + chunk]) < 0
+        n[flip] *= -1
+        out[s : s + chunk] = n
+    return out
 
 
 def surface_variation(eigenvalues: np.ndarray) -> float:

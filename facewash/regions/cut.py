@@ -19,6 +19,7 @@ then takes, deterministically:
 a. the label it has in the best view of that label (if several views qualify: the view best
    aligned with the point's own normal; ties: view order);
 b. else, if visible in some view, its label in the view best aligned with its normal;
+   (a point visible there but outside every polygon is off the face: unassigned);
 c. else (visible as front-most in no view): the majority label of its ``fill_neighbours``
    nearest labelled points, if the nearest lies within ``fill_max_distance_m``.
 
@@ -68,13 +69,26 @@ def project(p_B: np.ndarray, X_BC: np.ndarray, K: np.ndarray) -> tuple[np.ndarra
 
 
 def label_image(
-    landmarks_B: np.ndarray, X_BC: np.ndarray, K: np.ndarray, shape: tuple[int, int]
+    landmarks_B: np.ndarray,
+    X_BC: np.ndarray,
+    K: np.ndarray,
+    shape: tuple[int, int],
+    landmarks_px: np.ndarray | None = None,
 ) -> np.ndarray:
     """(H, W) int32 image of region/hole labels (index into :data:`LABEL_KEYS`, -1 = none):
-    the region polygons of the projected landmarks (468, 3) in {B}, filled with cv2.fillPoly."""
+    the region polygons of the projected landmarks (468, 3) in {B}, filled with cv2.fillPoly.
+
+    If ``landmarks_px`` (468, 2) is given (the view's own Face Mesh detections), its finite rows
+    replace the projections as polygon vertices; depth order and culling still use 3D."""
     tris = region_triangles()
     img = -np.ones(shape, dtype=np.int32)
     uv, z = project(landmarks_B, X_BC, K)
+    if landmarks_px is not None:
+        px = np.asarray(landmarks_px, float)
+        if px.shape == uv.shape:
+            ok_px = np.all(np.isfinite(px), axis=1)
+            uv = uv.copy()
+            uv[ok_px] = px[ok_px]
     R, t = X_BC[:3, :3], X_BC[:3, 3]
     p_C = (landmarks_B - t) @ R
     all_t, all_l = [], []
@@ -250,7 +264,8 @@ def cut_cloud(
         view = anchors[name]
         K = view.intrinsics.K()
         shape = (view.intrinsics.height, view.intrinsics.width)
-        img = label_image(landmarks_B, view.X_BC, K, shape)
+        lpx = view.landmarks_px if config.polygon_vertices == "landmarks_px" else None
+        img = label_image(landmarks_B, view.X_BC, K, shape, lpx)
         images[name] = img
         vis, pix, cos = visible_mask(
             P,
@@ -265,7 +280,7 @@ def cut_cloud(
         vis &= near
         li = np.flatnonzero(vis)
         lab_v[vi, li] = img[pix[li, 1], pix[li, 0]]
-        cos_v[vi] = np.where(lab_v[vi] >= 0, cos, -np.inf)
+        cos_v[vi] = np.where(vis, cos, -np.inf)  # visible, inside a polygon or not
     labels = -np.ones(n_pts, dtype=np.int64)
     how = np.zeros(n_pts, dtype=np.int8)
     best_idx = np.array([views.index(best[k]) for k in LABEL_KEYS])
@@ -274,16 +289,18 @@ def cut_cloud(
     for vi in range(V):
         m = lab_v[vi] >= 0
         is_best[vi, m] = best_idx[lab_v[vi, m]] == vi
+    seen = np.isfinite(cos_v).any(axis=0)
     score_a = np.where(is_best, cos_v, -np.inf)
     va = np.argmax(score_a, axis=0)  # argmax takes the first view on ties
     has_a = np.isfinite(score_a[va, np.arange(n_pts)])
     labels[has_a] = lab_v[va[has_a], np.flatnonzero(has_a)]
     how[has_a] = 1
-    # rule b: any view where visible, the one best aligned with the point normal
+    # rule b: any view where visible, the one best aligned with the point normal; a point
+    # outside every polygon in that view stays unassigned (it is off the face)
     vb = np.argmax(cos_v, axis=0)
-    has_b = ~has_a & np.isfinite(cos_v[vb, np.arange(n_pts)])
+    has_b = ~has_a & seen
     labels[has_b] = lab_v[vb[has_b], np.flatnonzero(has_b)]
-    how[has_b] = 2
+    how[has_b & (labels >= 0)] = 2
     # per-region statistical outlier removal
     outliers = np.zeros(n_pts, dtype=bool)
     k = config.outlier_neighbours
@@ -298,7 +315,7 @@ def cut_cloud(
     labels[outliers] = -1
     how[outliers] = 0
     # rule c: fill points seen by no view from their labelled neighbours
-    todo = np.flatnonzero((labels < 0) & near & ~outliers)
+    todo = np.flatnonzero(~seen & near & ~outliers)
     lab_idx = np.flatnonzero(labels >= 0)
     if len(todo) and len(lab_idx):
         kk = min(config.fill_neighbours, len(lab_idx))

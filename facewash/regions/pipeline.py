@@ -17,7 +17,7 @@ import numpy as np
 from facewash.perception.types import Reconstruction
 from facewash.regions.complexity import complexity_score
 from facewash.regions.config import RegionConfig
-from facewash.regions.curvature import region_features
+from facewash.regions.curvature import pca_normals, region_features
 from facewash.regions.cut import LABEL_KEYS, N_REGIONS, cut_cloud
 from facewash.regions.definitions import KEEPOUT_LOOPS, REGION_LOOPS, split_key
 from facewash.regions.face_frame import LandmarkError, fill_missing_landmarks, fit_face_frame
@@ -63,6 +63,8 @@ def segment(recon: Reconstruction, config: RegionConfig | None = None) -> FaceRe
     norm = np.linalg.norm(N, axis=1, keepdims=True)
     bad_n = ~np.isfinite(norm[:, 0]) | (norm[:, 0] < 1e-9)
     N = np.where(bad_n[:, None], 0.0, N / np.where(bad_n[:, None], 1.0, norm))
+    if config.normal_neighbours > 0 and len(P) > config.normal_neighbours:
+        N = pca_normals(P, N, config.normal_neighbours)
     warnings: list[str] = []
     frame = fit_face_frame(recon.landmarks_B, config.min_landmarks)
     L = fill_missing_landmarks(recon.landmarks_B, frame)
