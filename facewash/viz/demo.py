@@ -1,0 +1,535 @@
+"""``facewash demo``: simulate -> plan -> report, end to end, on the built-in head.
+
+``run_demo(out_dir)`` writes into the new (or empty) folder ``out_dir``::
+
+    capture/        the simulated surround capture (+ truth.json, the true head)
+    plan/           the plan directory of our planner (shared/spec/formats.md)
+    plan_paper/     the same capture planned with the method's planner (method="paper")
+    figures/*.png   the figures of the report
+    scene.html      Meshcat scene (cell, cloud, landmarks, regions, tool poses, arm animation);
+                    standalone, opens without a server
+    report.html     the report: figures, tables (ours beside the method's), metrics, links
+
+``build_report`` does the last three from an existing capture and plan directories.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from facewash.io.capture import Capture, Truth, ensure_empty_dir, load_capture, load_truth
+from facewash.models.cell_config import CellConfig
+from facewash.viz.plan_data import PlanData, Trajectory, load_plan_dir
+from facewash.viz.report import Figure, Section, Table, write_report
+
+__all__ = ["DemoError", "DemoConfig", "run_demo", "build_report", "build_scene", "accuracy"]
+
+
+class DemoError(ValueError):
+    """The demo cannot run or its inputs are inconsistent (names the folder/stage)."""
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Settings of the demo (defaults keep it to a few minutes on 2 cores).
+
+    ``n_frames``: frames of the simulated surround capture; ``methods``: planners to run (the
+    first one is "ours" and drives the scene); ``animation_rate``: frames per second (Hz) of
+    the recorded arm animation; ``detail_regions``: regions that get pose/joint/step figures
+    (None: all); ``transit``: seconds of the display-only joint move between regions in the
+    animation; ``pose_every``: draw every n-th tool z axis in the scene.
+    """
+
+    n_frames: int = 24
+    methods: tuple[str, ...] = ("ours", "paper")
+    animation_rate: float = 10.0
+    detail_regions: tuple[str, ...] | None = None
+    transit: float = 1.0
+    pose_every: int = 8
+
+
+def _plan_dir_name(method: str, first: bool) -> str:
+    return "plan" if first else f"plan_{method}"
+
+
+# --------------------------------------------------------------------------- accuracy
+def _stats(e: np.ndarray) -> dict[str, float]:
+    e = np.asarray(e, float)
+    e = e[np.isfinite(e)]
+    if e.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(e.size),
+        "median": float(np.median(e)),
+        "mean": float(np.mean(e)),
+        "p95": float(np.percentile(e, 95)),
+        "max": float(e.max()),
+    }
+
+
+def accuracy(plan: PlanData, truth: Truth) -> dict[str, Any]:
+    """Perception accuracy of a plan's inputs against ground truth (m): 3D landmark error
+    (located landmarks only), per coarse face area, and the fused cloud's distance to the
+    true surface."""
+    from facewash.perception.evaluate import cloud_distance_to_mesh, landmark_areas
+
+    err = np.linalg.norm(plan.landmarks_B - truth.landmarks_B, axis=1)
+    d = cloud_distance_to_mesh(plan.cloud_B, truth.mesh_path, truth.X_BH)
+    return {
+        "table": {"3D landmarks": _stats(err), "fused cloud to true surface": _stats(d)},
+        "areas": {a: _stats(err[idx]) for a, idx in landmark_areas().items()},
+        "missing": int(np.sum(~np.isfinite(err))),
+        "landmark_errors": err,
+    }
+
+
+# --------------------------------------------------------------------------- scene
+def _cell_config(capture: Capture, truth: Truth | None) -> CellConfig:
+    if truth is None:
+        return CellConfig()
+    png = truth.mesh_path.with_suffix(".png")
+    return CellConfig(
+        X_BH=truth.X_BH, head_mesh=truth.mesh_path, head_texture=png if png.is_file() else None
+    )
+
+
+def build_scene(
+    path: str | Path,
+    plan: PlanData,
+    cell_config: CellConfig,
+    config: DemoConfig | None = None,
+) -> tuple[Path, dict[str, Any]]:
+    """Write the standalone Meshcat scene of ``plan`` (``scene.html``): the cell of
+    ``cell_config``, the fused cloud, landmarks, cleaning regions, tool poses per region and
+    the arm playing every region's trajectory in turn. Returns the path and a summary."""
+    from facewash.viz.meshcat_scene import (
+        add_cell_scene,
+        add_landmarks,
+        add_point_cloud,
+        add_regions,
+        add_tool_poses,
+        animate_joint_trajectory,
+        chain_trajectories,
+        export_html,
+        set_view,
+        start_meshcat,
+    )
+
+    config = config or DemoConfig()
+    meshcat = start_meshcat()
+    trajs = [tr for tr in plan.trajectories.values() if len(tr.t) >= 2]
+    q0 = trajs[0].Q[0] if trajs else np.zeros(6)
+    scene = add_cell_scene(meshcat, cell_config, q=q0)
+    add_point_cloud(meshcat, "face_cloud", plan.cloud_B, colors=plan.colors)
+    n_lm = add_landmarks(meshcat, "landmarks", plan.landmarks_B)
+    if plan.cleaning:
+        add_regions(meshcat, "cleaning_regions", plan.cleaning)
+    for tr in trajs:
+        add_tool_poses(meshcat, f"tool_poses/{tr.name}", tr.X_BT, every=config.pose_every)
+    frames, spans = 0, []
+    if trajs:
+        t, Q, spans = chain_trajectories([(tr.t, tr.Q) for tr in trajs], transit=config.transit)
+        frames = animate_joint_trajectory(scene, t, Q, frame_rate=config.animation_rate)
+    p_head = np.asarray(cell_config.X_BH)[:3, 3]
+    set_view(meshcat, p_head, p_head + np.array([-0.55, -0.55, 0.35]))
+    out = export_html(meshcat, path)
+    info = {
+        "landmarks": n_lm,
+        "regions": len(plan.cleaning),
+        "trajectories": [tr.name for tr in trajs],
+        "animation_frames": frames,
+        "animation_spans": {tr.name: s for tr, s in zip(trajs, spans, strict=True)},
+        "bytes": out.stat().st_size,
+    }
+    del scene, meshcat  # stop the server
+    return out, info
+
+
+# --------------------------------------------------------------------------- figures
+def _knot_poses(entry: Mapping[str, Any], tr: Trajectory) -> tuple[np.ndarray, str]:
+    """The reachable (pre-interpolation) poses of a region if ``plan.json`` lists them, else
+    the trajectory samples closest to the region's waypoints (if listed), else every 10th."""
+    for key in ("knots_X_BT", "reachable_X_BT", "knots"):
+        v = entry.get(key)
+        if isinstance(v, list) and v:
+            X = np.asarray(v, float)
+            if X.ndim == 3 and X.shape[1:] == (4, 4):
+                return X, "reachable poses"
+    wp = entry.get("waypoints_B") or entry.get("waypoints")
+    if isinstance(wp, list) and wp:
+        W = np.asarray(wp, float).reshape(-1, 3)
+        d = np.linalg.norm(tr.X_BT[None, :, :3, 3] - W[:, None, :], axis=2)
+        idx = np.unique(np.argmin(d, axis=1))
+        return tr.X_BT[idx], "samples at the waypoints"
+    k = max(1, len(tr.t) // 40)
+    return tr.X_BT[::k], f"every {k}th sample"
+
+
+def _views(capture: Capture):
+    from facewash.viz.plots import PhotoView
+
+    out = []
+    for name in ("left", "front", "right"):
+        fr = capture.anchors().get(name)
+        if fr is not None:
+            out.append(
+                PhotoView(name, capture.load_color(fr), capture.camera.K(), fr.X_BE @ capture.X_EC)
+            )
+    return out
+
+
+def _table_figure(t: Table, path: Path) -> Path:
+    from facewash.viz.plots import plot_table
+
+    return plot_table(t.header, t.rows, path, title=t.caption, highlight=t.marks)
+
+
+def _rel(p: Path, root: Path) -> str:
+    return p.relative_to(root).as_posix()
+
+
+class _Progress:
+    def __init__(self, total: int, desc: str, enabled: bool) -> None:
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=desc, unit="fig", file=sys.stderr, leave=True)
+
+    def step(self, what: str) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(what, refresh=False)
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def build_report(
+    out_dir: str | Path,
+    capture_dir: str | Path,
+    plan_dirs: Mapping[str, str | Path],
+    timings: Mapping[str, float] | None = None,
+    config: DemoConfig | None = None,
+    progress: bool = True,
+) -> tuple[Path, dict[str, Any]]:
+    """Figures (``out_dir/figures``), the Meshcat scene (``scene.html``) and ``report.html``
+    from a capture and plan directories keyed by method (the first is ours). ``out_dir`` may
+    already hold the capture/plan folders, but ``figures/``, ``scene.html`` and
+    ``report.html`` must not exist. Returns the report path and the numbers shown."""
+    from facewash.viz.plots import (
+        plot_bars,
+        plot_joint_sequence,
+        plot_pose_sequence,
+        plot_regions_over_photos,
+        plot_step_deltas,
+    )
+    from facewash.viz.tables import (
+        anatomical_table,
+        cleaning_table,
+        method_comparison_table,
+        perception_table,
+        plan_metrics_table,
+        threshold_table,
+    )
+
+    config = config or DemoConfig()
+    out = Path(out_dir)
+    for name in ("scene.html", "report.html"):
+        if (out / name).exists():
+            raise FileExistsError(f"{out / name}: exists; choose a new output folder")
+    if not plan_dirs:
+        raise DemoError("build_report: no plan directories given")
+    capture = load_capture(capture_dir)
+    truth = load_truth(capture_dir) if (Path(capture_dir) / "truth.json").is_file() else None
+    plans = {m: load_plan_dir(d) for m, d in plan_dirs.items()}
+    methods = list(plans)
+    ours = plans[methods[0]]
+    figs = ensure_empty_dir(out / "figures", "figures")
+    metas = {m: p.region_meta() for m, p in plans.items()}
+    detail = [
+        n for n in ours.trajectories if config.detail_regions is None or n in config.detail_regions
+    ]
+    bar = _Progress(7 + 3 * len(detail), "report", progress)
+    summary: dict[str, Any] = {"methods": {}}
+
+    # Perception.
+    perception_sec = Section("Perception", anchor="perception")
+    acc = None
+    if truth is not None:
+        acc = accuracy(ours, truth)
+        summary["accuracy"] = acc["table"]
+        areas = [a for a, s in acc["areas"].items() if s.get("n")]
+        f = plot_bars(
+            areas,
+            {
+                "median": [1e3 * acc["areas"][a]["median"] for a in areas],
+                "p95": [1e3 * acc["areas"][a]["p95"] for a in areas],
+            },
+            figs / "landmark_error_by_area.png",
+            ylabel="3D landmark error (mm)",
+            title="landmark error against the true landmarks, by face area",
+        )
+        perception_sec.tables = [perception_table(acc["table"])]
+        perception_sec.figures = [Figure(_rel(f, out), "3D landmark error by face area")]
+        perception_sec.paragraphs = [
+            f"{468 - acc['missing']} of 468 landmarks located; {acc['missing']} left out "
+            "(null in landmarks.json). Errors are Euclidean distances in the base frame.",
+        ]
+    else:
+        perception_sec.paragraphs = ["No truth.json in the capture: accuracy not measured."]
+    bar.step("perception")
+
+    # Regions.
+    rdoc = ours.regions_doc
+    t1, t2, t3 = anatomical_table(rdoc), threshold_table(rdoc), cleaning_table(rdoc)
+    regions_figs = []
+    views = _views(capture)
+    if views and (ours.anatomical or ours.cleaning):
+        groups = {}
+        if ours.anatomical:
+            groups["anatomical"] = ours.anatomical
+        if ours.cleaning:
+            groups["cleaning"] = ours.cleaning
+        f = plot_regions_over_photos(views, groups, figs / "regions_over_photos.png")
+        regions_figs.append(
+            Figure(_rel(f, out), "anatomical (16) and cleaning (9) regions over each anchor photo")
+        )
+    bar.step("regions")
+    for i, t in enumerate((t1, t2, t3)):
+        f = _table_figure(t, figs / f"table{i + 1}.png")
+        regions_figs.append(Figure(_rel(f, out), t.caption))
+    bar.step("tables")
+    regions_sec = Section(
+        "Regions and curvature",
+        paragraphs=[
+            "Our features are computed on the fused cloud; the method's values are its "
+            "published tables. Marked cells exceed our complexity threshold.",
+            *[str(w) for w in rdoc.get("warnings", [])],
+        ],
+        tables=[t1, t2, t3],
+        figures=regions_figs,
+        anchor="regions",
+    )
+
+    # Plans.
+    plan_tables = [plan_metrics_table(metas[m], m) for m in methods]
+    if len(methods) > 1:
+        plan_tables.insert(0, method_comparison_table(metas))
+    plan_figs = []
+    names = list(ours.trajectories)
+    if names:
+        cov = {
+            m: [
+                100.0
+                * float(
+                    metas[m].get(n, {}).get("metrics", metas[m].get(n, {})).get("coverage")
+                    or np.nan
+                )
+                for n in names
+            ]
+            for m in methods
+        }
+        f = plot_bars(
+            names,
+            cov,
+            figs / "coverage.png",
+            ylabel="coverage (%)",
+            title="coverage per cleaning region",
+        )
+        plan_figs.append(Figure(_rel(f, out), "coverage of the cleanable region points"))
+    bar.step("metrics")
+    region_subs = []
+    for n in detail:
+        tr = ours.trajectories[n]
+        entry = metas[methods[0]].get(n, {})
+        Xb, lbl = _knot_poses(entry, tr)
+        sub = Section(n.replace("_", " "))
+        f1 = plot_pose_sequence(
+            tr.X_BT,
+            figs / f"{n}_poses.png",
+            X_before=Xb,
+            labels=(lbl, "interpolated poses"),
+            title=f"{n}: tool poses ({methods[0]})",
+        )
+        bar.step(f"{n} poses")
+        other = next(
+            (plans[m].trajectories.get(n) for m in methods[1:] if n in plans[m].trajectories), None
+        )
+        f2 = plot_joint_sequence(
+            tr.Q,
+            figs / f"{n}_joints.png",
+            t=tr.t,
+            Q_other=None if other is None else other.Q,
+            t_other=None if other is None else other.t,
+            labels=(methods[0], methods[1] if len(methods) > 1 else ""),
+            title=f"{n}: joint sequence ({methods[0]} solid"
+            + (f", {methods[1]} dashed)" if other is not None else ")"),
+        )
+        bar.step(f"{n} joints")
+        pc = ours.meta.get("parameters", {})
+        f3 = plot_step_deltas(
+            tr.X_BT,
+            tr.Q,
+            figs / f"{n}_steps.png",
+            max_step=pc.get("max_step"),
+            max_rot_step=pc.get("max_rot_step"),
+            max_joint_step=pc.get("max_joint_step"),
+        )
+        bar.step(f"{n} steps")
+        sub.figures = [
+            Figure(
+                _rel(f1, out), f"{n}: position and attitude, before ({lbl}) and after interpolation"
+            ),
+            Figure(_rel(f2, out), f"{n}: joints vs time"),
+            Figure(_rel(f3, out), f"{n}: per-step translation, rotation and joint changes"),
+        ]
+        region_subs.append(sub)
+    plans_sec = Section(
+        "Motion plans",
+        paragraphs=[
+            f"Plan '{m}': {'VALID' if plans[m].valid else 'NOT valid'}, "
+            f"{len(plans[m].trajectories)} trajectories, total "
+            f"{sum(t.duration for t in plans[m].trajectories.values()):.1f} s."
+            for m in methods
+        ],
+        tables=plan_tables,
+        figures=plan_figs,
+        anchor="plans",
+        subsections=region_subs,
+    )
+    for m in methods:
+        summary["methods"][m] = {
+            "valid": plans[m].valid,
+            "regions": {n: metas[m].get(n, {}) for n in metas[m]},
+            "duration": sum(t.duration for t in plans[m].trajectories.values()),
+        }
+
+    # Scene.
+    scene_path, scene_info = build_scene(
+        out / "scene.html", ours, _cell_config(capture, truth), config
+    )
+    summary["scene"] = scene_info
+    bar.step("scene")
+    links = [("scene.html", "3D scene with the arm animation (Meshcat, standalone)")]
+    for m, d in plan_dirs.items():
+        d = Path(d)
+        try:
+            links.append((_rel(d.resolve(), out.resolve()) + "/plan.json", f"plan.json ({m})"))
+        except ValueError:
+            pass
+    scene_sec = Section(
+        "3D scene",
+        paragraphs=[
+            "The cell (RM65-6F, cleaning device, D435, the true head), the fused cloud, the "
+            "landmarks, the cleaning regions, the tool poses (dots; blue segments are the tool "
+            "z axis ending at the TCP) and the arm playing every region in turn "
+            f"({scene_info['animation_frames']} frames at {config.animation_rate:g} Hz). "
+            f"Moves between regions are straight joint-space moves of {config.transit:g} s "
+            "shown for continuity only; they are not part of the plan.",
+        ],
+        links=links,
+        anchor="scene",
+    )
+
+    # Summary.
+    rows = [[k, v] for k, v in (timings or {}).items()]
+    summ = Section(
+        "Summary",
+        paragraphs=[
+            f"Capture {Path(capture_dir).name}: {len(capture.frames)} frames; plans: "
+            + ", ".join(f"{m} {'valid' if plans[m].valid else 'NOT valid'}" for m in methods)
+        ],
+        tables=[Table(["stage", "time s"], rows, "Run time")] if rows else [],
+        links=[("scene.html", "open the 3D scene")],
+        anchor="summary",
+    )
+    report = write_report(
+        out / "report.html",
+        "facewash: face-cleaning plan report",
+        [summ, perception_sec, regions_sec, plans_sec, scene_sec],
+        subtitle=f"capture {capture.root}",
+    )
+    bar.step("report")
+    bar.close()
+    return report, summary
+
+
+# --------------------------------------------------------------------------- demo
+def _print_summary(summary: Mapping[str, Any], timings: Mapping[str, float], report: Path) -> None:
+    lines = []
+    methods = list(summary["methods"])
+    names: list[str] = []
+    for m in methods:
+        names += [n for n in summary["methods"][m]["regions"] if n not in names]
+    head = f"{'region':<20}" + "".join(f"{m + ' valid':>12}{m + ' cov%':>11}" for m in methods)
+    lines.append(head)
+    for n in names:
+        row = f"{n:<20}"
+        for m in methods:
+            e = summary["methods"][m]["regions"].get(n, {})
+            met = e.get("metrics", e)
+            cov = met.get("coverage")
+            row += f"{str(e.get('valid', '-')):>12}" + (
+                f"{100 * cov:>11.1f}" if cov is not None else f"{'-':>11}"
+            )
+        lines.append(row)
+    if "accuracy" in summary:
+        lm = summary["accuracy"]["3D landmarks"]
+        cl = summary["accuracy"]["fused cloud to true surface"]
+        lines.append(
+            f"landmark error median {1e3 * lm.get('median', np.nan):.2f} mm (n={lm.get('n')}), "
+            f"cloud-to-surface median {1e3 * cl.get('median', np.nan):.2f} mm"
+        )
+    lines.append("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()))
+    print("\n".join(lines))
+    print(f"report: {report.resolve()}")
+    print(f"scene:  {(report.parent / 'scene.html').resolve()}")
+
+
+def run_demo(
+    out_dir: str | Path,
+    seed: int = 0,
+    n_frames: int | None = None,
+    config: DemoConfig | None = None,
+    progress: bool = True,
+) -> int:
+    """Simulate a capture of the built-in head, plan it (ours and the method's planner) and
+    write the HTML report into the new or empty folder ``out_dir`` (a non-empty one is
+    refused, nothing is overwritten). Prints a summary table and where the report is.
+    Returns 0 when the report was written (plans may still be invalid: see the report)."""
+    out = ensure_empty_dir(Path(out_dir), "demo output")  # refuse before any work
+    from facewash.planning.config import PlanConfig
+    from facewash.planning.pipeline import plan
+    from facewash.sim.simulate import SimConfig, simulate_capture
+
+    config = config or DemoConfig()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    n = int(n_frames) if n_frames is not None else config.n_frames
+    print(f"[1/3] simulating a {n}-frame surround capture of the built-in head (seed {seed})")
+    cap = simulate_capture(out / "capture", SimConfig(seed=seed, n_frames=n), progress=progress)
+    timings["simulate"] = time.perf_counter() - t0
+    plan_dirs: dict[str, Path] = {}
+    for i, m in enumerate(config.methods):
+        t1 = time.perf_counter()
+        d = out / _plan_dir_name(m, i == 0)
+        print(f"[2/3] planning with method '{m}' -> {d}")
+        plan(cap, d, PlanConfig(), method=m, progress=progress)
+        plan_dirs[m] = d
+        timings[f"plan ({m})"] = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    print("[3/3] figures, 3D scene and report")
+    report, summary = build_report(out, cap, plan_dirs, timings, config, progress)
+    timings["report"] = time.perf_counter() - t2
+    timings["total"] = time.perf_counter() - t0
+    _print_summary(summary, timings, report)
+    return 0
