@@ -28,7 +28,8 @@ class RegionConfig:
         direction to the camera.
     max_surface_distance_m: points farther than this from the landmark surface are outliers.
     outlier_neighbours, outlier_std_ratio: per-region statistical outlier removal (mean distance
-        to the k nearest region neighbours above mean + ratio * std).
+        to the k nearest region neighbours above mean + ratio * std and above three times its
+        median: isolated points only).
     fill_neighbours: points visible in no view take the majority label of this many nearest
         labelled points (if the nearest is within ``fill_max_distance_m``).
     fill_max_distance_m: see ``fill_neighbours``.

@@ -24,7 +24,9 @@ c. else (visible as front-most in no view): the majority label of its ``fill_nei
    nearest labelled points, if the nearest lies within ``fill_max_distance_m``.
 
 Points farther than ``max_surface_distance_m`` from the landmark surface (hair, background,
-hands) and per-region statistical outliers are left unassigned. Every point ends in at most one
+hands) and per-region statistical outliers (mean distance to their k nearest region neighbours
+above both mean + ratio * std and three times the median: isolated points, not the sparser
+edges of a fused cloud) are left unassigned. Every point ends in at most one
 region (or one hole, or none).
 """
 
@@ -310,7 +312,9 @@ def cut_cloud(
             continue
         d, _ = cKDTree(P[idx]).query(P[idx], k=k + 1)
         md = d[:, 1:].mean(1)
-        bad = md > md.mean() + config.outlier_std_ratio * md.std()
+        # isolated points only: beyond mean + ratio * std AND several typical spacings away
+        limit = max(md.mean() + config.outlier_std_ratio * md.std(), 3.0 * np.median(md))
+        bad = md > limit
         outliers[idx[bad]] = True
     labels[outliers] = -1
     how[outliers] = 0
