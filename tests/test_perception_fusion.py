@@ -15,7 +15,7 @@ import pytest
 from facewash.io.capture import load_capture, load_truth
 from facewash.io.recon_io import ReconIOError, load_reconstruction, save_reconstruction
 from facewash.perception.config import ReconConfig, ReconConfigError
-from facewash.perception.evaluate import evaluate
+from facewash.perception.evaluate import evaluate, true_camera_poses
 from facewash.perception.fusion import VoxelAccumulator
 from facewash.perception.handeye import solve_robot_world_hand_eye
 from facewash.perception.landmarks import lift_landmarks_view, select_best_view
@@ -38,10 +38,10 @@ def recon_model(synth_dir):
 
 
 def _cam_errors(recon, truth):
-    tc = truth.raw["T_base_camera"]
+    tc = true_camera_poses(truth)
     return np.array(
         [
-            np.linalg.norm((invert(np.array(tc[i])) @ np.array(recon.info["X_BC"][i]))[:3, 3])
+            np.linalg.norm((invert(tc[i]) @ np.array(recon.info["X_BC"][i]))[:3, 3])
             for i in range(len(tc))
         ]
     )
@@ -159,12 +159,12 @@ def test_landmark_lifting_on_true_pixels(synth_dir, recon_model):
     """With the true landmark pixels the lifted 3D landmarks lie within ~1 mm of the truth:
     this isolates the 2D->3D step from Face Mesh's own pixel error."""
     truth = load_truth(synth_dir)
-    tc = load_truth(synth_dir).raw["T_base_camera"]
+    tc = true_camera_poses(truth)
     cap = load_capture(synth_dir)
     views = []
     for name, a in recon_model.anchors.items():
         i = cap.anchors()[name].index
-        X_CB = invert(np.array(tc[i]))
+        X_CB = invert(tc[i])
         uv = project(a.intrinsics, truth.landmarks_B @ X_CB[:3, :3].T + X_CB[:3, 3])
         views.append(
             lift_landmarks_view(

@@ -37,9 +37,11 @@ class ReconConfig:
     head_radius: float = 0.13  # m, sphere around the estimated head centre
     head_depth_offset: float = 0.07  # m, head centre behind the face surface along the view
     pixel_stride: int = 1  # back-project every n-th pixel (1 = all)
-    # per-frame cloud for ICP
-    frame_voxel: float = 0.0025  # m
-    normal_radius: float = 0.007  # m, normal estimation radius
+    # per-frame cloud for ICP: depth binned into bin_px x bin_px blocks (normals from the grid)
+    bin_px: int = 4  # px
+    icp_voxel: float = 0.003  # m, voxel of the ICP target model (points + normals)
+    normal_radius: float = 0.006  # m, normal estimation radius of the final cloud
+    use_colors: bool = True  # load colour images of all frames (cloud colours)
     # ICP (point-to-plane, Open3D)
     icp_max_distance: float = 0.006  # m, correspondence distance
     icp_max_iterations: int = 30
@@ -51,16 +53,23 @@ class ReconConfig:
     max_prior_rotation: float = math.radians(2.0)  # rad
     # fusion
     voxel_size: float = 0.0015  # m, fused-cloud voxel
-    min_voxel_count: int = 2  # observations a voxel needs to be kept
+    min_voxel_count: int = 3  # observations a voxel needs to be kept
     sor_neighbors: int = 20  # statistical outlier removal
     sor_std_ratio: float = 2.5
     sor_every: int = 15  # frames between outlier removals while the model grows
+    smooth_radius: float = 0.004  # m, final projection onto local planes (0 = off)
+    smooth_iterations: int = 2
     # landmarks
     landmark_radius_px: float = 3.0  # px, neighbourhood of a landmark in the projected cloud
     front_surface_depth: float = 0.004  # m, points this far behind the nearest are kept
     min_landmark_points: int = 3
     min_view_cos: float = 0.35  # cos of max angle between view ray and surface normal
+    max_reproj_px: float = 8.0  # px, a view's candidate must reproject this close elsewhere
     face_min_detection_confidence: float = 0.5
+    refine_landmarks: bool = True  # multi-view reprojection refinement on the surface
+    landmark_extra_views: int = 6  # non-anchor frames also run through Face Mesh for it
+    refine_radius: float = 0.008  # m, search radius on the surface
+    refine_cap_px: float = 6.0  # px, truncation of the reprojection cost
 
     def __post_init__(self) -> None:
         if self.registration not in REGISTRATIONS:
@@ -76,7 +85,7 @@ class ReconConfig:
             raise ReconConfigError("ReconConfig.depth_min/depth_max: need 0 <= min < max (m)")
         for name in (
             "head_radius",
-            "frame_voxel",
+            "icp_voxel",
             "normal_radius",
             "icp_max_distance",
             "max_rmse",
@@ -86,7 +95,9 @@ class ReconConfig:
         ):
             if not getattr(self, name) > 0:
                 raise ReconConfigError(f"ReconConfig.{name} must be positive")
-        if self.pixel_stride < 1 or self.icp_max_iterations < 1:
-            raise ReconConfigError("ReconConfig.pixel_stride/icp_max_iterations must be >= 1")
+        if self.pixel_stride < 1 or self.icp_max_iterations < 1 or self.bin_px < 1:
+            raise ReconConfigError(
+                "ReconConfig.pixel_stride/icp_max_iterations/bin_px must be >= 1"
+            )
         if not 0 <= self.min_fitness <= 1:
             raise ReconConfigError("ReconConfig.min_fitness must be in [0, 1]")

@@ -18,7 +18,13 @@ from facewash.io.capture import Truth
 from facewash.perception.types import Reconstruction
 from facewash.robot.transforms import invert, rotation_angle, transform_points
 
-__all__ = ["landmark_areas", "evaluate", "format_evaluation", "cloud_distance_to_mesh"]
+__all__ = [
+    "landmark_areas",
+    "evaluate",
+    "format_evaluation",
+    "cloud_distance_to_mesh",
+    "true_camera_poses",
+]
 
 
 @lru_cache(maxsize=1)
@@ -81,19 +87,27 @@ def evaluate(recon: Reconstruction, truth: Truth) -> dict[str, Any]:
     out["landmark_errors"] = err
     d = cloud_distance_to_mesh(recon.points_B, truth.mesh_path, truth.X_BH)
     out["cloud"] = _stats(d)
-    true_cams = truth.raw.get("T_base_camera")
-    if isinstance(true_cams, list) and "X_BC" in recon.info:
+    true_cams = true_camera_poses(truth)
+    if true_cams is not None and "X_BC" in recon.info:
         poses = {}
         for a, v in recon.anchors.items():
             i = _anchor_index(recon, a)
             if i is not None and i < len(true_cams):
-                D = invert(np.array(true_cams[i])) @ v.X_BC
+                D = invert(true_cams[i]) @ v.X_BC
                 poses[a] = {
                     "translation": float(np.linalg.norm(D[:3, 3])),
                     "rotation": rotation_angle(D[:3, :3]),
                 }
         out["anchor_pose_error"] = poses
     return out
+
+
+def true_camera_poses(truth: Truth) -> list[np.ndarray] | None:
+    """The true camera poses X_BC per frame (``frames_true[i].T_base_camera``), if present."""
+    ft = truth.raw.get("frames_true")
+    if not isinstance(ft, list) or not ft or "T_base_camera" not in ft[0]:
+        return None
+    return [np.array(f["T_base_camera"], float) for f in ft]
 
 
 def _anchor_index(recon: Reconstruction, name: str) -> int | None:

@@ -42,9 +42,10 @@ class VoxelAccumulator:
     def __len__(self) -> int:
         return int(self.keys.size)
 
-    def _slots(self, keys: np.ndarray) -> np.ndarray:
-        """Indices of ``keys`` in the (sorted) key array, inserting new voxels."""
-        uk = np.unique(keys)
+    def _merge(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unique voxel keys of a batch, their slots in the (sorted) key array (new voxels
+        inserted), and the inverse map batch -> unique."""
+        uk, inv = np.unique(keys, return_inverse=True)
         pos = np.searchsorted(self.keys, uk)
         found = pos < self.keys.size
         found[found] = self.keys[pos[found]] == uk[found]
@@ -61,39 +62,39 @@ class VoxelAccumulator:
             self.sum_n, self.sum_view = grow(self.sum_n), grow(self.sum_view)
             self.count, self.count_n = grow(self.count), grow(self.count_n)
             self.keys = allk[order]
-        return np.searchsorted(self.keys, keys)
+            pos = np.searchsorted(self.keys, uk)
+        return pos, inv
+
+    @staticmethod
+    def _sum(inv: np.ndarray, m: int, values: np.ndarray) -> np.ndarray:
+        return np.stack([np.bincount(inv, values[:, j], m) for j in range(values.shape[1])], -1)
 
     def add(
         self,
         points: np.ndarray,
         colors: np.ndarray | None = None,
         camera_position: np.ndarray | None = None,
+        normals: np.ndarray | None = None,
     ) -> None:
-        """Add points (N,3) (with colours (N,3) in [0,1]); ``camera_position`` (3,) in the same
-        frame is used for the view directions (outward orientation of normals)."""
+        """Add points (N,3) (with colours (N,3) in [0,1], unit normals (N,3)); the
+        ``camera_position`` (3,) in the same frame gives the view directions (used to orient
+        normals outward)."""
         if len(points) == 0:
             return
-        slots = self._slots(_keys(points, self.voxel))
-        np.add.at(self.sum_p, slots, points)
+        pos, inv = self._merge(_keys(points, self.voxel))
+        m = pos.size
+        self.sum_p[pos] += self._sum(inv, m, points)
         if colors is not None:
-            np.add.at(self.sum_c, slots, colors)
+            self.sum_c[pos] += self._sum(inv, m, colors)
         if camera_position is not None:
             view = np.asarray(camera_position, float) - points
             view /= np.linalg.norm(view, axis=1, keepdims=True) + 1e-12
-            np.add.at(self.sum_view, slots, view)
-        np.add.at(self.count, slots, 1)
-
-    def add_normals(self, points: np.ndarray, normals: np.ndarray) -> None:
-        """Add unit normals (N,3) at points (N,3) (e.g. from a down-sampled frame) to the voxels
-        that already hold points (others are skipped)."""
-        if len(points) == 0:
-            return
-        keys = _keys(points, self.voxel)
-        pos = np.searchsorted(self.keys, keys)
-        ok = pos < self.keys.size
-        ok[ok] = self.keys[pos[ok]] == keys[ok]
-        np.add.at(self.sum_n, pos[ok], normals[ok])
-        np.add.at(self.count_n, pos[ok], 1)
+            self.sum_view[pos] += self._sum(inv, m, view)
+        c = np.bincount(inv, minlength=m)
+        self.count[pos] += c
+        if normals is not None:
+            self.sum_n[pos] += self._sum(inv, m, normals)
+            self.count_n[pos] += c
 
     def remove(self, keep: np.ndarray) -> None:
         """Keep only the voxels where the boolean mask ``keep`` is True."""
@@ -149,3 +150,34 @@ def remove_statistical_outliers(points: np.ndarray, nb: int, std_ratio: float) -
     mask = np.zeros(len(points), bool)
     mask[np.asarray(idx, int)] = True
     return mask
+
+
+def project_to_local_planes(
+    points: np.ndarray, normals: np.ndarray, radius: float, iterations: int = 1
+) -> np.ndarray:
+    """Move each point (N,3) along its unit normal (N,3) onto the plane through the centroid
+    of its neighbours within ``radius`` (m): a one-step moving-least-squares smoothing.
+
+    Voxel means of noisy frames form a shell as thick as the depth noise (points scattered
+    along the view ray fall into the voxels in front of and behind the surface); averaging
+    over a neighbourhood along the normal removes that scatter, while moving points only
+    along the normal keeps the cloud's extent. Bias on a sphere of radius R is about
+    radius^2 / (4 R).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points, float).copy()
+    n = np.asarray(normals, float)
+    N = len(p)
+    if N < 4:
+        return p
+    for _ in range(max(1, iterations)):
+        pairs = cKDTree(p).query_pairs(radius, output_type="ndarray")
+        i = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(N)])
+        j = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(N)])
+        A = coo_matrix((np.ones(i.size), (i, j)), shape=(N, N)).tocsr()
+        deg = np.asarray(A.sum(axis=1)).ravel()
+        c = (A @ p) / deg[:, None]
+        p = p - np.einsum("ij,ij->i", p - c, n)[:, None] * n
+    return p

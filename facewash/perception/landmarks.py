@@ -133,3 +133,57 @@ def select_best_view(
             p[k] = views[best[k]].p_B[k]
             names[k] = views[best[k]].name
     return p, names
+
+
+def refine_on_surface(
+    p0_B: np.ndarray,
+    views: list[ViewLandmarks],
+    points_B: np.ndarray,
+    normals_B: np.ndarray,
+    search_radius: float = 0.008,
+    cap_px: float = 6.0,
+    min_cos: float = 0.25,
+    view_weights: dict[str, float] | None = None,
+) -> np.ndarray:
+    """Refine landmarks (468,3) in {B} on the fused surface by multi-view reprojection.
+
+    For each landmark with an initial position ``p0_B``, the cloud points within
+    ``search_radius`` (m) are scored by the weighted sum over views of the truncated squared
+    pixel distance (cap ``cap_px``) between the point's projection and that view's detection,
+    counting only views the point faces (cos >= ``min_cos`` between normal and view ray). The
+    result is the soft-min weighted mean of the candidates (then it lies on the surface to
+    within the local curvature). Landmarks seen in one view only keep ``p0_B``.
+    """
+    p_out = np.array(p0_B, float)
+    usable = [v for v in views if v.uv is not None and v.X_BC is not None and v.intr is not None]
+    if len(usable) < 2 or len(points_B) == 0:
+        return p_out
+    wts = view_weights or {}
+    tree = cKDTree(points_B)
+    todo = np.flatnonzero(np.isfinite(p_out[:, 0]))
+    neigh = tree.query_ball_point(p_out[todo], r=search_radius)
+    for k, nb in zip(todo, neigh, strict=True):
+        if len(nb) < 3:
+            continue
+        q = points_B[nb]
+        nq = normals_B[nb]
+        cost = np.zeros(len(nb))
+        wsum = np.zeros(len(nb))
+        for v in usable:
+            X_CB = invert(v.X_BC)
+            q_C = transform_points(X_CB, q)
+            ray = -q_C / np.linalg.norm(q_C, axis=1, keepdims=True)
+            facing = np.einsum("ij,ij->i", nq @ X_CB[:3, :3].T, ray) >= min_cos
+            e2 = np.sum((project(v.intr, q_C) - v.uv[k]) ** 2, axis=1)
+            w = wts.get(v.name, 1.0) * facing
+            cost += w * np.minimum(np.nan_to_num(e2, nan=cap_px**2), cap_px**2)
+            wsum += w
+        if np.count_nonzero(wsum >= 2 * min(wts.values(), default=1.0) - 1e-9) == 0:
+            continue
+        ok = wsum > 0
+        c = np.where(ok, cost / np.maximum(wsum, 1e-12), np.inf)
+        c_min = c.min()
+        soft = np.exp(-(c - c_min) / 1.0)  # 1 px^2 temperature
+        soft[~np.isfinite(c)] = 0
+        p_out[k] = (soft[:, None] * q).sum(0) / soft.sum()
+    return p_out

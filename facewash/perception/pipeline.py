@@ -23,17 +23,22 @@ from facewash.perception.facemesh import detect_landmarks_px
 from facewash.perception.fusion import (
     VoxelAccumulator,
     estimate_normals,
+    project_to_local_planes,
     remove_statistical_outliers,
 )
 from facewash.perception.handeye import solve_robot_world_hand_eye
-from facewash.perception.landmarks import lift_landmarks_view, select_best_view
+from facewash.perception.landmarks import (
+    lift_landmarks_view,
+    refine_on_surface,
+    select_best_view,
+)
 from facewash.perception.registration import (
     IcpResult,
     check_registration,
     icp_point_to_plane,
     make_cloud,
 )
-from facewash.perception.rgbd import backproject, crop_sphere, pixel_rays
+from facewash.perception.rgbd import backproject, binned_cloud, crop_sphere, pixel_rays
 from facewash.perception.types import AnchorView, Reconstruction
 from facewash.robot.transforms import invert, transform_points
 
@@ -94,25 +99,29 @@ class FrameCloud:
 
 def prepare_frame(
     depth_m: np.ndarray,
-    color: np.ndarray,
+    color: np.ndarray | None,
     intr: Any,
     X_BC_prior: np.ndarray,
     p_B_head: np.ndarray | None,
     config: ReconConfig,
 ) -> FrameCloud:
     """Back-project, crop (depth range + head sphere around ``p_B_head`` in {B}, using the
-    prior camera pose ``X_BC_prior``) and down-sample one frame."""
-    pts, cols, _ = backproject(
+    prior camera pose ``X_BC_prior``) and bin one frame (see ``rgbd.binned_cloud``)."""
+    pts, cols, idx = backproject(
         depth_m, intr, color, config.depth_min, config.depth_max, config.pixel_stride
     )
     if p_B_head is not None and len(pts):
         p_C_head = transform_points(invert(X_BC_prior), np.asarray(p_B_head)[None])[0]
         keep = crop_sphere(pts, p_C_head, config.head_radius)
-        pts, cols = pts[keep], cols[keep]
+        pts, idx = pts[keep], idx[keep]
+        cols = None if cols is None else cols[keep]
+    if cols is None:
+        cols = np.zeros((len(pts), 3))
     if len(pts) < 50:
         return FrameCloud(pts, cols, np.zeros((0, 3)), np.zeros((0, 3)))
-    down = np.asarray(make_cloud(pts).voxel_down_sample(config.frame_voxel).points)
-    nrm = estimate_normals(down, config.normal_radius, toward=-down)
+    masked = np.full(depth_m.shape, np.nan, np.float32)
+    masked.flat[idx] = depth_m.flat[idx]
+    down, nrm = binned_cloud(masked, intr, config.bin_px)
     return FrameCloud(pts, cols, down, nrm)
 
 
@@ -125,7 +134,8 @@ class Fuser:
 
     def __init__(self, config: ReconConfig) -> None:
         self.config = config
-        self.acc = VoxelAccumulator(config.voxel_size)
+        self.acc = VoxelAccumulator(config.voxel_size)  # the fused cloud
+        self.icp_acc = VoxelAccumulator(config.icp_voxel)  # the ICP target (with normals)
         self.X_WC: list[np.ndarray | None] = []
         self.X_BC_prior: list[np.ndarray] = []
         self.reports: list[dict[str, Any]] = []
@@ -135,8 +145,8 @@ class Fuser:
         self._frames_since_sor = 0
 
     def _model_target(self):
-        m = self.acc.count_n >= 1
-        return make_cloud(self.acc.points(m), self.acc.normals(m))
+        a = self.icp_acc
+        return make_cloud(a.points(), a.normals())
 
     def add(self, fc: FrameCloud, X_BC_prior: np.ndarray, **report: Any) -> dict[str, Any]:
         """Register and fuse one frame; returns its report (fitness, RMSE, validity)."""
@@ -193,7 +203,8 @@ class Fuser:
         if X is not None:
             R, t = X[:3, :3], X[:3, 3]
             self.acc.add(fc.points_C @ R.T + t, fc.colors, camera_position=t)
-            self.acc.add_normals(fc.down_C @ R.T + t, fc.down_normals_C @ R.T)
+            if cfg.registration == "model":
+                self.icp_acc.add(fc.down_C @ R.T + t, normals=fc.down_normals_C @ R.T)
             self._last = i
             self._last_cloud = src
             self._frames_since_sor += 1
@@ -207,8 +218,11 @@ class Fuser:
     def clean(self) -> None:
         """Statistical outlier removal on the current model (voxels)."""
         cfg = self.config
-        keep = remove_statistical_outliers(self.acc.points(), cfg.sor_neighbors, cfg.sor_std_ratio)
-        self.acc.remove(keep)
+        for acc in (self.acc, self.icp_acc):
+            if len(acc):
+                acc.remove(
+                    remove_statistical_outliers(acc.points(), cfg.sor_neighbors, cfg.sor_std_ratio)
+                )
         self._frames_since_sor = 0
 
     def pose(self, i: int) -> np.ndarray:
@@ -277,7 +291,7 @@ def reconstruct(
         X_BC_prior = fr.X_BE @ X_EC
         fc = prepare_frame(
             cap.load_depth(fr),
-            colors.get(fr.anchor) if fr.anchor else cap.load_color(fr),
+            colors[fr.anchor] if fr.anchor else (cap.load_color(fr) if cfg.use_colors else None),
             cap.camera,
             X_BC_prior,
             p_B_head,
@@ -321,6 +335,11 @@ def reconstruct(
     points_B = transform_points(X_BW, pts_W)
     view_B = view_W @ X_BW[:3, :3].T
     normals_B = estimate_normals(points_B, cfg.normal_radius, toward=view_B)
+    if cfg.smooth_radius > 0:
+        points_B = project_to_local_planes(
+            points_B, normals_B, cfg.smooth_radius, cfg.smooth_iterations
+        )
+        normals_B = estimate_normals(points_B, cfg.normal_radius, toward=view_B)
 
     # Landmarks.
     anchor_views: dict[str, AnchorView] = {}
@@ -341,7 +360,37 @@ def reconstruct(
                 cfg.min_landmark_points,
             )
         )
-    landmarks_B, landmark_view = select_best_view(views, cfg.min_view_cos)
+    landmarks_B, landmark_view = select_best_view(views, cfg.min_view_cos, cfg.max_reproj_px)
+    # Refinement by multi-view reprojection on the surface, with Face Mesh on a few more
+    # frames spread over the surround motion (their registered camera poses).
+    extra_idx: list[int] = []
+    if cfg.refine_landmarks:
+        n = len(frames)
+        for i in np.unique(np.linspace(0, n - 1, cfg.landmark_extra_views + 2).round()[1:-1]):
+            fr = frames[int(i)]
+            if fr.anchor is not None or fuser.X_WC[fr.index] is None:
+                continue
+            uv = detect_landmarks_px(cap.load_color(fr), cfg.face_min_detection_confidence)
+            if uv is None:
+                continue
+            X_BC = X_BW @ fuser.X_WC[fr.index]
+            views.append(
+                lift_landmarks_view(
+                    f"frame{fr.index}",
+                    uv,
+                    X_BC,
+                    cap.camera,
+                    points_B,
+                    normals_B,
+                    cfg.landmark_radius_px,
+                    cfg.front_surface_depth,
+                    cfg.min_landmark_points,
+                )
+            )
+            extra_idx.append(fr.index)
+        landmarks_B = refine_on_surface(
+            landmarks_B, views, points_B, normals_B, cfg.refine_radius, cfg.refine_cap_px
+        )
 
     n_valid = sum(1 for r in fuser.reports if r.get("valid"))
     info: dict[str, Any] = {
@@ -356,6 +405,7 @@ def reconstruct(
         "X_EC_reported": X_EC.tolist(),
         "X_EC_estimated": X_EC_est.tolist(),
         "handeye": handeye_info,
+        "landmark_extra_frames": extra_idx,
         "p_B_head": p_B_head.tolist(),
         "time_fusion": t_fuse,
         "time_total": time.perf_counter() - t_start,

@@ -11,7 +11,7 @@ import numpy as np
 
 from facewash.io.capture import CameraIntrinsics
 
-__all__ = ["backproject", "project", "pixel_rays", "crop_sphere"]
+__all__ = ["backproject", "binned_cloud", "project", "pixel_rays", "crop_sphere"]
 
 
 def pixel_rays(intr: CameraIntrinsics, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -75,3 +75,51 @@ def crop_sphere(points: np.ndarray, center: np.ndarray, radius: float) -> np.nda
     """Boolean mask of the points (N,3) within ``radius`` (m) of ``center`` (same frame)."""
     d = np.asarray(points) - np.asarray(center, float)
     return np.einsum("ij,ij->i", d, d) <= radius * radius
+
+
+def binned_cloud(
+    depth_m: np.ndarray, intr: CameraIntrinsics, bin_px: int = 4, min_fill: float = 0.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """A down-sampled cloud with normals from the organised depth image, in {C} (m).
+
+    The image is cut into ``bin_px`` x ``bin_px`` blocks; each block with at least
+    ``min_fill`` valid pixels gives the mean of its back-projected points. Normals are the
+    cross product of central differences on the block grid, oriented towards the camera.
+    Returns ``(points (M,3), unit normals (M,3))``; blocks without a normal are dropped.
+    Much cheaper than a k-NN normal estimate, and noise-averaged over the block.
+    """
+    H, W = depth_m.shape
+    b = int(bin_px)
+    h, w = H // b, W // b
+    z = np.asarray(depth_m, np.float64)[: h * b, : w * b]
+    ok = np.isfinite(z) & (z > 0)
+    z0 = np.where(ok, z, 0.0)
+    u = np.arange(w * b, dtype=float)[None, :]
+    v = np.arange(h * b, dtype=float)[:, None]
+    x0 = (u - intr.cx) / intr.fx * z0
+    y0 = (v - intr.cy) / intr.fy * z0
+
+    def block_sum(a: np.ndarray) -> np.ndarray:
+        return a.reshape(h, b, w, b).sum(axis=(1, 3))
+
+    cnt = block_sum(ok.astype(float))
+    good = cnt >= min_fill * b * b
+    with np.errstate(invalid="ignore", divide="ignore"):
+        P = np.stack([block_sum(x0), block_sum(y0), block_sum(z0)], -1) / cnt[..., None]
+    P[~good] = np.nan
+    du = np.full_like(P, np.nan)
+    dv = np.full_like(P, np.nan)
+    du[:, 1:-1] = P[:, 2:] - P[:, :-2]
+    dv[1:-1] = P[2:] - P[:-2]
+    n = np.cross(du, dv)
+    nn = np.linalg.norm(n, axis=-1)
+    keep = good & np.isfinite(nn) & (nn > 0)
+    # reject normals across depth discontinuities (differences much longer than the grid step)
+    step = P[..., 2] * b / intr.fx
+    with np.errstate(invalid="ignore"):
+        keep &= (np.linalg.norm(du, axis=-1) < 6 * step) & (np.linalg.norm(dv, axis=-1) < 6 * step)
+    pts = P[keep]
+    nrm = n[keep] / nn[keep][:, None]
+    flip = np.einsum("ij,ij->i", nrm, pts) > 0
+    nrm[flip] *= -1
+    return pts, nrm

@@ -155,7 +155,7 @@ def synth_capture(out: str | Path, cfg: SynthConfig | None = None) -> Path:
         X_BH,
         V_B,
         "truth_head.obj",
-        T_base_camera=true_cams,
+        frames_true=[{"T_base_camera": X} for X in true_cams],
         T_flange_camera_true=X_EC_true.tolist(),
     )
     return out
