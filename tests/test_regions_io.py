@@ -12,7 +12,7 @@ from regions_synthetic import synthetic_face
 
 from facewash.cli import main
 from facewash.io.recon_io import save_reconstruction
-from facewash.io.regions_io import RegionsOutputError, read_ply, write_regions
+from facewash.io.regions_io import RegionsOutputError, read_ply, read_regions, write_regions
 from facewash.regions.pipeline import segment
 
 SPEC_ANAT = {
@@ -131,3 +131,20 @@ def test_cli_regions_on_a_saved_reconstruction(synth, tmp_path, capsys):
     assert "exists" in capsys.readouterr().err
     # not a reconstruction folder -> clear error
     assert main(["regions", str(tmp_path / "nothing")]) == 2
+
+
+def test_read_regions_round_trip_and_errors(synth, tmp_path):
+    sf, fr = synth
+    write_regions(fr, sf.recon, tmp_path)
+    doc, clouds = read_regions(tmp_path)
+    assert set(clouds) == set(fr.cleaning)
+    for k, (P, _) in clouds.items():
+        np.testing.assert_allclose(P, sf.recon.points_B[fr.cleaning[k].point_indices], atol=1e-6)
+    _, anat = read_regions(tmp_path, "anatomical")
+    assert len(anat) == 16
+    (tmp_path / "regions" / "nasal.ply").unlink()
+    with pytest.raises(RegionsOutputError, match="nasal"):
+        read_regions(tmp_path)
+    (tmp_path / "regions.json").write_text("{")
+    with pytest.raises(RegionsOutputError, match="regions.json"):
+        read_regions(tmp_path)

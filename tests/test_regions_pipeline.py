@@ -14,7 +14,7 @@ from facewash.regions.definitions import (
     KEEPOUT_LOOPS,
     REGION_LOOPS,
 )
-from facewash.regions.face_frame import LandmarkError
+from facewash.regions.face_frame import LandmarkError, fit_face_frame
 from facewash.regions.merge import FEATURES, comparison_table
 from facewash.regions.pipeline import ReconstructionError, segment
 from facewash.regions.topology import region_triangles, triangle_labels
@@ -203,3 +203,39 @@ def test_malformed_reconstruction_names_the_field():
     sf.recon.anchors = {}
     with pytest.raises(ReconstructionError, match="anchors"):
         segment(sf.recon)
+
+
+def test_medial_lateral_split_by_surface_orientation(face):
+    sf, fr = face
+    frame = fit_face_frame(sf.recon.landmarks_B)
+    frontal = frame.R_BF[:, 2]
+    tris = region_triangles()
+    V = sf.vertices_B
+    for side in ("left", "right"):
+        infra = set(fr.cleaning[f"{side}_infraorbital"].point_indices.tolist())
+        lateral = set(fr.cleaning[f"{side}_lateral"].point_indices.tolist())
+        for part in ("zygomatic", "buccal"):
+            key = f"{side}_{part}"
+            idx = fr.anatomical[key].point_indices
+            med = np.array(sorted(set(idx.tolist()) & infra))
+            lat = np.array(sorted(set(idx.tolist()) & lateral))
+            assert len(med) > 50 and len(lat) > 50, key
+            assert len(med) + len(lat) == len(idx)
+            # the truth: the triangle each point was sampled on, and its normal's angle
+            tl = triangle_labels(sf.triangles)[key]
+            T = sf.triangles[tl]
+            n = np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]])
+            ang = np.degrees(np.arccos(n @ frontal / np.linalg.norm(n, axis=1)))
+            angle_of = dict(zip(tl.tolist(), ang.tolist(), strict=True))
+            a_med = np.array([angle_of.get(t, np.nan) for t in sf.sample_triangle[med]])
+            a_lat = np.array([angle_of.get(t, np.nan) for t in sf.sample_triangle[lat]])
+            assert np.nanmean(a_med < 55) > 0.9 and np.nanmean(a_lat > 55) > 0.9, key
+    assert set(tris) >= {"left_zygomatic", "right_buccal"}
+
+
+def test_a_single_front_view_still_segments():
+    sf = synthetic_face(n_points=8000, seed=8)
+    sf.recon.anchors = {"front": sf.recon.anchors["front"]}
+    fr = segment(sf.recon)
+    assert all(r.view == "front" for r in fr.anatomical.values())
+    assert all(r.n_points > 50 for r in fr.anatomical.values())

@@ -34,6 +34,7 @@ __all__ = [
     "regions_to_json",
     "write_ply",
     "read_ply",
+    "read_regions",
     "write_regions",
     "region_colors",
 ]
@@ -179,6 +180,38 @@ def read_ply(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return P, N, C
 
 
+def read_regions(
+    out_dir: Path, which: str = "cleaning"
+) -> tuple[dict[str, Any], dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """Read a folder written by :func:`write_regions`: the regions.json document and, for the
+    ``which`` ("cleaning" or "anatomical") regions, key -> (points (N, 3), normals (N, 3)) in {B}.
+    Raises :class:`RegionsOutputError` naming the file on a missing or malformed input."""
+    root = Path(out_dir)
+    jpath = root / "regions.json"
+    if not jpath.is_file():
+        raise RegionsOutputError(f"{jpath}: missing (not a folder written by 'facewash regions')")
+    try:
+        doc = json.loads(jpath.read_text())
+    except json.JSONDecodeError as e:
+        raise RegionsOutputError(f"{jpath}: not valid JSON ({e})") from None
+    if not isinstance(doc, dict) or doc.get("format") != REGIONS_FORMAT:
+        raise RegionsOutputError(f"{jpath}: field 'format' must be '{REGIONS_FORMAT}'")
+    if which not in ("cleaning", "anatomical") or not isinstance(doc.get(which), list):
+        raise RegionsOutputError(f"{jpath}: no list '{which}'")
+    clouds = {}
+    for e in doc[which]:
+        key = e.get("key") or (f"{e['side']}_{e['name']}" if e.get("side") else e["name"])
+        sub = "regions" if which == "cleaning" else "regions/anatomical"
+        path = root / str(e.get("ply", f"{sub}/{key}.ply"))
+        if not path.is_file():
+            raise RegionsOutputError(f"{jpath}: {which} region '{key}': missing {path}")
+        P, N, _ = read_ply(path)
+        if len(P) != int(e.get("points", len(P))):
+            raise RegionsOutputError(f"{path}: {len(P)} points, regions.json says {e['points']}")
+        clouds[key] = (P, N)
+    return doc, clouds
+
+
 def region_colors(keys: list[str]) -> dict[str, tuple[int, int, int]]:
     """A fixed, distinct RGB colour per key (HSV wheel)."""
     out = {}
@@ -249,18 +282,24 @@ def _cloud_image(
     u = ((q[:, 0] - lo[0]) * px_per_m).astype(int)
     v = ((hi[1] - q[:, 1]) * px_per_m).astype(int)
     order = np.argsort(q[:, 2])  # far first
-    palette = np.array([cols[k] for k in keys] + [(255, 0, 0), (170, 170, 170)], np.uint8)
+    palette = np.array([cols[k] for k in keys] + [(0, 0, 0), (170, 170, 170)], np.uint8)
     c_idx = np.where(lab >= 0, lab, np.where(lab == -2, len(keys), len(keys) + 1))
     for du in (0, 1):
         for dv in (0, 1):
             uu, vv = u[order] + du, v[order] + dv
             ok = (uu >= 0) & (uu < W) & (vv >= 0) & (vv < H)
             img[vv[ok], uu[ok]] = palette[c_idx[order][ok]]
+    panel = np.full((max(H, 18 + 16 * (len(keys) + 1)), 190, 3), 255, np.uint8)
     y = 18
-    for k in keys:
-        cv2.putText(img, k, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, cols[k], 1, cv2.LINE_AA)
+    for k in [*keys, "keep-out"]:
+        c = cols.get(k, (0, 0, 0))
+        cv2.rectangle(panel, (6, y - 10), (18, y + 2), c, -1)
+        cv2.putText(panel, k, (24, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
         y += 16
-    return img
+    canvas = np.full((max(H, panel.shape[0]), W + panel.shape[1], 3), 255, np.uint8)
+    canvas[:H, :W] = img
+    canvas[: panel.shape[0], W:] = panel
+    return canvas
 
 
 def write_regions(

@@ -33,6 +33,8 @@ class RegionConfig:
     fill_neighbours: points visible in no view take the majority label of this many nearest
         labelled points (if the nearest is within ``fill_max_distance_m``).
     fill_max_distance_m: see ``fill_neighbours``.
+    medial_max_angle_deg: zygomatic/buccal points whose Face Mesh triangle faces within this
+        angle of the face's frontal axis are medial (join the infraorbital cleaning region).
     connection_cost: fixed cost of one region-to-region connection in the complexity score.
     connection_length_m: path length that costs as much as one unit in the complexity score.
     spread_reference_rad: normal spread that costs one unit in the complexity score.
@@ -50,6 +52,7 @@ class RegionConfig:
     outlier_std_ratio: float = 3.0
     fill_neighbours: int = 5
     fill_max_distance_m: float = 0.006
+    medial_max_angle_deg: float = 55.0
     connection_cost: float = 1.0
     connection_length_m: float = 0.05
     spread_reference_rad: float = 0.35

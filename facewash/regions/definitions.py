@@ -29,7 +29,6 @@ __all__ = [
     "KEEPOUT_LOOPS",
     "CLEANING_NAMES",
     "CLEANING_MEMBERS",
-    "LATERAL_CANTHUS",
     "split_key",
 ]
 
@@ -341,15 +340,12 @@ KEEPOUT_LOOPS: dict[str, tuple[int, ...]] = {
     "right_nostril": (218, 166, 75, 99, 20, 238, 239),
 }
 
-#: Landmark index of the lateral (outer) eye corner per side; its lateral coordinate splits the
-#: zygomatic and buccal regions into medial and lateral parts.
-LATERAL_CANTHUS: dict[str, int] = {"left": 263, "right": 33}
-
 #: The 16 anatomical keys in a fixed order.
 ANATOMICAL_NAMES: tuple[str, ...] = tuple(REGION_LOOPS)
 
 #: The 9 cleaning regions: key -> the anatomical parts it is made of. "medial_" / "lateral_"
-#: parts are the halves of a zygomatic or buccal region split at the lateral eye corner.
+#: parts are the halves of a zygomatic or buccal region split by how far their surface turns
+#: away from the face's frontal axis (see facewash.regions.merge).
 CLEANING_MEMBERS: dict[str, tuple[str, ...]] = {
     "forehead": ("forehead",),
     "nasal": ("nasal",),

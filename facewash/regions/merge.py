@@ -4,22 +4,26 @@ Thresholds (the method's rule): for each feature f in (surface variation, |H|, |
 threshold is mean + 1 standard deviation (population std, ddof = 0) of f over the anatomical
 regions that have features. A region is *complex* if any of its features exceeds its threshold.
 
-Medial/lateral split of the zygomatic and buccal regions: a point is *medial* when its lateral
-distance from the face's mid-sagittal plane, measured along the fitted face frame's x axis
-(:mod:`facewash.regions.face_frame`), is smaller than that of the lateral eye corner (landmark
-263 left, 33 right, taken from the fitted canonical model), i.e. the split is the sagittal plane
-through the outer canthus. Medial parts join the infraorbital cleaning region, lateral parts the
-lateral one. Features of the merged regions are recomputed from their points.
+Medial/lateral split of the zygomatic and buccal regions: each point takes the Face Mesh
+triangle of its region nearest to it (on the landmark surface); the point is *medial* when that
+triangle's normal is within ``medial_max_angle_deg`` (default 55 deg) of the face's frontal
+axis (z of the fitted face frame, :mod:`facewash.regions.face_frame`), else *lateral*. The split
+line therefore runs along Face Mesh edges: on the canonical face the zygomatic triangles' normals
+lie at 33-48 deg (medial, below the outer eye corner) or 62-81 deg (lateral, towards the ear) and
+the buccal ones at 28-54 or 63-80 deg, so 55 deg falls in the natural gap. Medial parts join the
+infraorbital cleaning region (surfaces that face forward), lateral parts the lateral one (surfaces
+that face sideways). Features of the merged regions are recomputed from their points.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from facewash.regions.curvature import region_features
-from facewash.regions.definitions import CLEANING_MEMBERS, LATERAL_CANTHUS, split_key
+from facewash.regions.definitions import CLEANING_MEMBERS, split_key
 from facewash.regions.face_frame import FaceFrame
-from facewash.regions.topology import load_canonical_face
+from facewash.regions.topology import region_triangles
 from facewash.regions.types import Region, RegionFeatures
 
 __all__ = [
@@ -78,15 +82,33 @@ def is_complex(features: RegionFeatures | None, thresholds: dict[str, float]) ->
 
 
 def split_medial_lateral(
-    point_indices: np.ndarray, points_B: np.ndarray, frame: FaceFrame, side: str
+    point_indices: np.ndarray,
+    points_B: np.ndarray,
+    landmarks_B: np.ndarray,
+    key: str,
+    frontal_B: np.ndarray,
+    max_angle_deg: float = 55.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Split a zygomatic/buccal region's point indices into (medial, lateral) at the sagittal
-    plane through the lateral eye corner of ``side`` ("left"/"right") (see module docstring)."""
-    V, _ = load_canonical_face()
-    x_canthus = abs(float(V[LATERAL_CANTHUS[side], 0]))
+    """Split region ``key``'s point indices into (medial, lateral) by the angle between the
+    normal of the region's nearest Face Mesh triangle (complete landmarks (468, 3) in {B}) and
+    the face's frontal axis ``frontal_B`` (3,) (see module docstring)."""
     idx = np.asarray(point_indices, dtype=np.int64)
-    x = frame.to_face(points_B[idx])[:, 0]
-    medial = np.abs(x) < x_canthus
+    if len(idx) == 0:
+        return idx, idx
+    T = region_triangles()[key]
+    a, b, c = landmarks_B[T[:, 0]], landmarks_B[T[:, 1]], landmarks_B[T[:, 2]]
+    n = np.cross(b - a, c - a)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    k = 6
+    bary = np.array(
+        [(i / k, j / k, 1 - (i + j) / k) for i in range(k + 1) for j in range(k + 1 - i)]
+    )
+    S = np.einsum("sb,tbi->tsi", bary, np.stack([a, b, c], axis=1)).reshape(-1, 3)
+    tri_of = np.repeat(np.arange(len(T)), len(bary))
+    _, j = cKDTree(S).query(points_B[idx])
+    f = np.asarray(frontal_B, float)
+    cos = n[tri_of[j]] @ (f / np.linalg.norm(f))
+    medial = cos > np.cos(np.deg2rad(max_angle_deg))
     return idx[medial], idx[~medial]
 
 
@@ -102,7 +124,9 @@ def merge_cleaning(
     normals_B: np.ndarray,
     frame: FaceFrame,
     thresholds: dict[str, float],
+    landmarks_B: np.ndarray,
     min_points: int = 30,
+    medial_max_angle_deg: float = 55.0,
 ) -> dict[str, Region]:
     """The 9 cleaning regions from the 16 anatomical ones (see module docstring); features
     recomputed on the merged points, complex flag by the same thresholds."""
@@ -110,7 +134,14 @@ def merge_cleaning(
     for key, reg in anatomical.items():
         name, side = split_key(key)
         if name in ("zygomatic", "buccal") and side is not None:
-            med, lat = split_medial_lateral(reg.point_indices, points_B, frame, side)
+            med, lat = split_medial_lateral(
+                reg.point_indices,
+                points_B,
+                landmarks_B,
+                key,
+                frame.R_BF[:, 2],
+                medial_max_angle_deg,
+            )
             parts["medial_" + key], parts["lateral_" + key] = med, lat
         else:
             parts[key] = np.asarray(reg.point_indices, dtype=np.int64)

@@ -107,7 +107,16 @@ def segment(recon: Reconstruction, config: RegionConfig | None = None) -> FaceRe
     thresholds = compute_thresholds(feats)
     for r in anatomical.values():
         r.complex = is_complex(r.features, thresholds)
-    cleaning = merge_cleaning(anatomical, P, N, frame, thresholds, config.min_region_points)
+    cleaning = merge_cleaning(
+        anatomical,
+        P,
+        N,
+        frame,
+        thresholds,
+        L,
+        config.min_region_points,
+        config.medial_max_angle_deg,
+    )
     up_B = frame.R_BF[:, 1]
     kw = dict(
         connection_cost=config.connection_cost,
