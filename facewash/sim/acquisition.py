@@ -8,8 +8,10 @@ the face (``AcquisitionConfig.target_H``, in the head frame {H}) from ``distance
 camera position is on a sphere about the aim point, parameterised in {H} by a yaw about y_H
 (positive = towards the person's left, +x_H) and a pitch (positive = camera above the aim point,
 looking down). Anchors: ``left`` (yaw +side_yaw, pitch side_pitch), ``front`` (yaw 0, pitch
-front_pitch), ``right`` (yaw -side_yaw). The image is kept upright (image up = y_H), rolled
-about the optical axis by one common ``roll`` chosen for reachability and clearance.
+front_pitch), ``right`` (yaw -side_yaw). Roll 0 keeps the image upright (image up = y_H); each
+anchor may be rolled about the optical axis (the camera sits 75 mm off the flange axis, so the
+roll moves the wrist and decides reachability), the roll varying linearly along the arc.
+Upright views are preferred; MediaPipe Face Mesh finds the face at any roll.
 
 The path follows the arc densely, solved with the closed-form IK in ONE configuration
 (shoulder, elbow, wrist) for the whole arc, then re-timed to a constant joint-space speed (the
@@ -20,6 +22,7 @@ is not overdriven near the front shoulder singularity. Camera pose -> flange pos
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,8 +55,9 @@ class AcquisitionConfig:
 
     ``target_H``: aim point in {H} (default 4.5 cm in front of the head centre, between the
     face's centroid and the nose tip); ``distance``: camera to aim point; ``side_yaw``,
-    ``side_pitch``, ``front_pitch``: anchor angles (see module doc); ``rolls``: image rolls
-    about the optical axis tried, in order of preference; ``n_frames``/``fps``: the recorded
+    ``side_pitch``, ``front_pitch``: anchor angles (see module doc); ``rolls``: candidate image
+    rolls about the optical axis for each anchor (smaller |roll| preferred);
+    ``max_attempts``: arcs tried per configuration; ``n_frames``/``fps``: the recorded
     frames; ``n_path_samples``: IK samples along the arc; ``speed_fraction``: the path's peak
     joint speed as a fraction of the RM65 limits, at most (the motion is slowed, never sped
     up, to honour it); ``min_clearance``: link/housing/camera-to-head clearance required;
@@ -67,8 +71,10 @@ class AcquisitionConfig:
     side_pitch: float = float(np.deg2rad(8.0))
     front_pitch: float = float(np.deg2rad(20.0))
     rolls: tuple[float, ...] = tuple(
-        float(np.deg2rad(a)) for a in (0, 10, -10, 20, -20, 30, -30, 45, -45)
+        float(np.deg2rad(a))
+        for a in (0, 15, -15, 30, -30, 45, -45, 60, -60, 90, -90, 120, -120, 150, -150, 180)
     )
+    max_attempts: int = 40
     n_frames: int = 60
     fps: float = 30.0
     n_path_samples: int = 121
@@ -97,8 +103,8 @@ class SurroundPath:
     ``times`` (n,) s of the recorded frames; ``Q`` (n,6) rad joints at those times;
     ``anchor_index`` frame index of each anchor; ``X_BC`` (n,4,4) nominal camera poses
     (FK of ``Q`` with the planning ``X_EC``); ``knot_times``/``knot_Q``: the dense re-timed
-    path (for a trajectory source); ``ik_config`` the configuration used; ``roll`` the image
-    roll (rad); ``min_clearance`` the smallest link-to-head clearance found (m);
+    path (for a trajectory source); ``ik_config`` the configuration used; ``rolls`` the image
+    roll of each anchor (rad); ``min_clearance`` the smallest link-to-head clearance found (m);
     ``peak_speed`` (6,) rad/s.
     """
 
@@ -109,7 +115,7 @@ class SurroundPath:
     knot_times: np.ndarray
     knot_Q: np.ndarray
     ik_config: tuple[int, int, int]
-    roll: float
+    rolls: dict[str, float]
     min_clearance: float
     peak_speed: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
@@ -219,6 +225,11 @@ def _solve_arc(
     return Q
 
 
+def _arc_rolls(s: np.ndarray, rolls: tuple[float, float, float]) -> np.ndarray:
+    """Roll along the arc: linear left -> front on s in [0, 0.5], front -> right on [0.5, 1]."""
+    return np.interp(s, [0.0, 0.5, 1.0], rolls)
+
+
 def plan_surround_path(
     X_BH: np.ndarray,
     cell_config: CellConfig | None = None,
@@ -229,10 +240,12 @@ def plan_surround_path(
     """Plan the surround acquisition for a head at ``X_BH`` (4x4, m).
 
     ``X_EC`` (default ``cell_config.camera.X_EC``) is the hand-eye transform used to turn
-    camera poses into flange poses. Tries every (roll, configuration) pair (rolls in the order
-    of ``config.rolls``), keeps the continuous ones whose sampled clearance (arm vs. head,
-    ``cell_config`` geometry) is at least ``min_clearance``, and picks the shortest in joint
-    space; the first roll that admits a path wins. Raises ``AcquisitionError`` if none works.
+    camera poses into flange poses. For every IK configuration, anchor rolls reachable at all
+    three anchors are combined in order of increasing total |roll| (then roll change); the
+    first combination whose arc is continuous in that one configuration and whose sampled
+    clearance (arm links/housing/camera vs. head, ``cell_config`` geometry) is at least
+    ``min_clearance`` is that configuration's candidate. The candidate with the least roll,
+    then the shortest joint path, wins. Raises ``AcquisitionError`` if there is none.
     """
     config = config or AcquisitionConfig()
     cell_config = cell_config or CellConfig(X_BH=np.asarray(X_BH, float))
@@ -241,51 +254,86 @@ def plan_surround_path(
     X_CE = invert(X_EC)
     s = np.linspace(0.0, 1.0, config.n_path_samples)
     yaw, pitch = _arc_angles(s, config)
+    a_yaw, a_pitch = _arc_angles(np.array([0.0, 0.5, 1.0]), config)
     configs = (
         [tuple(config.ik_config)]
         if config.ik_config is not None
         else [(a, b, c) for a in (1, -1) for b in (1, -1) for c in (1, -1)]
     )
+    # Which (roll, configuration) pairs reach each anchor at all.
+    feasible: list[dict[float, set]] = []
+    for y, p in zip(a_yaw, a_pitch, strict=True):
+        feasible.append(
+            {
+                r: {
+                    sol.config
+                    for sol in ik_flange(
+                        camera_pose_on_arc(X_BH, float(y), float(p), r, config) @ X_CE
+                    )
+                }
+                for r in config.rolls
+            }
+        )
     clear = _Clearance(cell_config) if check_clearance else None
     reasons: list[str] = []
-    for roll in config.rolls:
+    queue = []
+    for cfg in configs:
+        per_anchor = [[r for r in config.rolls if cfg in f[r]] for f in feasible]
+        if not all(per_anchor):
+            missing = [n for n, lst in zip(ANCHORS, per_anchor, strict=True) if not lst]
+            reasons.append(f"config {cfg}: anchor(s) {missing} unreachable at every roll")
+            continue
+        for rolls in itertools.product(*per_anchor):
+            cost = round(sum(abs(r) for r in rolls), 6)
+            queue.append((cost, abs(rolls[1] - rolls[0]) + abs(rolls[2] - rolls[1]), cfg, rolls))
+    queue.sort(key=lambda z: (z[0], z[1]))
+    coarse = np.r_[np.arange(0, len(s), 4), len(s) - 1]
+    candidates = []
+    tries: dict[tuple, int] = {}
+    for cost, _, cfg, rolls in queue:
+        if candidates and cost > candidates[0][0]:
+            break  # only equally upright alternatives compete on path length
+        if tries.get(cfg, 0) >= config.max_attempts:
+            continue
+        tries[cfg] = tries.get(cfg, 0) + 1
+        roll_s = _arc_rolls(s, rolls)
         X_BE = np.array(
             [
-                camera_pose_on_arc(X_BH, float(y), float(p), roll, config) @ X_CE
-                for y, p in zip(yaw, pitch, strict=True)
+                camera_pose_on_arc(X_BH, float(y), float(p), float(r), config) @ X_CE
+                for y, p, r in zip(yaw, pitch, roll_s, strict=True)
             ]
         )
-        best = None
-        for cfg in configs:
-            Q = _solve_arc(X_BE, cfg, config.max_joint_step)
-            if Q is None:
+        if _solve_arc(X_BE[coarse], cfg, 4 * config.max_joint_step) is None:
+            continue  # cheap rejection on every 4th sample
+        Q = _solve_arc(X_BE, cfg, config.max_joint_step)
+        if Q is None:
+            continue
+        min_c = np.inf
+        if clear is not None:
+            min_c = min(clear(Q[i]) for i in coarse)
+            if min_c < config.min_clearance:
+                reasons.append(
+                    f"config {cfg}, rolls {np.round(np.rad2deg(rolls)).tolist()} deg: "
+                    f"clearance {min_c:.3f} m"
+                )
                 continue
-            length = float(np.sum(np.max(np.abs(np.diff(Q, axis=0)) / QD_MAX, axis=1)))
-            min_c = np.inf
-            if clear is not None:
-                idx = np.unique(np.r_[np.arange(0, len(Q), 4), len(Q) - 1])
-                min_c = min(clear(Q[i]) for i in idx)
-                if min_c < config.min_clearance:
-                    reasons.append(
-                        f"roll {np.rad2deg(roll):.0f} deg, config {cfg}: clearance {min_c:.3f} m"
-                    )
-                    continue
-            if best is None or length < best[0]:
-                best = (length, cfg, Q, min_c)
-        if best is not None:
-            _, cfg, Qd, min_c = best
-            return _retime(Qd, cfg, roll, float(min_c), config, X_EC)
-        reasons.append(f"roll {np.rad2deg(roll):.0f} deg: no continuous one-configuration path")
-    raise AcquisitionError(
-        "plan_surround_path: no reachable collision-free surround path for the head at "
-        f"p_BH={np.round(X_BH[:3, 3], 3).tolist()} ({'; '.join(reasons[-4:])})"
-    )
+        length = float(np.sum(np.max(np.abs(np.diff(Q, axis=0)) / QD_MAX, axis=1)))
+        candidates.append((cost, length, cfg, rolls, Q, min_c))
+    if not candidates and queue:
+        reasons.append(f"no continuous one-configuration arc in {sum(tries.values())} tries")
+    if not candidates:
+        raise AcquisitionError(
+            "plan_surround_path: no reachable collision-free surround path for the head at "
+            f"p_BH={np.round(X_BH[:3, 3], 3).tolist()} ({'; '.join(reasons[-4:])})"
+        )
+    _, _, cfg, rolls, Qd, min_c = min(candidates, key=lambda c: (round(c[0], 6), c[1]))
+    return _retime(Qd, cfg, dict(zip(ANCHORS, rolls, strict=True)), float(min_c), config, X_EC)
 
 
 def _retime(
     Qd: np.ndarray,
     cfg: tuple[int, int, int],
-    roll: float,
+    rolls: dict[str, float],
     min_c: float,
     config: AcquisitionConfig,
     X_EC: np.ndarray,
@@ -314,7 +362,7 @@ def _retime(
         knot_times=knot_t,
         knot_Q=Qd,
         ik_config=cfg,
-        roll=roll,
+        rolls=rolls,
         min_clearance=min_c,
         peak_speed=speed,
     )

@@ -32,7 +32,6 @@ from facewash.io.capture import (
     CameraIntrinsics,
     CaptureWriter,
     d435_color_640x480,
-    ensure_empty_dir,
     write_truth,
 )
 from facewash.models.cell_config import CellConfig, default_X_BH, head_pose
@@ -72,7 +71,8 @@ class SimConfig:
     ``intrinsics``: the colour camera; ``camera``: rendering settings; ``acquisition``: the
     surround path (its ``n_frames`` is replaced by ``n_frames``); ``overwrite``: write into
     a non-empty folder (files are replaced, nothing else deleted); ``bag``: also write
-    ``recording.bag`` (RealSense recording of the same frames).
+    ``recording.db3`` (a RealSense recording of the same frames, ROS 2 bag format; frame
+    numbers = capture frame indices).
     """
 
     X_BH: np.ndarray = field(default_factory=default_X_BH)
@@ -118,6 +118,15 @@ def _as_list(X: np.ndarray) -> list[list[float]]:
     return [[float(v) for v in row] for row in np.asarray(X, dtype=float)]
 
 
+def _check_out_dir(out: Path, overwrite: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out}: capture path exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise FileExistsError(
+            f"{out}: capture folder is not empty; choose a new folder (nothing was overwritten)"
+        )
+
+
 def _load_photo(path: Path | None) -> np.ndarray | None:
     if path is None:
         return None
@@ -152,7 +161,7 @@ def simulate_capture(
 
     config = config or SimConfig()
     out = Path(out_dir)
-    ensure_empty_dir(out, "capture", config.overwrite)  # fail early, before any work
+    _check_out_dir(out, config.overwrite)  # fail early, before any work (creates nothing)
     rng = np.random.default_rng(config.seed)
     X_BH = np.asarray(config.X_BH, dtype=float)
     head = generate_head(
@@ -180,10 +189,14 @@ def simulate_capture(
     X_EC_reported = perturb_pose_fixed(
         X_EC_true, config.handeye_error_m, config.handeye_error_rad, rng
     )
-    writer = CaptureWriter(out, config.intrinsics, X_EC_reported, overwrite=True)
+    writer = CaptureWriter(out, config.intrinsics, X_EC_reported, overwrite=config.overwrite)
     anchor_of = {i: name for name, i in path.anchor_index.items()}
     frames_true: list[dict[str, Any]] = []
-    bag_frames: list[tuple[np.ndarray, np.ndarray, float]] = []
+    bag = None
+    if config.bag:
+        from facewash.sim.recording import BagWriter
+
+        bag = BagWriter(out / "recording.db3", config.intrinsics, fps=int(round(acq.fps)))
     iterator = range(len(path.times))
     if progress:
         from tqdm import tqdm
@@ -215,13 +228,14 @@ def simulate_capture(
                 "T_base_camera": _as_list(X_BC),
             }
         )
-        if config.bag:
-            bag_frames.append((rgb, depth_u16, t))
+        if bag is not None:
+            bag.add(rgb, depth_u16, t)
     acq_doc = {
         "ik_config": list(path.ik_config),
-        "roll": path.roll,
+        "rolls": {k: float(v) for k, v in path.rolls.items()},
         "min_clearance": path.min_clearance,
         "duration": path.duration,
+        "fps_effective": (len(path.times) - 1) / path.duration,
         "peak_joint_speed": [float(v) for v in path.peak_speed],
         "distance": acq.distance,
         "target_head": list(acq.target_H),
@@ -256,10 +270,8 @@ def simulate_capture(
         },
         head={"scale": config.head_scale, "deform": config.head_deform, "seed": config.seed},
     )
-    if config.bag:
-        from facewash.sim.recording import write_bag
-
-        write_bag(out / "recording.bag", config.intrinsics, bag_frames)
+    if bag is not None:
+        bag.close()
     return out
 
 
@@ -302,6 +314,9 @@ def simulate_from_cli(args: argparse.Namespace) -> int:
     kw["depth_noise"] = _parse_noise(noise)
     if noise.strip().lower() == "none":
         kw["color_noise"] = 0.0
-    out = simulate_capture(args.out, SimConfig(**kw), progress=True)
+    try:
+        out = simulate_capture(args.out, SimConfig(**kw), progress=True)
+    except FileExistsError as e:
+        raise SimError(str(e)) from None
     print(f"wrote capture {out}")
     return 0
