@@ -60,8 +60,15 @@ def test_regions_json_follows_the_spec(synth, tmp_path):
         ("labial_mental", None),
         *{(n, s) for n in ("orbital", "infraorbital", "lateral") for s in ("left", "right")},
     }
+    anat_keys = {e["key"] for e in doc["anatomical"]}
     for e in doc["cleaning"]:
         assert SPEC_CLEAN <= set(e)
+        assert set(e["members"]) <= anat_keys
+        assert e["view"] in ("left", "front", "right")
+        assert len(e["landmarks"]) > 10
+    infra = next(e for e in doc["cleaning"] if e["key"] == "left_infraorbital")
+    assert infra["members"] == ["left_infraorbital", "left_zygomatic", "left_buccal"]
+    assert "medial_left_zygomatic" in infra["parts"]
     th = doc["thresholds"]
     assert th["rule"] == "mean + 1 std over the anatomical regions"
     for k in ("surface_variation", "mean_curvature", "gaussian_curvature"):

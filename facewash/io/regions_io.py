@@ -57,7 +57,14 @@ def _region_json(r: Region, cleaning: bool) -> dict[str, Any]:
     f = r.features
     d: dict[str, Any] = {"name": r.name, "side": r.side}
     if cleaning:
-        d["members"] = list(r.members)
+        # anatomical keys; "parts" says which half of a split zygomatic/buccal region is in
+        members: list[str] = []
+        for m in r.members:
+            base = m.split("_", 1)[1] if m.startswith(("medial_", "lateral_")) else m
+            if base not in members:
+                members.append(base)
+        d["members"] = members
+        d["parts"] = list(r.members)
     d["points"] = r.n_points
     d["surface_variation"] = _num(f.surface_variation) if f else None
     d["mean_curvature"] = _num(f.mean_curvature) if f else None
@@ -67,6 +74,7 @@ def _region_json(r: Region, cleaning: bool) -> dict[str, Any]:
     d["key"] = r.key
     d["ply"] = f"regions/{r.key}.ply" if cleaning else f"regions/anatomical/{r.key}.ply"
     d["view"] = r.view
+    d["landmarks"] = list(r.landmark_indices)
     d["flagged"] = bool(r.flagged)
     d["warnings"] = list(r.warnings)
     if f is not None:

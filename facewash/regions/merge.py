@@ -34,6 +34,8 @@ __all__ = [
     "is_complex",
     "split_medial_lateral",
     "merge_cleaning",
+    "member_triangles",
+    "best_view",
     "comparison_table",
 ]
 
@@ -112,6 +114,40 @@ def split_medial_lateral(
     return idx[medial], idx[~medial]
 
 
+def member_triangles(
+    member: str, landmarks_B: np.ndarray, frontal_B: np.ndarray, max_angle_deg: float = 55.0
+) -> np.ndarray:
+    """(n, 3) Face Mesh triangles of a cleaning-region member: an anatomical key, or
+    "medial_KEY" / "lateral_KEY" (the triangles of KEY facing within / beyond ``max_angle_deg``
+    of the frontal axis, by the same rule as :func:`split_medial_lateral`)."""
+    part, _, key = member.partition("_")
+    if part not in ("medial", "lateral"):
+        return region_triangles()[member]
+    T = region_triangles()[key]
+    a, b, c = landmarks_B[T[:, 0]], landmarks_B[T[:, 1]], landmarks_B[T[:, 2]]
+    n = np.cross(b - a, c - a)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    f = np.asarray(frontal_B, float)
+    medial = n @ (f / np.linalg.norm(f)) > np.cos(np.deg2rad(max_angle_deg))
+    return T[medial] if part == "medial" else T[~medial]
+
+
+def best_view(features: RegionFeatures, anchors: dict) -> str | None:
+    """The anchor (name -> object with ``X_BC``) whose camera centre is best aligned with the
+    region's outward normal as seen from its centroid; ties: anchor order."""
+    if features is None or not anchors:
+        return None
+    c = np.asarray(features.centroid_B)
+    n = np.asarray(features.normal_B)
+    best, score = None, -np.inf
+    for name, v in anchors.items():
+        d = np.asarray(v.X_BC)[:3, 3] - c
+        s = float(n @ d / max(np.linalg.norm(d), 1e-12))
+        if s > score:
+            best, score = name, s
+    return best
+
+
 def _features_or_none(P: np.ndarray, N: np.ndarray, min_points: int) -> RegionFeatures | None:
     if len(P) < min_points:
         return None
@@ -159,10 +195,12 @@ def merge_cleaning(
         flagged = feats is None or any(anatomical[a].flagged for a in anat_keys)
         if feats is None:
             warnings.append(f"cleaning region {key}: only {len(idx)} points")
-        views = []
-        for a in anat_keys:
-            if anatomical[a].view and anatomical[a].view not in views:
-                views.append(anatomical[a].view)
+        tri = np.concatenate(
+            [
+                member_triangles(m, landmarks_B, frame.R_BF[:, 2], medial_max_angle_deg)
+                for m in members
+            ]
+        )
         out[key] = Region(
             key=key,
             name=name,
@@ -171,9 +209,10 @@ def merge_cleaning(
             features=feats,
             complex=is_complex(feats, thresholds),
             members=list(members),
-            view="+".join(views) if views else None,
+            view=None,
             flagged=flagged,
             warnings=warnings,
+            landmark_indices=sorted({int(v) for v in tri.ravel()}),
         )
     return out
 

@@ -21,7 +21,8 @@ from facewash.regions.curvature import pca_normals, region_features
 from facewash.regions.cut import LABEL_KEYS, N_REGIONS, cut_cloud
 from facewash.regions.definitions import KEEPOUT_LOOPS, REGION_LOOPS, split_key
 from facewash.regions.face_frame import LandmarkError, fill_missing_landmarks, fit_face_frame
-from facewash.regions.merge import compute_thresholds, is_complex, merge_cleaning
+from facewash.regions.merge import best_view, compute_thresholds, is_complex, merge_cleaning
+from facewash.regions.topology import region_triangles
 from facewash.regions.types import FaceRegions, Region
 
 __all__ = ["RegionConfig", "ReconstructionError", "segment", "regions_from_cli"]
@@ -98,6 +99,7 @@ def segment(recon: Reconstruction, config: RegionConfig | None = None) -> FaceRe
             view=cut.best_view[key],
             flagged=bool(w),
             warnings=w,
+            landmark_indices=sorted({int(v) for v in region_triangles()[key].ravel()}),
         )
     feats = {k: r.features for k, r in anatomical.items()}
     if all(f is None for f in feats.values()):
@@ -117,6 +119,8 @@ def segment(recon: Reconstruction, config: RegionConfig | None = None) -> FaceRe
         config.min_region_points,
         config.medial_max_angle_deg,
     )
+    for r in cleaning.values():
+        r.view = best_view(r.features, recon.anchors)
     up_B = frame.R_BF[:, 1]
     kw = dict(
         connection_cost=config.connection_cost,

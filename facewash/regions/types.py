@@ -47,8 +47,10 @@ class Region:
     ``key`` e.g. "left_orbital" (unsided: "forehead"); ``name`` without side; ``side`` "left",
     "right" or None (the person's side). ``point_indices`` index ``Reconstruction.points_B``.
     ``members`` the anatomical parts (for a cleaning region; [key] for an anatomical one);
-    ``view`` the anchor view the region was cut from (for a cleaning region: its members' views
-    joined by "+"). ``flagged`` is True when the region is unreliable (see ``warnings``).
+    ``view`` the anchor view the region was cut from (for a cleaning region: the anchor view
+    that faces it best, by the same rule). ``landmark_indices`` the Face Mesh landmarks (indices
+    into the 468) on the region's triangles (boundary included). ``flagged`` is True when the
+    region is unreliable (see ``warnings``).
     """
 
     key: str
@@ -61,6 +63,7 @@ class Region:
     view: str | None = None
     flagged: bool = False
     warnings: list[str] = field(default_factory=list)
+    landmark_indices: list[int] = field(default_factory=list)
 
     @property
     def n_points(self) -> int:
