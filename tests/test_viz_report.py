@@ -59,7 +59,7 @@ def test_report_contents(tmp_path) -> None:
     assert p.imgs == ["fig.png"]
     assert "scene.html" in p.links and "#plan" in p.links
     assert ["forehead", "yes", "0.00123", "nasal", "no", "-"] == p.cells[3:]
-    assert 'class="mark">no<' in text
+    assert 'class="mark" style="background:#ffe0b3">no<' in text
     with pytest.raises(FileExistsError):
         write_report(out, "again", [sec])
 

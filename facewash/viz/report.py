@@ -14,7 +14,15 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
-__all__ = ["ReportError", "Table", "Figure", "Section", "write_report", "format_value"]
+__all__ = [
+    "ReportError",
+    "Table",
+    "Figure",
+    "Section",
+    "write_report",
+    "format_value",
+    "table_html",
+]
 
 
 class ReportError(ValueError):
@@ -100,7 +108,7 @@ caption { text-align: left; font-weight: 600; padding: 4px 0; }
 th, td { border: 1px solid #d3d9e0; padding: 3px 8px; text-align: right; }
 th { background: #eef1f5; }
 td:first-child, th:first-child { text-align: left; }
-td.mark { background: #ffe0b3; font-weight: 600; }
+td.mark, .mark { background: #ffe0b3; font-weight: 600; }
 figure { display: inline-block; margin: 6px 12px 10px 0; vertical-align: top; }
 figure img { max-width: 100%; border: 1px solid #dde3ea; }
 figcaption { font-size: 12px; color: #4a5560; max-width: 640px; }
@@ -123,7 +131,9 @@ def _check_ref(root: Path, ref: str, what: str) -> None:
         raise ReportError(f"{what} {ref!r}: no such file in {root}")
 
 
-def _table_html(t: Table) -> str:
+def table_html(t: Table) -> str:
+    """The HTML ``<table>`` of ``t`` (cells escaped; marked cells get class ``mark``), e.g. for
+    ``IPython.display.HTML`` in a notebook."""
     marks = set(map(tuple, t.marks))
     out = ["<table>"]
     if t.caption:
@@ -132,7 +142,7 @@ def _table_html(t: Table) -> str:
     for i, row in enumerate(t.rows):
         cells = []
         for j, v in enumerate(row):
-            cls = ' class="mark"' if (i, j) in marks else ""
+            cls = ' class="mark" style="background:#ffe0b3"' if (i, j) in marks else ""
             cells.append(f"<td{cls}>{_esc(format_value(v))}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</table>")
@@ -151,7 +161,7 @@ def _section_html(s: Section, root: Path, level: int = 2) -> str:
             out.append(f'<a href="{_esc(href)}">{_esc(label)}</a>')
         out.append("</p>")
     for t in s.tables:
-        out.append(_table_html(t))
+        out.append(table_html(t))
     for f in s.figures:
         _check_ref(root, f.path, f"section {s.title!r}: figure")
         out.append(
