@@ -54,10 +54,11 @@ def _region_trajectory(X_ET: np.ndarray, c: np.ndarray, n_out: np.ndarray) -> np
     Q = []
     for s in np.linspace(-0.01, 0.01, 21):
         X = make_pose(R, c + s * x)
-        sols = ik_tool(X, X_ET, q_seed=Q[-1] if Q else None)
+        sols = ik_tool(X, X_ET)
         if not sols:
             return None
-        Q.append(sols[0].q)
+        ref = Q[-1] if Q else sols[0].q
+        Q.append(min(sols, key=lambda s: float(np.abs(s.q - ref).max())).q)
     return np.array(Q)
 
 

@@ -109,6 +109,7 @@ def _pose_axes(ax_p, ax_r, X: np.ndarray, label: str, marker: str | None) -> Non
     ax_r.set_ylabel("deg (Z-Y-X roll/pitch/yaw)")
     ax_r.set_xlabel("sample index")
     for ax in (ax_p, ax_r):
+        ax.ticklabel_format(axis="y", useOffset=False)
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
 
@@ -234,6 +235,8 @@ def plot_step_deltas(
         if bound is not None:
             ax.axhline(scale * bound, color="k", ls="--", lw=0.8, label="bound")
         ax.grid(alpha=0.3)
+        ax.ticklabel_format(axis="y", useOffset=False)
+        ax.set_ylim(bottom=0.0)
     a1.set_title(
         title
         or f"per-step deltas (max {1e3 * dp.max():.2f} mm, {np.rad2deg(dr.max()):.2f} deg, "
