@@ -16,7 +16,9 @@ partition of the face into N regions as
 * the second sum is the **within-region curvature non-uniformity**: sigma_r is the RMS angle
   (rad) between the region's point normals and their mean normal, over ``sigma_ref``
   (``spread_reference_rad``, default 0.35 rad = 20 deg). A plane scores 0; a region whose
-  normals spread by 20 deg RMS scores 1.
+  normals spread by 20 deg RMS scores 1. It measures how non-uniform the surface orientation
+  is over the region, the integrated effect of its curvature: the tool has to turn that much
+  while it sweeps the region (a sphere cap scores > 0 although its curvature is constant).
 
 C is dimensionless. Merging regions removes connections but increases each merged region's
 normal spread; the 9 cleaning regions should score lower than the 16 anatomical ones.

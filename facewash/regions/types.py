@@ -80,7 +80,11 @@ class FaceRegions:
     ``keepout`` hole key -> (M, 3) closed 3D polygon in {B} (landmark positions, NaN rows where a
     landmark is missing); ``keepout_loops`` / ``region_loops`` the landmark-index loops;
     ``keepout_point_indices`` cloud points that fell inside a hole; ``flagged`` the keys of
-    unreliable regions, ``warnings`` human-readable notes; ``info`` extra numbers.
+    unreliable regions, ``warnings`` human-readable notes; ``info``: "face_frame" (fitted
+    canonical face: scale, R_BF, p_BF, rms_m), "cut" (point counts per assignment rule),
+    "view_scores" (region -> view -> alignment cosine), "landmarks_filled_B" (468, 3) the
+    landmarks used (missing ones filled), "label_images" (view -> (H, W) label image) and
+    "labels" (N,) the cut's label per point (index into ``cut.LABEL_KEYS``, -1 none).
     """
 
     anatomical: dict[str, Region]
