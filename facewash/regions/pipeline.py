@@ -25,7 +25,7 @@ from facewash.regions.merge import best_view, compute_thresholds, is_complex, me
 from facewash.regions.topology import region_triangles
 from facewash.regions.types import FaceRegions, Region
 
-__all__ = ["RegionConfig", "ReconstructionError", "segment", "regions_from_cli"]
+__all__ = ["RegionConfig", "ReconstructionError", "LandmarkError", "segment", "regions_from_cli"]
 
 
 class ReconstructionError(ValueError):
@@ -203,6 +203,3 @@ def regions_from_cli(args: argparse.Namespace) -> int:
         print(f"warning: {w}")
     print(f"wrote {len(written)} files to {out}")
     return 0
-
-
-__all__ += ["LandmarkError"]

@@ -77,8 +77,9 @@ class FaceRegions:
     ``anatomical`` 16 and ``cleaning`` 9 regions keyed by region key; ``thresholds`` the
     complexity thresholds (surface_variation, mean_curvature on |H| in 1/m, gaussian_curvature on
     |K| in 1/m^2); ``complexity`` {"anatomical": C16, "cleaning": C9} plus their breakdowns;
-    ``keepout`` hole key -> (M, 3) closed 3D polygon in {B} (landmark positions, NaN rows where a
-    landmark is missing); ``keepout_loops`` / ``region_loops`` the landmark-index loops;
+    ``keepout`` hole key -> (M, 3) closed 3D polygon in {B} (landmark positions; landmarks that
+    were not located are filled from the fitted canonical face); ``keepout_loops`` /
+    ``region_loops`` the landmark-index loops;
     ``keepout_point_indices`` cloud points that fell inside a hole; ``flagged`` the keys of
     unreliable regions, ``warnings`` human-readable notes; ``info``: "face_frame" (fitted
     canonical face: scale, R_BF, p_BF, rms_m), "cut" (point counts per assignment rule),
