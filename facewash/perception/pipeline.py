@@ -225,6 +225,35 @@ class Fuser:
                 )
         self._frames_since_sor = 0
 
+    def final_cloud(self, X_BW: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+        """The fused cloud in {B}: voxels seen ``min_voxel_count`` times, outliers removed,
+        outward normals (towards the cameras that saw each point), plane-projection smoothing.
+        ``X_BW`` places the model frame in {B} (default identity). Returns (points (N,3) m,
+        normals (N,3), colours (N,3) in [0,1])."""
+        cfg = self.config
+        X_BW = np.eye(4) if X_BW is None else X_BW
+        acc = self.acc
+        keep = acc.occupied(cfg.min_voxel_count)
+        if keep.sum() < 100:
+            keep = acc.occupied(1)
+        if keep.sum() < 4:
+            z = np.zeros((0, 3))
+            return z, z.copy(), z.copy()
+        pts_W = acc.points(keep)
+        cols = acc.colors(keep)
+        view_W = acc.view_dirs(keep)
+        inl = remove_statistical_outliers(pts_W, cfg.sor_neighbors, cfg.sor_std_ratio)
+        pts_W, cols, view_W = pts_W[inl], cols[inl], view_W[inl]
+        points_B = transform_points(X_BW, pts_W)
+        view_B = view_W @ X_BW[:3, :3].T
+        normals_B = estimate_normals(points_B, cfg.normal_radius, toward=view_B)
+        if cfg.smooth_radius > 0:
+            points_B = project_to_local_planes(
+                points_B, normals_B, cfg.smooth_radius, cfg.smooth_iterations
+            )
+            normals_B = estimate_normals(points_B, cfg.normal_radius, toward=view_B)
+        return points_B, normals_B, cols
+
     def pose(self, i: int) -> np.ndarray:
         """X_WC of frame i; for a dropped frame, the arm-predicted one from the nearest valid
         earlier frame (or its prior if none)."""
@@ -322,24 +351,7 @@ def reconstruct(
             i = front.index
             X_BW = fuser.X_BC_prior[i] @ invert(fuser.pose(i))
 
-    # Final cloud in {B}.
-    acc = fuser.acc
-    keep = acc.occupied(cfg.min_voxel_count)
-    if keep.sum() < 100:
-        keep = acc.occupied(1)
-    pts_W = acc.points(keep)
-    cols = acc.colors(keep)
-    view_W = acc.view_dirs(keep)
-    inl = remove_statistical_outliers(pts_W, cfg.sor_neighbors, cfg.sor_std_ratio)
-    pts_W, cols, view_W = pts_W[inl], cols[inl], view_W[inl]
-    points_B = transform_points(X_BW, pts_W)
-    view_B = view_W @ X_BW[:3, :3].T
-    normals_B = estimate_normals(points_B, cfg.normal_radius, toward=view_B)
-    if cfg.smooth_radius > 0:
-        points_B = project_to_local_planes(
-            points_B, normals_B, cfg.smooth_radius, cfg.smooth_iterations
-        )
-        normals_B = estimate_normals(points_B, cfg.normal_radius, toward=view_B)
+    points_B, normals_B, cols = fuser.final_cloud(X_BW)
 
     # Landmarks.
     anchor_views: dict[str, AnchorView] = {}
@@ -447,10 +459,13 @@ def summarize_reports(reports: list[dict[str, Any]]) -> str:
 def reconstruct_from_cli(args: Any) -> int:
     """``facewash reconstruct CAPTURE --out DIR [--registration model|chain|arm]``."""
     from facewash.io.capture import ensure_empty_dir
-    from facewash.io.recon_io import save_reconstruction
+    from facewash.io.recon_io import ReconIOError, save_reconstruction
 
     out = Path(args.out)
-    ensure_empty_dir(out, "reconstruction", overwrite=getattr(args, "overwrite", False))
+    try:
+        ensure_empty_dir(out, "reconstruction", overwrite=getattr(args, "overwrite", False))
+    except FileExistsError as e:
+        raise ReconIOError(str(e)) from None
     cap = load_capture(args.capture)
     cfg = ReconConfig(registration=getattr(args, "registration", "model"))
     recon = reconstruct(cap, cfg, progress=True)
