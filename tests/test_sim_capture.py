@@ -98,13 +98,21 @@ def test_mediapipe_finds_one_face_where_the_true_landmarks_project(capture_dir, 
         proj = np.stack(
             [K.fx * p_C[:, 0] / p_C[:, 2] + K.cx, K.fy * p_C[:, 1] / p_C[:, 2] + K.cy], 1
         )
-        e = np.linalg.norm(det - proj, axis=1)
+        # Compare where the landmark is visible: its depth matches the rendered depth there
+        # (hidden contour points are guessed by MediaPipe, not seen).
+        d = cap.load_depth(f)
+        ui = np.clip(np.round(proj).astype(int), 0, [K.width - 1, K.height - 1])
+        dz = d[ui[:, 1], ui[:, 0]]
+        with np.errstate(invalid="ignore"):
+            vis = np.isfinite(dz) & (p_C[:, 2] < dz + 0.004)
+        e = np.linalg.norm(det - proj, axis=1)[vis]
         print(
-            f"{name}: landmark reprojection median {np.median(e):.2f} px, "
-            f"p90 {np.percentile(e, 90):.2f} px, max {e.max():.2f} px"
+            f"{name}: {vis.sum()} visible landmarks, reprojection vs MediaPipe median "
+            f"{np.median(e):.2f} px, p90 {np.percentile(e, 90):.2f} px, max {e.max():.2f} px"
         )
+        assert vis.sum() > 250
         assert np.median(e) < 5.0
-        assert np.percentile(e, 90) < 14.0
+        assert np.percentile(e, 90) < 12.0
 
 
 def test_back_projected_depth_lies_on_the_true_surface(capture_dir):

@@ -44,11 +44,12 @@ __all__ = [
     "HEAD_VERSION",
 ]
 
-HEAD_VERSION = 4  # bump when the generator changes (part of the cache key)
+HEAD_VERSION = 9  # bump when the generator changes (part of the cache key)
 N_LANDMARKS = 468
 # Face-contour landmarks at the cheekbones (person's right, person's left).
 CHEEK_RIGHT, CHEEK_LEFT = 234, 454
 CM = 0.01
+_UV_PULL = 0.12  # texture pull-in at the face oval (fraction of its radius)
 
 
 class HeadError(ValueError):
@@ -325,9 +326,14 @@ def _median_patch(img: np.ndarray, xy: np.ndarray, half: int) -> np.ndarray:
     return np.median(np.concatenate(cols), axis=0)
 
 
-def _build_texture(photo: np.ndarray, px: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+def _build_texture(
+    photo: np.ndarray, px: np.ndarray, oval: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, dict]:
     """Crop/upsample the photo around the face; add hair and skin patches.
 
+    The face periphery's texture coordinates are pulled towards the nose (by ``_UV_PULL`` at
+    the oval: MediaPipe's contour points sit on the very edge of the face, where the photo
+    may already show background).
     Returns (texture, uv_face (468,2), patch uv by name)."""
     h, w = photo.shape[:2]
     face_w = np.linalg.norm(px[CHEEK_LEFT, :2] - px[CHEEK_RIGHT, :2])
@@ -354,6 +360,20 @@ def _build_texture(photo: np.ndarray, px: np.ndarray) -> tuple[np.ndarray, np.nd
     # Image pixel (OpenCV) -> crop pixel -> OBJ uv (v up, pixel centres at +0.5).
     cx = (px[:, 0] - lo[0] + 0.5) * sx
     cy = (px[:, 1] - lo[1] + 0.5) * sy
+    # Compress the lower periphery radially about the nose tip: factor 1 - k w rho^2, rho =
+    # radius relative to the oval at the same angle, w ramps from 0 at the eyes to 1 a bit
+    # lower (jaw and chin, where the photo shows background or collar past the contour).
+    c0 = np.array([cx[4], cy[4]])
+    rx, ry = cx - c0[0], cy - c0[1]
+    r, ang = np.hypot(rx, ry), np.arctan2(ry, rx)
+    order = np.argsort(ang[oval])
+    a_o, r_o = ang[oval][order], r[oval][order]
+    r_oval = np.interp(ang, a_o, r_o, period=2 * np.pi)
+    rho = np.clip(r / np.maximum(r_oval, 1e-9), 0.0, 1.0)
+    y_eye, y_chin = cy[[33, 263]].mean(), cy[152]
+    w = np.clip((cy - y_eye) / (0.3 * (y_chin - y_eye)), 0.0, 1.0)
+    f = 1.0 - _UV_PULL * w * rho**2
+    cx, cy = c0[0] + f * rx, c0[1] + f * ry
     uv_face = np.stack([cx / W, 1.0 - cy / H], 1)
     patches = {
         "hair": np.array([(cw // 4 + 0.5) / W, 1.0 - (ch + strip / 2) / H]),
@@ -394,7 +414,7 @@ def generate_head(
     deform: float = 0.0,
     seed: int = 0,
     cache_dir: str | Path | None = None,
-    photo_weight: float = 0.5,
+    photo_weight: float = 0.75,
     n_rings: int = 12,
     subdivisions: int = 2,
 ) -> HeadModel:
@@ -455,11 +475,7 @@ def _generate(photo: np.ndarray, p: dict) -> dict:
     if fn[:, 2].sum() < 0:
         Fc = Fc[:, ::-1].copy()
     V, F, is_face, oval = _close_head(V_face, Fc, p["n_rings"])
-    tex, uv_face, patches = _build_texture(photo, px)
-    # Pull the oval's texture coordinates slightly inwards: MediaPipe's contour points sit on
-    # the very edge of the face, where the photo may already show collar or background.
-    c_uv = uv_face[4]
-    uv_face[oval] = c_uv + 0.9 * (uv_face[oval] - c_uv)
+    tex, uv_face, patches = _build_texture(photo, px, oval)
     uv = np.empty((len(F), 3, 2))
     uv[is_face] = uv_face[F[is_face]]
     cen = V[F].mean(1)
