@@ -79,8 +79,10 @@ def _stats(e: np.ndarray) -> dict[str, float]:
     }
 
 
-def evaluate(recon: Reconstruction, truth: Truth) -> dict[str, Any]:
-    """Errors of ``recon`` vs ``truth`` (metres; rotations in radians)."""
+def evaluate(recon: Reconstruction, truth: Truth, face_distance: float = 0.35) -> dict[str, Any]:
+    """Errors of ``recon`` vs ``truth`` (metres; rotations in radians). The anchor pose error
+    (registration drift + hand-eye error) is given as camera translation, rotation, and the
+    displacement ``at_face`` of a point ``face_distance`` m along the camera axis."""
     err = np.linalg.norm(recon.landmarks_B - truth.landmarks_B, axis=1)
     out: dict[str, Any] = {"landmarks": _stats(err), "landmarks_missing": int(np.isnan(err).sum())}
     out["landmark_areas"] = {a: _stats(err[idx]) for a, idx in landmark_areas().items()}
@@ -94,9 +96,12 @@ def evaluate(recon: Reconstruction, truth: Truth) -> dict[str, Any]:
             i = _anchor_index(recon, a)
             if i is not None and i < len(true_cams):
                 D = invert(true_cams[i]) @ v.X_BC
+                # displacement of what the camera sees: a point on its axis at the face
+                p_face = np.array([0.0, 0.0, face_distance, 1.0])
                 poses[a] = {
                     "translation": float(np.linalg.norm(D[:3, 3])),
                     "rotation": rotation_angle(D[:3, :3]),
+                    "at_face": float(np.linalg.norm((D @ p_face - p_face)[:3])),
                 }
         out["anchor_pose_error"] = poses
     return out
@@ -129,6 +134,6 @@ def format_evaluation(ev: dict[str, Any]) -> str:
     for a, s in ev.get("anchor_pose_error", {}).items():
         lines.append(
             f"anchor {a}: camera pose error {s['translation'] * 1e3:.2f} mm, "
-            f"{np.degrees(s['rotation']):.3f} deg"
+            f"{np.degrees(s['rotation']):.3f} deg; {s['at_face'] * 1e3:.2f} mm at the face"
         )
     return "\n".join(lines)

@@ -462,11 +462,11 @@ def reconstruct_from_cli(args: Any) -> int:
     from facewash.io.recon_io import ReconIOError, save_reconstruction
 
     out = Path(args.out)
+    cap = load_capture(args.capture)  # validate the input before touching the output
     try:
         ensure_empty_dir(out, "reconstruction", overwrite=getattr(args, "overwrite", False))
     except FileExistsError as e:
         raise ReconIOError(str(e)) from None
-    cap = load_capture(args.capture)
     cfg = ReconConfig(registration=getattr(args, "registration", "model"))
     recon = reconstruct(cap, cfg, progress=True)
     save_reconstruction(recon, out, overwrite=True)
