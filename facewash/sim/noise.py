@@ -90,17 +90,28 @@ class DepthNoiseConfig:
 def _depth_edges(z: np.ndarray, jump: float) -> tuple[np.ndarray, np.ndarray]:
     """Edge mask (pixels with a 4-neighbour more than ``jump`` away, or next to no data) and,
     for each, the depth of its farthest valid neighbour (the other side of the edge)."""
-    H, W = z.shape
-    zp = np.pad(z, 1, constant_values=np.nan)
-    nbrs = np.stack([zp[:-2, 1:-1], zp[2:, 1:-1], zp[1:-1, :-2], zp[1:-1, 2:]])
     valid = np.isfinite(z)
-    with np.errstate(invalid="ignore"):
-        diff = np.abs(nbrs - z[None])
-        jumpy = np.any(diff > jump, axis=0)
-    far = np.nanmax(np.where(np.isfinite(nbrs), nbrs, -np.inf), axis=0)
-    hole_next = np.any(~np.isfinite(nbrs), axis=0)
-    edge = valid & (jumpy | hole_next)
-    return edge, far
+    zf = np.where(valid, z, 0.0).astype(np.float32)
+    jumpy = np.zeros(z.shape, bool)
+    hole_next = np.zeros(z.shape, bool)
+    far = np.full(z.shape, -np.inf, np.float32)
+    H, W = z.shape
+    # (target slice, source slice) for the up, down, left, right neighbours.
+    shifts = [
+        ((slice(1, H), slice(None)), (slice(0, H - 1), slice(None))),
+        ((slice(0, H - 1), slice(None)), (slice(1, H), slice(None))),
+        ((slice(None), slice(1, W)), (slice(None), slice(0, W - 1))),
+        ((slice(None), slice(0, W - 1)), (slice(None), slice(1, W))),
+    ]
+    for dst, src in shifts:
+        n, nv = zf[src], valid[src]
+        jumpy[dst] |= nv & (np.abs(n - zf[dst]) > jump)
+        hole_next[dst] |= ~nv
+        far[dst] = np.maximum(far[dst], np.where(nv, n, -np.inf))
+    # The image border counts as "next to no data" too.
+    hole_next[0, :] = hole_next[-1, :] = True
+    hole_next[:, 0] = hole_next[:, -1] = True
+    return valid & (jumpy | hole_next), far.astype(np.float64)
 
 
 def apply_depth_noise(
@@ -114,9 +125,9 @@ def apply_depth_noise(
     out = z.copy()
     if config.sigma_ref > 0:
         s = np.where(valid, config.sigma(np.nan_to_num(z)), 0.0)
-        white = rng.standard_normal(z.shape)
+        white = rng.standard_normal(z.shape, dtype=np.float32)
         smooth = cv2.GaussianBlur(
-            rng.standard_normal(z.shape).astype(np.float32), (0, 0), config.correlation_px
+            rng.standard_normal(z.shape, dtype=np.float32), (0, 0), config.correlation_px
         ).astype(np.float64)
         smooth /= max(float(smooth.std()), 1e-12)
         c = config.correlated_share
@@ -157,7 +168,9 @@ def add_color_noise(rgb: np.ndarray, sigma: float, rng: np.random.Generator) -> 
     """Add Gaussian noise of std ``sigma`` (8-bit counts) to an RGB uint8 image."""
     if sigma <= 0:
         return np.asarray(rgb, np.uint8).copy()
-    noisy = rgb.astype(np.float32) + rng.normal(0.0, sigma, rgb.shape).astype(np.float32)
+    noisy = rgb.astype(np.float32) + np.float32(sigma) * rng.standard_normal(
+        rgb.shape, dtype=np.float32
+    )
     return np.clip(np.round(noisy), 0, 255).astype(np.uint8)
 
 
