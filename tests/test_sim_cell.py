@@ -115,3 +115,25 @@ def test_station_hardware_needs_a_client_and_unknown_scenarios_fail():
         build_station("hardware", CellConfig())
     with pytest.raises(StationError, match="scenario"):
         build_station("gazebo", CellConfig())
+
+
+def test_station_renders_what_the_trajectory_diagram_renders():
+    """The station (SimArm in the loop) and the capture diagram (trajectory straight into the
+    geometry) show the same image for the same joints: swapping the arm system is seamless."""
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from facewash.io.capture import d435_color_640x480
+    from facewash.sim.cell_sim import build_trajectory_diagram, color_from_port
+
+    cfg = CellConfig()
+    q = np.array([1.55, 1.58, -1.46, -0.9, -1.78, 1.48])  # a left-anchor-like pose
+    traj = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.column_stack([q, q]))
+    diagram, _ = build_trajectory_diagram(cfg, d435_color_640x480(), traj)
+    ctx = diagram.CreateDefaultContext()
+    a = color_from_port(diagram.GetOutputPort("color_image"), ctx)
+    station = build_station("sim", cfg)
+    sctx = station.diagram.CreateDefaultContext()
+    station.diagram.GetInputPort("q_commanded").FixValue(sctx, q)
+    b = color_from_port(station.diagram.GetOutputPort("color_image"), sctx)
+    assert a.std() > 5  # the head is in view, not an empty background
+    np.testing.assert_array_equal(a, b)
