@@ -190,3 +190,26 @@ def test_run_demo_refuses_non_empty_folder(tmp_path) -> None:
         run_demo(tmp_path)
     assert (tmp_path / "keep.txt").read_text() == "user data"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
+
+
+@pytest.mark.slow
+def test_run_demo_end_to_end(tmp_path, capsys) -> None:
+    """simulate -> plan (ours and paper, forehead only) -> report, through run_demo."""
+    import importlib.util
+
+    if importlib.util.find_spec("facewash.planning.pipeline") is None:
+        pytest.skip("facewash.planning.pipeline is not available yet")
+    from facewash.viz.demo import DemoConfig, run_demo
+
+    out = tmp_path / "demo"
+    cfg = DemoConfig(regions=("forehead",), animation_rate=5.0)
+    assert run_demo(out, seed=0, n_frames=N_FRAMES, config=cfg, progress=False) == 0
+    printed = capsys.readouterr().out
+    assert f"report: {(out / 'report.html').resolve()}" in printed
+    assert "forehead" in printed
+    for name in ("capture/capture.json", "plan/plan.json", "plan_paper/plan.json", "scene.html"):
+        assert (out / name).is_file(), name
+    p = _Refs()
+    p.feed((out / "report.html").read_text())
+    assert p.imgs and all((out / ref).is_file() for ref in p.imgs)
+    assert any("forehead_joints" in ref for ref in p.imgs)

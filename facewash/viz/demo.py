@@ -44,7 +44,8 @@ class DemoConfig:
     first one is "ours" and drives the scene); ``animation_rate``: frames per second (Hz) of
     the recorded arm animation; ``detail_regions``: regions that get pose/joint/step figures
     (None: all); ``transit``: seconds of the display-only joint move between regions in the
-    animation; ``pose_every``: draw every n-th tool z axis in the scene.
+    animation; ``pose_every``: draw every n-th tool z axis in the scene; ``regions``: the
+    cleaning regions to plan (None: all nine).
     """
 
     n_frames: int = 24
@@ -53,6 +54,7 @@ class DemoConfig:
     detail_regions: tuple[str, ...] | None = None
     transit: float = 1.0
     pose_every: int = 8
+    regions: tuple[str, ...] | None = None
 
 
 def _plan_dir_name(method: str, first: bool) -> str:
@@ -523,7 +525,8 @@ def run_demo(
         t1 = time.perf_counter()
         d = out / _plan_dir_name(m, i == 0)
         print(f"[2/3] planning with method '{m}' -> {d}")
-        plan(cap, d, PlanConfig(), method=m, progress=progress)
+        kw = {} if config.regions is None else {"regions": list(config.regions)}
+        plan(cap, d, PlanConfig(), method=m, progress=progress, **kw)
         plan_dirs[m] = d
         timings[f"plan ({m})"] = time.perf_counter() - t1
     t2 = time.perf_counter()
