@@ -168,6 +168,9 @@ def test_build_report_from_plan_dirs(capture_dir, plan_dirs, tmp_path) -> None:
     # The plan metrics are the ones in plan.json; the failed region is flagged.
     ours = load_plan_dir(plan_dirs["ours"])
     assert summary["methods"]["ours"]["regions"]["nasal"]["valid"] is False
+    # plan.json says valid: false, so the executor's checks refuse it, and the report says so.
+    assert summary["execute_ready"] == {"ours": False, "paper": False}
+    assert "did not pass validation" in body
     assert set(summary["scene"]["trajectories"]) == set(ours.trajectories)
     # The scene has the recorded animation of all regions in a row.
     duration = sum(t.duration for t in ours.trajectories.values())

@@ -442,6 +442,18 @@ def build_report(
         anchor="scene",
     )
 
+    # Would the executor accept the plans (facewash.hardware.plan_file checks)?
+    from facewash.hardware.plan_file import load_plan
+
+    exec_rows = []
+    for m, d in plan_dirs.items():
+        try:
+            load_plan(Path(d))
+            exec_rows.append([m, "yes", ""])
+        except ValueError as e:
+            exec_rows.append([m, "no", str(e)])
+    summary["execute_ready"] = {r[0]: r[1] == "yes" for r in exec_rows}
+
     # Summary.
     rows = [[k, v] for k, v in (timings or {}).items()]
     summ = Section(
@@ -450,7 +462,15 @@ def build_report(
             f"Capture {Path(capture_dir).name}: {len(capture.frames)} frames; plans: "
             + ", ".join(f"{m} {'valid' if plans[m].valid else 'NOT valid'}" for m in methods)
         ],
-        tables=[Table(["stage", "time s"], rows, "Run time")] if rows else [],
+        tables=[
+            Table(
+                ["plan", "accepted by facewash execute", "reason"],
+                exec_rows,
+                "Plan checks of the executor (hardware.plan_file.load_plan)",
+                marks=[(i, 1) for i, r in enumerate(exec_rows) if r[1] == "no"],
+            )
+        ]
+        + ([Table(["stage", "time s"], rows, "Run time")] if rows else []),
         links=[("scene.html", "open the 3D scene")],
         anchor="summary",
     )
