@@ -191,11 +191,13 @@ def nb03() -> nbformat.NotebookNode:
         ),
         new_markdown_cell("## Reachable and interpolated poses"),
         new_code_cell(
-            "from facewash.viz.demo import _knot_poses\n"
+            "from facewash.viz.demo import pre_interpolation_poses\n"
             "from facewash.viz.plots import plot_pose_sequence\n\n"
             "for method, p in plans.items():\n"
             "    tr = p.trajectories[REGION]\n"
-            "    X_before, label = _knot_poses(p.region_meta().get(REGION, {}), tr)\n"
+            "    X_before, label = pre_interpolation_poses(\n"
+            "        p.region_meta().get(REGION, {}), tr, results[method].regions[REGION]\n"
+            "    )\n"
             "    png = plot_pose_sequence(\n"
             "        tr.X_BT, OUT / f'{method}_poses.png', X_before=X_before,\n"
             "        labels=(label, 'interpolated poses'), title=f'{REGION}, method {method!r}',\n"

@@ -29,7 +29,15 @@ from facewash.models.cell_config import CellConfig
 from facewash.viz.plan_data import PlanData, Trajectory, load_plan_dir
 from facewash.viz.report import Figure, Section, Table, write_report
 
-__all__ = ["DemoError", "DemoConfig", "run_demo", "build_report", "build_scene", "accuracy"]
+__all__ = [
+    "DemoError",
+    "DemoConfig",
+    "run_demo",
+    "build_report",
+    "build_scene",
+    "accuracy",
+    "pre_interpolation_poses",
+]
 
 
 class DemoError(ValueError):
@@ -155,17 +163,24 @@ def build_scene(
 
 
 # --------------------------------------------------------------------------- figures
-def _knot_poses(entry: Mapping[str, Any], tr: Trajectory) -> tuple[np.ndarray, str]:
-    """The reachable (pre-interpolation) poses of a region if ``plan.json`` lists them, else
-    the trajectory samples closest to the region's waypoints (if listed), else every 10th."""
-    for key in ("knots_X_BT", "reachable_X_BT", "knots"):
+def pre_interpolation_poses(
+    entry: Mapping[str, Any], tr: Trajectory, region_plan: Any = None
+) -> tuple[np.ndarray, str]:
+    """The reachable (pre-interpolation) poses of a region if ``plan.json`` (or the in-memory
+    ``RegionPlan``) lists them, else the trajectory samples closest to the region's waypoints
+    (if listed), else every n-th sample (~40 shown)."""
+    for key in ("knots_X_BT", "reachable_X_BT", "X_knots", "knots"):
         v = entry.get(key)
-        if isinstance(v, list) and v:
+        if v is None and region_plan is not None:
+            v = getattr(region_plan, key, None)
+        if v is not None and len(v):
             X = np.asarray(v, float)
             if X.ndim == 3 and X.shape[1:] == (4, 4):
                 return X, "reachable poses"
     wp = entry.get("waypoints_B") or entry.get("waypoints")
-    if isinstance(wp, list) and wp:
+    if wp is None and region_plan is not None:
+        wp = getattr(region_plan, "waypoints_B", None)
+    if wp is not None and len(wp):
         W = np.asarray(wp, float).reshape(-1, 3)
         d = np.linalg.norm(tr.X_BT[None, :, :3, 3] - W[:, None, :], axis=2)
         idx = np.unique(np.argmin(d, axis=1))
@@ -222,11 +237,14 @@ def build_report(
     timings: Mapping[str, float] | None = None,
     config: DemoConfig | None = None,
     progress: bool = True,
+    results: Mapping[str, Any] | None = None,
 ) -> tuple[Path, dict[str, Any]]:
     """Figures (``out_dir/figures``), the Meshcat scene (``scene.html``) and ``report.html``
     from a capture and plan directories keyed by method (the first is ours). ``out_dir`` may
     already hold the capture/plan folders, but ``figures/``, ``scene.html`` and
-    ``report.html`` must not exist. Returns the report path and the numbers shown."""
+    ``report.html`` must not exist. ``results`` (optional, by method) are the in-memory
+    ``PlanResult``s, used for what the plan directory does not hold (the pre-interpolation
+    poses). Returns the report path and the numbers shown."""
     from facewash.viz.plots import (
         plot_bars,
         plot_joint_sequence,
@@ -353,7 +371,10 @@ def build_report(
     for n in detail:
         tr = ours.trajectories[n]
         entry = metas[methods[0]].get(n, {})
-        Xb, lbl = _knot_poses(entry, tr)
+        rp = None
+        if results is not None and methods[0] in results:
+            rp = getattr(results[methods[0]], "regions", {}).get(n)
+        Xb, lbl = pre_interpolation_poses(entry, tr, rp)
         sub = Section(n.replace("_", " "))
         f1 = plot_pose_sequence(
             tr.X_BT,
@@ -541,17 +562,18 @@ def run_demo(
     cap = simulate_capture(out / "capture", SimConfig(seed=seed, n_frames=n), progress=progress)
     timings["simulate"] = time.perf_counter() - t0
     plan_dirs: dict[str, Path] = {}
+    results: dict[str, Any] = {}
     for i, m in enumerate(config.methods):
         t1 = time.perf_counter()
         d = out / _plan_dir_name(m, i == 0)
         print(f"[2/3] planning with method '{m}' -> {d}")
         kw = {} if config.regions is None else {"regions": list(config.regions)}
-        plan(cap, d, PlanConfig(), method=m, progress=progress, **kw)
+        results[m] = plan(cap, d, PlanConfig(), method=m, progress=progress, **kw)
         plan_dirs[m] = d
         timings[f"plan ({m})"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     print("[3/3] figures, 3D scene and report")
-    report, summary = build_report(out, cap, plan_dirs, timings, config, progress)
+    report, summary = build_report(out, cap, plan_dirs, timings, config, progress, results)
     timings["report"] = time.perf_counter() - t2
     timings["total"] = time.perf_counter() - t0
     _print_summary(summary, timings, report)
