@@ -25,45 +25,74 @@ def _keys(points: np.ndarray, voxel: float) -> np.ndarray:
 
 
 class VoxelAccumulator:
-    """Accumulates points (N,3) in one frame into voxels of ``voxel`` m."""
+    """Accumulates points (N,3) in one frame into voxels of ``voxel`` m.
+
+    Storage grows by doubling (voxel data are appended in arrival order); a sorted copy of
+    the keys is kept for lookup, so adding a frame costs one sort of its own keys plus a
+    merge of the key index, never a reshuffle of the voxel data.
+    """
+
+    _FIELDS = ("sum_p", "sum_c", "sum_n", "sum_cam", "count", "count_n")
 
     def __init__(self, voxel: float) -> None:
         if voxel <= 0:
             raise ValueError("VoxelAccumulator: voxel must be positive (m)")
         self.voxel = float(voxel)
-        self.keys = np.zeros(0, np.int64)
-        self.sum_p = np.zeros((0, 3))
-        self.sum_c = np.zeros((0, 3))
-        self.sum_n = np.zeros((0, 3))
-        self.sum_view = np.zeros((0, 3))
-        self.count = np.zeros(0, np.int64)
-        self.count_n = np.zeros(0, np.int64)
+        self._n = 0
+        self._keys = np.zeros(0, np.int64)
+        self._sum_p = np.zeros((0, 3))
+        self._sum_c = np.zeros((0, 3))
+        self._sum_n = np.zeros((0, 3))
+        self._sum_cam = np.zeros((0, 3))  # sum of camera positions over the observations
+        self._count = np.zeros(0, np.int64)
+        self._count_n = np.zeros(0, np.int64)
+        self._sorted = np.zeros(0, np.int64)  # keys, sorted
+        self._slot = np.zeros(0, np.int64)  # slot of each sorted key
 
     def __len__(self) -> int:
-        return int(self.keys.size)
+        return self._n
+
+    # read-only views of the used part
+    keys = property(lambda self: self._keys[: self._n])
+    sum_p = property(lambda self: self._sum_p[: self._n])
+    sum_c = property(lambda self: self._sum_c[: self._n])
+    sum_n = property(lambda self: self._sum_n[: self._n])
+    sum_cam = property(lambda self: self._sum_cam[: self._n])
+    count = property(lambda self: self._count[: self._n])
+    count_n = property(lambda self: self._count_n[: self._n])
+
+    def _reserve(self, n: int) -> None:
+        cap = len(self._keys)
+        if n <= cap:
+            return
+        new_cap = max(n, 2 * cap, 1024)
+        for name in ("_keys",) + tuple("_" + f for f in self._FIELDS):
+            a = getattr(self, name)
+            b = np.zeros((new_cap,) + a.shape[1:], a.dtype)
+            b[: self._n] = a[: self._n]
+            setattr(self, name, b)
 
     def _merge(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Unique voxel keys of a batch, their slots in the (sorted) key array (new voxels
-        inserted), and the inverse map batch -> unique."""
+        """Slots of the batch's unique voxel keys (new voxels appended) and the inverse map
+        batch -> unique."""
         uk, inv = np.unique(keys, return_inverse=True)
-        pos = np.searchsorted(self.keys, uk)
-        found = pos < self.keys.size
-        found[found] = self.keys[pos[found]] == uk[found]
+        pos = np.searchsorted(self._sorted, uk)
+        found = pos < self._sorted.size
+        found[found] = self._sorted[pos[found]] == uk[found]
+        slots = np.empty(uk.size, np.int64)
+        slots[found] = self._slot[pos[found]]
         new = uk[~found]
         if new.size:
-            allk = np.concatenate([self.keys, new])
-            order = np.argsort(allk, kind="stable")
-
-            def grow(a: np.ndarray) -> np.ndarray:
-                z = np.zeros((new.size,) + a.shape[1:], a.dtype)
-                return np.concatenate([a, z])[order]
-
-            self.sum_p, self.sum_c = grow(self.sum_p), grow(self.sum_c)
-            self.sum_n, self.sum_view = grow(self.sum_n), grow(self.sum_view)
-            self.count, self.count_n = grow(self.count), grow(self.count_n)
-            self.keys = allk[order]
-            pos = np.searchsorted(self.keys, uk)
-        return pos, inv
+            first = self._n
+            self._reserve(first + new.size)
+            new_slots = np.arange(first, first + new.size)
+            self._keys[first : first + new.size] = new
+            self._n += new.size
+            slots[~found] = new_slots
+            ins = pos[~found]
+            self._sorted = np.insert(self._sorted, ins, new)
+            self._slot = np.insert(self._slot, ins, new_slots)
+        return slots, inv
 
     @staticmethod
     def _sum(inv: np.ndarray, m: int, values: np.ndarray) -> np.ndarray:
@@ -83,23 +112,28 @@ class VoxelAccumulator:
             return
         pos, inv = self._merge(_keys(points, self.voxel))
         m = pos.size
-        self.sum_p[pos] += self._sum(inv, m, points)
-        if colors is not None:
-            self.sum_c[pos] += self._sum(inv, m, colors)
-        if camera_position is not None:
-            view = np.asarray(camera_position, float) - points
-            view /= np.linalg.norm(view, axis=1, keepdims=True) + 1e-12
-            self.sum_view[pos] += self._sum(inv, m, view)
         c = np.bincount(inv, minlength=m)
-        self.count[pos] += c
+        self._sum_p[pos] += self._sum(inv, m, points)
+        if colors is not None:
+            self._sum_c[pos] += self._sum(inv, m, colors)
+        if camera_position is not None:
+            self._sum_cam[pos] += c[:, None] * np.asarray(camera_position, float)[None, :]
+        self._count[pos] += c
         if normals is not None:
-            self.sum_n[pos] += self._sum(inv, m, normals)
-            self.count_n[pos] += c
+            self._sum_n[pos] += self._sum(inv, m, normals)
+            self._count_n[pos] += c
 
     def remove(self, keep: np.ndarray) -> None:
-        """Keep only the voxels where the boolean mask ``keep`` is True."""
-        for name in ("keys", "sum_p", "sum_c", "sum_n", "sum_view", "count", "count_n"):
-            setattr(self, name, getattr(self, name)[keep])
+        """Keep only the voxels where the boolean mask ``keep`` (len(self),) is True."""
+        keep = np.asarray(keep, bool)
+        if keep.shape != (self._n,):
+            raise ValueError(f"VoxelAccumulator.remove: mask must have {self._n} entries")
+        for name in ("_keys",) + tuple("_" + f for f in self._FIELDS):
+            setattr(self, name, getattr(self, name)[: self._n][keep].copy())
+        self._n = int(keep.sum())
+        order = np.argsort(self._keys)
+        self._sorted = self._keys[order]
+        self._slot = order.astype(np.int64)
 
     def occupied(self, min_count: int = 1) -> np.ndarray:
         """Boolean mask of the voxels holding at least ``min_count`` points."""
@@ -121,9 +155,11 @@ class VoxelAccumulator:
         return n / (np.linalg.norm(n, axis=1, keepdims=True) + 1e-12)
 
     def view_dirs(self, mask: np.ndarray | None = None) -> np.ndarray:
-        """Mean unit direction (M,3) from the voxel towards the cameras that saw it."""
+        """Mean unit direction (M,3) from the voxel towards the cameras that saw it (zero
+        where no camera position was given)."""
         m = self.count >= 1 if mask is None else mask
-        v = self.sum_view[m]
+        v = self.sum_cam[m] - self.sum_p[m]
+        v[~(np.abs(self.sum_cam[m]).sum(axis=1) > 0)] = 0.0
         return v / (np.linalg.norm(v, axis=1, keepdims=True) + 1e-12)
 
 

@@ -119,9 +119,16 @@ def prepare_frame(
         cols = np.zeros((len(pts), 3))
     if len(pts) < 50:
         return FrameCloud(pts, cols, np.zeros((0, 3)), np.zeros((0, 3)))
-    masked = np.full(depth_m.shape, np.nan, np.float32)
-    masked.flat[idx] = depth_m.flat[idx]
-    down, nrm = binned_cloud(masked, intr, config.bin_px)
+    # bin only the bounding box of the kept pixels (aligned to the bins)
+    b = config.bin_px
+    W = depth_m.shape[1]
+    u, v = idx % W, idx // W
+    u0, v0 = (u.min() // b) * b, (v.min() // b) * b
+    u1, v1 = u.max() + 1, v.max() + 1
+    masked = np.full((v1 - v0, u1 - u0), np.nan, np.float32)
+    masked[v - v0, u - u0] = depth_m.flat[idx]
+    fill = 0.5 / config.pixel_stride**2  # a strided back-projection fills fewer pixels
+    down, nrm = binned_cloud(masked, intr, b, min_fill=fill, offset=(u0, v0))
     return FrameCloud(pts, cols, down, nrm)
 
 
@@ -216,13 +223,15 @@ class Fuser:
         return rep
 
     def clean(self) -> None:
-        """Statistical outlier removal on the current model (voxels)."""
+        """Statistical outlier removal on the growing model: on the ICP target (the model
+        the next frames register against; cheap at its coarser voxel), or the fused cloud when
+        there is none. The fused cloud itself is cleaned once in ``final_cloud``."""
         cfg = self.config
-        for acc in (self.acc, self.icp_acc):
-            if len(acc):
-                acc.remove(
-                    remove_statistical_outliers(acc.points(), cfg.sor_neighbors, cfg.sor_std_ratio)
-                )
+        acc = self.icp_acc if len(self.icp_acc) else self.acc
+        if len(acc):
+            acc.remove(
+                remove_statistical_outliers(acc.points(), cfg.sor_neighbors, cfg.sor_std_ratio)
+            )
         self._frames_since_sor = 0
 
     def final_cloud(self, X_BW: np.ndarray | None = None) -> tuple[np.ndarray, ...]:

@@ -78,7 +78,11 @@ def crop_sphere(points: np.ndarray, center: np.ndarray, radius: float) -> np.nda
 
 
 def binned_cloud(
-    depth_m: np.ndarray, intr: CameraIntrinsics, bin_px: int = 4, min_fill: float = 0.5
+    depth_m: np.ndarray,
+    intr: CameraIntrinsics,
+    bin_px: int = 4,
+    min_fill: float = 0.5,
+    offset: tuple[int, int] = (0, 0),
 ) -> tuple[np.ndarray, np.ndarray]:
     """A down-sampled cloud with normals from the organised depth image, in {C} (m).
 
@@ -86,26 +90,31 @@ def binned_cloud(
     ``min_fill`` valid pixels gives the mean of its back-projected points. Normals are the
     cross product of central differences on the block grid, oriented towards the camera.
     Returns ``(points (M,3), unit normals (M,3))``; blocks without a normal are dropped.
+    ``depth_m`` may be a window of the image whose top-left pixel is ``offset`` = (u0, v0).
     Much cheaper than a k-NN normal estimate, and noise-averaged over the block.
     """
     H, W = depth_m.shape
     b = int(bin_px)
+    if H < 3 * b or W < 3 * b:
+        return np.zeros((0, 3)), np.zeros((0, 3))
     h, w = H // b, W // b
-    z = np.asarray(depth_m, np.float64)[: h * b, : w * b]
+    z = np.asarray(depth_m, np.float32)[: h * b, : w * b]
     ok = np.isfinite(z) & (z > 0)
-    z0 = np.where(ok, z, 0.0)
-    u = np.arange(w * b, dtype=float)[None, :]
-    v = np.arange(h * b, dtype=float)[:, None]
+    z0 = np.where(ok, z, np.float32(0.0))
+    u = np.arange(offset[0], offset[0] + w * b, dtype=np.float32)[None, :]
+    v = np.arange(offset[1], offset[1] + h * b, dtype=np.float32)[:, None]
     x0 = (u - intr.cx) / intr.fx * z0
     y0 = (v - intr.cy) / intr.fy * z0
 
     def block_sum(a: np.ndarray) -> np.ndarray:
         return a.reshape(h, b, w, b).sum(axis=(1, 3))
 
-    cnt = block_sum(ok.astype(float))
+    cnt = block_sum(ok.astype(np.float32))
     good = cnt >= min_fill * b * b
     with np.errstate(invalid="ignore", divide="ignore"):
-        P = np.stack([block_sum(x0), block_sum(y0), block_sum(z0)], -1) / cnt[..., None]
+        P = (np.stack([block_sum(x0), block_sum(y0), block_sum(z0)], -1) / cnt[..., None]).astype(
+            np.float64
+        )
     P[~good] = np.nan
     du = np.full_like(P, np.nan)
     dv = np.full_like(P, np.nan)
