@@ -37,13 +37,17 @@ class PlanConfig:
             under-estimate the 3D distance: conservative).
         min_line_length [0.004 m]: raster pieces shorter than this become a single waypoint.
     Normals (growing spherical neighbourhood + PCA):
-        normal_k [30], normal_r0 [0.003 m], normal_dr [0.001 m], normal_rmax [0.03 m].
+        normal_k [30], normal_r0 [0.006 m], normal_dr [0.001 m], normal_rmax [0.03 m].
     Attitude:
         bisect_eps [0.01]: tolerance on the Slerp weight between the initial (anchor view) and
             the ideal (normal-aligned) attitude.
         z_samples [24]: samples of the free rotation about the brush axis (ours only).
         singularity_margin [10 deg]: waypoint rungs keep |q5| and |q3| at least this far from
             0 (wrist / elbow singularities) so interpolation between them stays well-conditioned.
+        limit_margin [3 deg]: waypoint rungs stay this far inside the joint limits, so samples
+            interpolated between them do not fall off a limit.
+        dp_max_jump [10 deg]: largest joint change between consecutive waypoints the ladder DP
+            accepts without a heavy penalty.
         dp_rot_weight [0.02 m/rad]: DP cost per radian of rotation about z, added to the joint
             motion (rad) so equal-motion choices prefer a steady brush.
     Interpolation:
@@ -75,12 +79,14 @@ class PlanConfig:
     keepout_margin: float = 0.008
     min_line_length: float = 0.004
     normal_k: int = 30
-    normal_r0: float = 0.003
+    normal_r0: float = 0.006
     normal_dr: float = 0.001
     normal_rmax: float = 0.03
     bisect_eps: float = 0.01
     z_samples: int = 24
     singularity_margin: float = math.radians(10.0)
+    limit_margin: float = math.radians(3.0)
+    dp_max_jump: float = math.radians(10.0)
     dp_rot_weight: float = 0.02
     L: float = 0.1
     max_step: float = 0.0012

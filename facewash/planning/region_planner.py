@@ -31,19 +31,16 @@ from scipy.spatial import cKDTree
 
 from facewash.planning.attitude import align_z, bisect_weight, ladder_dp, rot_z, slerp
 from facewash.planning.config import PlanConfig
-from facewash.planning.interpolation import fit_spline, sample_path
-from facewash.planning.joint_trajectory import ALL_CONFIGS, sample_failures, unwrap_j6
+from facewash.planning.joint_trajectory import ALL_CONFIGS
 from facewash.planning.normals import estimate_normals
 from facewash.planning.result import RegionPlan
-from facewash.planning.timing import time_parameterize
-from facewash.planning.verify import region_metrics, verify_region
-from facewash.planning.waypoints import coverage_path, keepout_distance
-from facewash.robot.kinematics import config_flags_batch, fk_flange_batch, ik_flange_batch
-from facewash.robot.rm65 import QD_MAX
+from facewash.planning.trajectory_builder import TrajectoryBuilder
+from facewash.planning.waypoints import coverage_path
+from facewash.robot.kinematics import config_flags_batch, ik_flange_batch
+from facewash.robot.rm65 import Q_LOWER, Q_UPPER
 from facewash.robot.transforms import invert, make_pose
 
-_DEBUG = False
-__all__ = ["RegionInput", "PlanContext", "cleanable_mask", "plan_region_ours", "ik_nodes"]
+__all__ = ["RegionInput", "PlanContext", "plan_region_ours", "ik_nodes"]
 
 
 @dataclass
@@ -82,13 +79,6 @@ class PlanContext:
             self.tree = cKDTree(self.cloud_B)
 
 
-def cleanable_mask(points_B: np.ndarray, keepouts_B: list[np.ndarray], margin: float):
-    """(N,) bool: region points at least ``margin`` (m) from every keep-out polygon."""
-    if not keepouts_B:
-        return np.ones(len(points_B), bool)
-    return keepout_distance(points_B, keepouts_B) >= margin
-
-
 def _poses(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     """(K,4,4) poses from rotations (K,3,3) and one position (3,)."""
     X = np.broadcast_to(np.eye(4), (len(R), 4, 4)).copy()
@@ -97,10 +87,13 @@ def _poses(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return X
 
 
-def ik_nodes(X_BT: np.ndarray, X_ET: np.ndarray, config, q_seed=None) -> np.ndarray:
+def ik_nodes(
+    X_BT: np.ndarray, X_ET: np.ndarray, config, q_seed=None, limit_margin: float = 0.0
+) -> np.ndarray:
     """IK (K,6) of tool poses (K,4,4) in ``config``; NaN rows where unreachable, outside the
-    limits or landing on another configuration."""
-    Q = ik_flange_batch(X_BT @ invert(X_ET), tuple(config), q_seed=q_seed)
+    limits shrunk by ``limit_margin`` (rad) or landing on another configuration."""
+    lo, hi = Q_LOWER + limit_margin, Q_UPPER - limit_margin
+    Q = ik_flange_batch(X_BT @ invert(X_ET), tuple(config), lo, hi, q_seed=q_seed)
     ok = np.all(np.isfinite(Q), axis=1)
     if np.any(ok):
         fl = config_flags_batch(np.where(ok[:, None], Q, 0.0))
@@ -123,91 +116,6 @@ def _failed(inp: RegionInput, method: str, reason: str, t0: float) -> RegionPlan
     )
 
 
-class _Segment:
-    """A piece of the path: knot poses + whether it is in contact; sampled on demand."""
-
-    def __init__(self, knots: list[np.ndarray], contact: bool):
-        self.knots = list(knots)
-        self.contact = contact
-
-    def sample(self, cfg: PlanConfig) -> np.ndarray:
-        spline = fit_spline(np.stack(self.knots), cfg.L)
-        _, X = sample_path(spline, cfg.max_step, cfg.max_rot_step, L=cfg.L)
-        self._spline = spline
-        return X
-
-    def insert(self, X_new: np.ndarray, frac: float) -> None:
-        """Insert a knot at relative position ``frac`` in [0, 1] along the segment's knots
-        (replacing the nearest knot when it is close)."""
-        s = self._spline.s_knots
-        n = len(self.knots)
-        if len(s) != n:  # merged knots: fall back on index position
-            s = np.linspace(0.0, 1.0, n)
-            target = frac
-        else:
-            target = frac * s[-1]
-        j = int(np.searchsorted(s, target))
-        j = min(max(j, 1), n - 1)
-        gap = s[j] - s[j - 1]
-        if gap > 0 and (target - s[j - 1]) < 0.2 * gap and j - 1 > 0:
-            self.knots[j - 1] = X_new
-        elif gap > 0 and (s[j] - target) < 0.2 * gap and j < n - 1:
-            self.knots[j] = X_new
-        else:
-            self.knots.insert(j, X_new)
-
-    def remove_near(self, frac: float) -> bool:
-        """Drop the knot nearest to relative position ``frac``; False if only 2 knots remain."""
-        if len(self.knots) <= 2:
-            return False
-        s = self._spline.s_knots
-        if len(s) != len(self.knots):
-            s = np.linspace(0.0, 1.0, len(self.knots))
-        j = int(np.argmin(np.abs(s / max(s[-1], 1e-12) - frac)))
-        del self.knots[j]
-        return True
-
-
-def _repair_pose(
-    X: np.ndarray,
-    R_init: np.ndarray,
-    q_ref: np.ndarray,
-    config,
-    ctx: PlanContext,
-) -> np.ndarray | None:
-    """A feasible replacement for the failing tool pose X: free z rotation first (closest in
-    joints to ``q_ref``), then the largest Slerp weight from the initial attitude."""
-    cfg = ctx.cfg
-    X_ET = cfg.tool.X_ET()
-    deltas = np.radians(np.concatenate([np.arange(10, 181, 10), -np.arange(10, 180, 10)]))
-    R = np.einsum("ij,kjl->kil", X[:3, :3], np.stack([rot_z(d) for d in deltas]))
-    Xs = _poses(R, X[:3, 3])
-    Q = ik_nodes(Xs, X_ET, config, q_seed=q_ref)
-    ok = np.all(np.isfinite(Q), axis=1)
-    if np.any(ok):
-        clear = np.full(len(Q), -np.inf)
-        clear[ok] = ctx.checker.check_path(Q[ok])
-        ok &= clear >= cfg.clearance + 0.001
-    if np.any(ok):
-        d = np.max(np.abs(Q - q_ref), axis=1)
-        d[~ok] = np.inf
-        return Xs[int(np.argmin(d))]
-    R_goal = align_z(R_init, X[:3, 2])  # the initial attitude with this z: psi kept
-
-    def feas(w: float) -> bool:
-        Xw = make_pose(slerp(R_init, X[:3, :3], w), X[:3, 3])[None]
-        q = ik_nodes(Xw, X_ET, config, q_seed=q_ref)
-        if not np.all(np.isfinite(q)):
-            return False
-        return bool(ctx.checker.check_path(q)[0] >= cfg.clearance + 0.001)
-
-    del R_goal
-    w = bisect_weight(feas, cfg.bisect_eps)
-    if w is None:
-        return None
-    return make_pose(slerp(R_init, X[:3, :3], w), X[:3, 3])
-
-
 def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     """Plan, repair, time and verify one region with our method (see the module docstring)."""
     t0 = time.perf_counter()
@@ -224,9 +132,8 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         cfg.line_spacing,
         cfg.waypoint_step,
         cfg.keepout_margin,
+        ctx.cloud_B,
         outward_B=-np.asarray(inp.view_dir_B),
-        cloud_B=ctx.cloud_B,
-        cloud_normals_B=ctx.cloud_normals_B,
     )
     if len(cp.points_B) == 0:
         return _failed(inp, "ours", "no waypoint clear of the keep-out zones", t0)
@@ -253,30 +160,40 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         Ri = slerp(R_init, R_ideal[i], w) if w < 1.0 else R_ideal[i]
         return _poses(np.einsum("ij,kjl->kil", Ri, Rz), Pc[i])
 
-    # Region configuration: the one with the most kinematically feasible ideal rungs.
-    all_ideal = np.concatenate([rungs(i, 1.0) for i in range(W)])
-    counts = {}
-    for c in ALL_CONFIGS:
-        Qc = ik_nodes(all_ideal, X_ET, c)
-        counts[c] = int(np.sum(np.all(np.isfinite(Qc), axis=1)))
-    best = max(counts, key=counts.get)
-    hint = tuple(inp.config_hint) if inp.config_hint is not None else None
-    config = hint if hint in counts and counts[hint] >= 0.9 * counts[best] else best
-    if counts[config] == 0:
-        # No ideal rung anywhere: fall back on the configuration of the initial attitude.
-        init = np.stack([make_pose(R_init, p) for p in Pc])
-        c2 = {c: int(np.sum(np.all(np.isfinite(ik_nodes(init, X_ET, c)), 1))) for c in counts}
-        config = max(c2, key=c2.get)
-        if c2[config] == 0:
-            return _failed(inp, "ours", "unreachable: no IK solution at any waypoint", t0)
-
-    def node_q(i: int, w: float) -> np.ndarray:
-        Q = ik_nodes(rungs(i, w), X_ET, config)
+    def node_q_in(i: int, w: float, config) -> np.ndarray:
+        Q = ik_nodes(rungs(i, w), X_ET, config, limit_margin=cfg.limit_margin)
         sing = (np.abs(Q[:, 4]) < cfg.singularity_margin) | (
             np.abs(Q[:, 2]) < cfg.singularity_margin
         )
         Q[sing] = np.nan
         return Q
+
+    # Region configuration: most waypoints with a feasible ideal rung (within the margins),
+    # then the least joint motion along the ladder (forced jumps, e.g. J4 wrapping past its
+    # +-178 deg limit, cost heavily), then the anchor pose's configuration.
+    scores = {}
+    for c in ALL_CONFIGS:
+        Qc = np.stack([node_q_in(i, 1.0, c) for i in range(W)])
+        n_ok = int(np.sum(np.any(np.isfinite(Qc[:, :, 0]), axis=1)))
+        if n_ok == 0:
+            scores[c] = (0, -np.inf, 0)
+            continue
+        _, cost = ladder_dp(Qc, psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
+        hint_bonus = int(inp.config_hint is not None and tuple(inp.config_hint) == c)
+        scores[c] = (n_ok, -round(cost, 1), hint_bonus)
+    config = max(scores, key=scores.get)
+    if scores[config][0] == 0:
+        # No ideal rung anywhere: the configuration reaching the initial attitude most often.
+        c2 = {
+            c: sum(np.any(np.isfinite(node_q_in(i, 0.0, c)[:, 0])) for i in range(W))
+            for c in scores
+        }
+        config = max(c2, key=c2.get)
+        if c2[config] == 0:
+            return _failed(inp, "ours", "unreachable: no IK solution at any waypoint", t0)
+
+    def node_q(i: int, w: float) -> np.ndarray:
+        return node_q_in(i, w, config)
 
     # Largest alignment weight per waypoint with a kinematically feasible rung (bisection).
     weights = np.full(W, np.nan)
@@ -293,7 +210,7 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), axis=1))
         if len(kept) == 0:
             break
-        choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight)
+        choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
         todo = [(i, k) for i, k in zip(kept, choice, strict=True) if k >= 0 and not checked[i, k]]
         if not todo:
             break
@@ -312,7 +229,7 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         return _failed(
             inp, "ours", f"unreachable: none of {W} waypoints has a collision-free IK", t0
         )
-    choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight)
+    choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
     good = choice >= 0
     kept, choice = kept[good], choice[good]
     q_knot = Qn[kept, choice]
@@ -327,147 +244,15 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         ]
     )
     pieces = cp.piece[kept]
-    Nk = N[kept]
-
-    # Segments: approach, contact pieces joined by hops, retreat.
-    def lifted(j: int, h: float) -> np.ndarray:
-        X = X_knot[j].copy()
-        X[:3, 3] = X[:3, 3] + h * Nk[j]
-        return X
-
-    segs: list[_Segment] = [_Segment([lifted(0, cfg.standoff), X_knot[0]], False)]
-    start = 0
-    for j in range(1, len(kept) + 1):
-        if j == len(kept) or pieces[j] != pieces[j - 1]:
-            segs.append(_Segment(list(X_knot[start:j]), True))
-            if j < len(kept):
-                h = cfg.hop_height
-                for _ in range(3):
-                    a, b = lifted(j - 1, h), lifted(j, h)
-                    tt = np.linspace(0, 1, 20)[:, None]
-                    line = a[:3, 3] * (1 - tt) + b[:3, 3] * tt
-                    if np.min(ctx.tree.query(line)[0]) >= 0.5 * cfg.hop_height:
-                        break
-                    h *= 2
-                segs.append(_Segment([X_knot[j - 1], a], False))
-                segs.append(_Segment([a, b], False))
-                segs.append(_Segment([b, X_knot[j]], False))
-            start = j
-    segs.append(_Segment([X_knot[-1], lifted(len(kept) - 1, cfg.standoff)], False))
-
-    q_start = q_knot[0]
-    repairs = 0
-    dropped_knots = 0
-    failures_left = None
-    for _it in range(cfg.repair_iterations + 1):
-        Xs, Cs, owner, frac = [], [], [], []
-        for si, sg in enumerate(segs):
-            X = sg.sample(cfg)
-            if Xs:
-                X = X[1:]  # the junction sample is the previous segment's last
-            Xs.append(X)
-            Cs.append(np.full(len(X), sg.contact))
-            owner.append(np.full(len(X), si))
-            frac.append(np.linspace(0.0, 1.0, len(X) + (1 if si else 0))[(1 if si else 0) :])
-        X_all = np.concatenate(Xs)
-        contact = np.concatenate(Cs)
-        owner_all = np.concatenate(owner)
-        frac_all = np.concatenate(frac)
-        Q = ik_nodes(X_all, X_ET, config, q_seed=q_start)
-        Q = unwrap_j6(Q)
-        bad = sample_failures(Q, config, cfg.max_joint_step)
-        ok_rows = np.all(np.isfinite(Q), axis=1)
-        clear = np.full(len(Q), np.inf)
-        if np.any(ok_rows):
-            clear[ok_rows] = ctx.checker.check_path(Q[ok_rows])
-        bad |= clear < cfg.clearance
-        failures_left = int(np.sum(bad))
-        if _DEBUG:
-            for si in range(len(segs)):
-                sel = owner_all == si
-                print(
-                    si,
-                    segs[si].contact,
-                    len(segs[si].knots),
-                    int(sel.sum()),
-                    int(bad[sel].sum()),
-                    int(np.sum(~ok_rows[sel])),
-                    int(np.sum(clear[sel] < cfg.clearance)),
-                )
-        if failures_left == 0 or _it == cfg.repair_iterations:
-            break
-        # Repair the middle sample of each run of failing samples in a contact segment.
-        idx = np.flatnonzero(bad)
-        runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
-        changed = False
-        for run in runs:
-            mid = int(run[len(run) // 2])
-            si = int(owner_all[mid])
-            good_idx = np.flatnonzero(~bad)
-            q_ref = Q[good_idx[np.argmin(np.abs(good_idx - mid))]] if len(good_idx) else q_start
-            if not segs[si].contact:
-                continue
-            X_new = _repair_pose(X_all[mid], R_init, q_ref, config, ctx)
-            if X_new is None:
-                changed |= segs[si].remove_near(float(frac_all[mid]))
-                dropped_knots += 1
-                continue
-            segs[si].insert(X_new, float(frac_all[mid]))
-            repairs += 1
-            changed = True
-        if not changed:
-            break
-    Q_exec = np.where(np.isfinite(Q), Q, np.nan)
-    ik_fail = int(np.sum(~np.all(np.isfinite(Q_exec), axis=1)))
-    if ik_fail:
-        # Hold the last good joint vector (what an executor would do) so the file is complete.
-        for i in range(len(Q_exec)):
-            if not np.all(np.isfinite(Q_exec[i])):
-                Q_exec[i] = Q_exec[i - 1] if i > 0 else q_start
-    X_exec = fk_flange_batch(Q_exec) @ X_ET
-    t = time_parameterize(
-        Q_exec,
-        X_exec,
-        QD_MAX * cfg.qd_scale,
-        cfg.qdd_max,
-        cfg.tcp_speed,
-        cfg.tcp_rot_speed,
-    )
-    plan = RegionPlan(
-        name=inp.name,
-        method="ours",
-        t=t,
-        X_BT=X_exec,
-        Q=Q_exec,
-        contact=contact,
-        config=tuple(int(v) for v in config),
-        waypoints_B=P[kept],
-    )
-    clean = cleanable_mask(pts, inp.keepouts_B, cfg.keepout_margin)
-    m = region_metrics(
-        plan,
-        cfg,
-        ctx.checker,
-        pts,
-        clean,
-        ctx.cloud_B,
-        ctx.cloud_normals_B,
-        ctx.tree,
-        ik_failures=ik_fail,
-    )
+    builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B)
+    traj = builder.build(X_knot, q_knot, pieces, N[kept], P[kept])
+    plan = builder.finish(inp, "ours", traj, P[kept], pts)
+    m = plan.metrics
     m["waypoints"] = int(W)
     m["waypoints_dropped"] = int(W - len(kept))
     m["waypoints_dropped_keepout"] = int(cp.dropped_keepout)
-    m["waypoint_alignment_weight_min"] = float(np.nanmin(weights)) if len(kept) else 0.0
-    m["repairs"] = int(repairs)
-    m["knots_dropped_in_repair"] = int(dropped_knots)
-    m["unrepaired_samples"] = int(failures_left or 0)
+    m["waypoint_alignment_weight_min"] = float(np.nanmin(weights[kept]))
     m["pieces"] = int(len(np.unique(pieces)))
-    plan.metrics = m
-    plan.failures = verify_region(m, cfg)
-    if failures_left:
-        plan.failures.append(f"{failures_left} samples could not be repaired")
-    plan.valid = not plan.failures
     plan.planning_time = time.perf_counter() - t0
     m["planning_time"] = plan.planning_time
     return plan

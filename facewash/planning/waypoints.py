@@ -27,6 +27,8 @@ __all__ = [
     "keepout_distance",
     "coverage_path",
     "landmark_path",
+    "allowed_centres",
+    "cleanable_mask",
 ]
 
 
@@ -107,21 +109,29 @@ def keepout_distance(p_B: np.ndarray, polygons_B: list[np.ndarray]) -> np.ndarra
     return out
 
 
-class _Lifter:
-    """Lift (u, v) to the surface: inverse-distance weighted h of the nearest region points."""
+class _CloudProjector:
+    """Drop (u, v) samples onto the face cloud along -h of a region frame: the outermost cloud
+    points (largest h) within ``radius`` in (u, v) give the surface height (their median)."""
 
-    def __init__(self, uvh: np.ndarray, k: int = 8):
-        self.uvh = uvh
-        self.tree = cKDTree(uvh[:, :2])
-        self.k = min(k, len(uvh))
+    def __init__(self, cloud_B: np.ndarray, fr: RegionFrame, box: np.ndarray, radius: float):
+        uvh = fr.to_uvh(cloud_B)
+        lo, hi = box
+        sel = np.all((uvh[:, :2] >= lo) & (uvh[:, :2] <= hi), axis=1)
+        self.uvh = uvh[sel]
+        self.radius = radius
+        self.tree = cKDTree(self.uvh[:, :2]) if len(self.uvh) else None
 
     def __call__(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d, i = self.tree.query(uv, k=self.k)
-        d = d.reshape(len(uv), self.k)
-        i = i.reshape(len(uv), self.k)
-        w = 1.0 / np.maximum(d, 1e-4) ** 2
-        h = np.sum(w * self.uvh[i, 2], axis=1) / np.sum(w, axis=1)
-        return h, d[:, 0]
+        """Heights h (M,) and a support flag (M,) bool (cloud points found under the sample)."""
+        h = np.full(len(uv), np.nan)
+        if self.tree is None:
+            return h, np.zeros(len(uv), bool)
+        for i, nb in enumerate(self.tree.query_ball_point(uv, self.radius)):
+            if len(nb) >= 3:
+                hh = self.uvh[nb, 2]
+                top = hh[hh >= hh.max() - 0.004]  # the outer layer only (ignore a far side)
+                h[i] = float(np.median(top))
+        return h, np.isfinite(h)
 
 
 def coverage_path(
@@ -131,130 +141,200 @@ def coverage_path(
     spacing: float,
     step: float,
     margin: float,
+    cloud_B: np.ndarray,
     outward_B: np.ndarray | None = None,
-    support: float | None = None,
-    cloud_B: np.ndarray | None = None,
-    cloud_normals_B: np.ndarray | None = None,
+    support: float = 0.002,
+    fill: bool = True,
 ) -> CoveragePath:
     """Boustrophedon coverage raster of a region (see the module docstring).
 
-    ``points_B`` (N,3) region surface points, {B}, m; ``spacing`` line spacing (m); ``step``
-    waypoint spacing along a line (m); brush centres keep ``brush_radius + margin`` (m) from
-    every keep-out polygon. ``support`` (m, default ``max(step, 3 mm)``): a raster sample needs a
-    region point within this distance in (u, v) to count as on the region. With the whole face
-    cloud (``cloud_B`` + outward ``cloud_normals_B``), consecutive raster pieces are joined in
-    contact across the face outside the region (the join is projected onto the cloud and must
-    stay on it and clear of the keep-outs); otherwise joins must stay on the region.
+    ``points_B`` (N,3) region surface points and ``cloud_B`` the whole fused face cloud, {B}, m;
+    ``spacing`` line spacing (m); ``step`` waypoint spacing along a line (m). A brush centre is
+    a candidate when its disc (``brush_radius``) reaches a region point, it lies on the face
+    cloud (dropped along -h onto cloud points within ``support`` m in (u, v)), and it keeps
+    ``brush_radius + margin`` (m) from every keep-out polygon; centres may sit just outside the
+    region (a ring around an eye is brushed from its outer side). Consecutive pieces are joined
+    in contact when the straight join, dropped onto the cloud, stays clear; otherwise a new
+    piece starts (the caller lifts the brush).
     """
     P = np.asarray(points_B, dtype=float)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) < 10:
         raise ValueError(f"region points: expected (N>=10, 3), got {P.shape}")
     fr = region_frame(P, outward_B)
-    cloud = None
-    if cloud_B is not None and cloud_normals_B is not None:
-        cloud = (np.asarray(cloud_B, float), np.asarray(cloud_normals_B, float))
-        cloud = (*cloud, cKDTree(cloud[0]))
     uvh = fr.to_uvh(P)
-    lift = _Lifter(uvh)
-    support = max(step, 0.003) if support is None else support
-    need = brush_radius + margin
+    r = brush_radius
+    lo = uvh[:, :2].min(axis=0) - r
+    hi = uvh[:, :2].max(axis=0) + r
+    proj = _CloudProjector(np.asarray(cloud_B, dtype=float), fr, (lo - 0.01, hi + 0.01), support)
+    region_tree = cKDTree(uvh[:, :2])
+    need = r + margin
+    # Lines cover the region's v extent; the outermost sit half a spacing inside it.
     v_lo, v_hi = uvh[:, 1].min(), uvh[:, 1].max()
     n_lines = max(1, int(np.ceil((v_hi - v_lo) / spacing)))
     dv = (v_hi - v_lo) / n_lines
+    v_lines = v_lo + (np.arange(n_lines) + 0.5) * dv
+    # Extra lines beyond the region edge catch parts only reachable from outside (rings).
+    v_lines = np.concatenate([[v_lines[0] - dv], v_lines, [v_lines[-1] + dv]])
     pts: list[np.ndarray] = []
     pieces: list[int] = []
     piece = -1
     dropped = 0
     prev_end: np.ndarray | None = None
-    for j in range(n_lines):
-        v = v_lo + (j + 0.5) * dv
-        band = np.abs(uvh[:, 1] - v) <= dv / 2 + 1e-9
-        if not np.any(band):
-            continue
-        u_lo, u_hi = uvh[band, 0].min(), uvh[band, 0].max()
-        n_u = max(2, int(np.ceil((u_hi - u_lo) / step)) + 1)
-        u = np.linspace(u_lo, u_hi, n_u)
+    for j, v in enumerate(v_lines):
+        n_u = max(2, int(np.ceil((hi[0] - lo[0]) / step)) + 1)
+        u = np.linspace(lo[0], hi[0], n_u)
         if j % 2 == 1:
             u = u[::-1]
         uv = np.column_stack([u, np.full_like(u, v)])
-        h, dnear = lift(uv)
-        on = dnear <= support
-        p = fr.to_B(np.column_stack([uv, h]))
+        d_reg, _ = region_tree.query(uv)
+        relevant = d_reg <= r * 0.9
+        h, on = proj(uv)
+        on &= relevant
+        p = fr.to_B(np.column_stack([uv, np.nan_to_num(h)]))
         kd = keepout_distance(p, keepouts_B) if keepouts_B else np.full(len(p), np.inf)
         ok = on & (kd >= need)
         dropped += int(np.sum(on & ~ok))
-        # Split into runs of consecutive ok samples.
         idx = np.flatnonzero(ok)
         if len(idx) == 0:
             continue
         runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
         for run in runs:
             seg = p[run]
-            start = seg[0]
             joined = False
-            if prev_end is not None and np.linalg.norm(start - prev_end) <= 1.6 * spacing + step:
-                if cloud is not None:
-                    join = _cloud_join(prev_end, start, cloud, keepouts_B, need, step)
-                    if join is not None:
-                        joined = True
-                        if len(join):
-                            pts.append(join)
-                            pieces.extend([piece] * len(join))
-                else:
-                    joined = _join_clear(prev_end, start, fr, lift, keepouts_B, need, support, step)
+            if prev_end is not None and np.linalg.norm(seg[0] - prev_end) <= 2.0 * spacing:
+                join = _join(prev_end, seg[0], fr, proj, keepouts_B, need, step)
+                if join is not None:
+                    joined = True
+                    if len(join):
+                        pts.append(join)
+                        pieces.extend([piece] * len(join))
             if not joined:
                 piece += 1
             pts.append(seg)
             pieces.extend([piece] * len(seg))
             prev_end = seg[-1]
-    if not pts:
-        return CoveragePath(np.zeros((0, 3)), np.zeros(0, int), fr, dropped)
-    return CoveragePath(np.vstack(pts), np.asarray(pieces, dtype=int), fr, dropped)
+    W = np.vstack(pts) if pts else np.zeros((0, 3))
+    pc = np.asarray(pieces, dtype=int)
+    if fill:
+        W, pc = _fill_gaps(P, W, pc, keepouts_B, cloud_B, r, margin, fr, proj, step, spacing)
+    return CoveragePath(W, pc, fr, dropped)
 
 
-def _join_clear(
-    a: np.ndarray,
-    b: np.ndarray,
-    fr: RegionFrame,
-    lift: _Lifter,
-    keepouts: list[np.ndarray],
-    need: float,
-    support: float,
-    step: float,
-) -> bool:
-    """True if the surface path between waypoints a and b stays on the region and clear."""
-    n = max(2, int(np.ceil(np.linalg.norm(b - a) / (0.5 * step))) + 1)
-    t = np.linspace(0.0, 1.0, n)[:, None]
-    uv = fr.to_uvh(a[None] * (1 - t) + b[None] * t)[:, :2]
-    h, dnear = lift(uv)
-    if np.any(dnear > support):
-        return False
-    if keepouts:
-        p = fr.to_B(np.column_stack([uv, h]))
-        if np.any(keepout_distance(p, keepouts) < need):
-            return False
-    return True
+def _fill_gaps(P, W, pieces, keepouts, cloud_B, r, margin, fr, proj, step, spacing):
+    """Greedy set cover of the cleanable points the raster missed: extra brush centres among
+    the allowed ones (on the cloud, clear of the keep-outs), each covering as many missed
+    points as possible, visited nearest-first after the raster (joined or as new pieces)."""
+    need = r + margin
+    A = allowed_centres(cloud_B, keepouts, need)
+    if len(A) == 0:
+        return W, pieces
+    dA, _ = cKDTree(P).query(A)
+    A = A[dA <= r]
+    if len(A) == 0:
+        return W, pieces
+    Pc = P[cleanable_mask(P, keepouts, cloud_B, r, margin)]
+    if len(Pc) == 0:
+        return W, pieces
+    covered = np.zeros(len(Pc), bool)
+    if len(W):
+        d, _ = cKDTree(W).query(Pc)
+        covered = d <= 0.95 * r
+    treeP = cKDTree(Pc)
+    near_A = treeP.query_ball_point(A, 0.95 * r)
+    extra: list[np.ndarray] = []
+    for _ in range(80):
+        if np.mean(covered) >= 0.995:
+            break
+        gain = np.array([np.sum(~covered[nb]) if len(nb) else 0 for nb in near_A])
+        k = int(np.argmax(gain))
+        if gain[k] < 2:
+            break
+        extra.append(A[k])
+        covered[near_A[k]] = True
+    if not extra:
+        return W, pieces
+    # Nearest-first tour from the raster's end.
+    E = np.array(extra)
+    order = []
+    cur = W[-1] if len(W) else E[0]
+    left = list(range(len(E)))
+    while left:
+        j = min(left, key=lambda i: float(np.linalg.norm(E[i] - cur)))
+        order.append(j)
+        cur = E[j]
+        left.remove(j)
+    pts = [W] if len(W) else []
+    pcs = list(pieces)
+    piece = int(pieces.max()) if len(pieces) else -1
+    prev = W[-1] if len(W) else None
+    for j in order:
+        e = E[j]
+        joined = False
+        if prev is not None and np.linalg.norm(e - prev) <= 2.0 * spacing:
+            join = _join(prev, e, fr, proj, keepouts, need, step)
+            if join is not None:
+                joined = True
+                if len(join):
+                    pts.append(join)
+                    pcs.extend([piece] * len(join))
+        if not joined:
+            piece += 1
+        pts.append(e[None])
+        pcs.append(piece)
+        prev = e
+    return np.vstack(pts), np.asarray(pcs, dtype=int)
 
 
-def _cloud_join(a, b, cloud, keepouts, need: float, step: float, tol: float = 0.003):
-    """Intermediate waypoints (J,3) joining a -> b on the cloud surface, or None if the join
-    leaves the cloud (a projected sample farther than ``tol`` m from every cloud point) or
-    comes closer than ``need`` to a keep-out polygon."""
-    P, N, tree = cloud
+def _join(a, b, fr: RegionFrame, proj: _CloudProjector, keepouts, need: float, step: float):
+    """Intermediate waypoints (J,3) from a to b dropped onto the cloud, or None if the join
+    leaves the cloud or comes closer than ``need`` (m) to a keep-out polygon."""
     n = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
     t = np.linspace(0.0, 1.0, n)[1:-1, None]
     if len(t) == 0:
         return np.zeros((0, 3))
-    q = a[None] * (1 - t) + b[None] * t
-    for _ in range(2):  # project onto the local tangent plane of the nearest cloud point
-        d, i = tree.query(q)
-        q = q + np.einsum("ij,ij->i", P[i] - q, N[i])[:, None] * N[i]
-    d, _ = tree.query(q)
-    if np.any(d > tol):
+    uv = fr.to_uvh(a[None] * (1 - t) + b[None] * t)[:, :2]
+    h, on = proj(uv)
+    if not np.all(on):
         return None
+    q = fr.to_B(np.column_stack([uv, h]))
     if keepouts and np.any(keepout_distance(q, keepouts) < need):
         return None
     return q
+
+
+def cleanable_mask(
+    points_B: np.ndarray,
+    keepouts_B: list[np.ndarray],
+    cloud_B: np.ndarray,
+    brush_radius: float,
+    margin: float,
+) -> np.ndarray:
+    """(N,) bool: the region's cleanable area, the points (m, {B}) a brush disc of
+    ``brush_radius`` can touch from some allowed centre on the face cloud (a centre that keeps
+    ``brush_radius + margin`` from every keep-out polygon), and which are themselves at least
+    ``margin`` from the keep-outs. Without keep-outs every point is cleanable."""
+    P = np.asarray(points_B, dtype=float)
+    if not keepouts_B:
+        return np.ones(len(P), bool)
+    C = allowed_centres(cloud_B, keepouts_B, brush_radius + margin)
+    if len(C) == 0:
+        return np.zeros(len(P), bool)
+    d, _ = cKDTree(C).query(P)
+    return (d <= brush_radius) & (keepout_distance(P, keepouts_B) >= margin)
+
+
+def allowed_centres(
+    cloud_B: np.ndarray, keepouts_B: list[np.ndarray], need: float, voxel: float = 0.002
+) -> np.ndarray:
+    """Cloud points (voxel-thinned, {B}) where a brush centre keeps ``need`` (m) from every
+    keep-out polygon: the brush centres that are allowed at all."""
+    P = np.asarray(cloud_B, dtype=float)
+    key = np.floor(P / voxel).astype(np.int64)
+    _, first = np.unique(key, axis=0, return_index=True)
+    C = P[np.sort(first)]
+    if not keepouts_B:
+        return C
+    return C[keepout_distance(C, keepouts_B) >= need]
 
 
 def landmark_path(

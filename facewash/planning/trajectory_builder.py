@@ -1,0 +1,388 @@
+"""From attitude-resolved knots to a verified, timed joint trajectory (steps 4-6 of ``ours``).
+
+Frames: {B} for poses (4x4, m), tool {T} z into the skin; joints in rad; time in s.
+
+The path is a list of segments: approach (straight back along the tool axis from a stand-off),
+contact pieces (a C2 SE(3) spline through the knots), hops between pieces (lift, straight
+transit, descend) and the retreat. Each segment is sampled within the step bounds and every
+sample gets its closed-form IK in the region's configuration, seeded for J6 continuity.
+Samples that fail (no IK within limits, another configuration, a joint step above the bound
+after local refinement, or a link/camera/housing clearance below the bound) are repaired in
+their contact segment: a new knot is planned at the middle of the failing knot interval (surface
+point, normal, free z rotation closest in joints to the interval's mean, attitude bisection
+towards the initial attitude if needed); when the interval is already short or no such knot is
+feasible, the worse of its two knots is dropped. Repeat until every sample passes (or the
+iteration budget is spent: then the plan is reported invalid, never silently "fixed").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from facewash.planning.attitude import align_z, bisect_weight, rot_z, slerp
+from facewash.planning.interpolation import fit_spline, sample_path
+from facewash.planning.normals import estimate_normals
+from facewash.planning.result import RegionPlan
+from facewash.planning.timing import time_parameterize
+from facewash.planning.verify import region_metrics, verify_region
+from facewash.planning.waypoints import cleanable_mask
+from facewash.robot.kinematics import config_flags_batch, fk_flange_batch, ik_flange_batch
+from facewash.robot.rm65 import Q_LOWER, Q_UPPER, QD_MAX
+from facewash.robot.transforms import invert
+
+__all__ = ["Trajectory", "TrajectoryBuilder", "ik_in_config"]
+
+
+def ik_in_config(
+    X_BT: np.ndarray,
+    X_ET: np.ndarray,
+    config,
+    q_seed=None,
+    limit_margin: float = 0.0,
+    singularity_margin: float = 0.0,
+) -> np.ndarray:
+    """IK (N,6) rad of tool poses (N,4,4) in ``config``; NaN rows where unreachable, outside the
+    limits shrunk by ``limit_margin`` (rad), landing on another configuration, or (with
+    ``singularity_margin`` > 0) with |q5| or |q3| below it (wrist / elbow singularity)."""
+    lo, hi = Q_LOWER + limit_margin, Q_UPPER - limit_margin
+    Q = ik_flange_batch(np.asarray(X_BT) @ invert(X_ET), tuple(config), lo, hi, q_seed=q_seed)
+    ok = np.all(np.isfinite(Q), axis=1)
+    if np.any(ok):
+        fl = config_flags_batch(np.where(ok[:, None], Q, 0.0))
+        Q[ok & np.any(fl != np.asarray(config), axis=1)] = np.nan
+    if singularity_margin > 0:
+        with np.errstate(invalid="ignore"):
+            sing = (np.abs(Q[:, 4]) < singularity_margin) | (np.abs(Q[:, 2]) < singularity_margin)
+        Q[sing] = np.nan
+    return Q
+
+
+@dataclass
+class _Segment:
+    knots: list[np.ndarray]
+    q: list[np.ndarray]
+    contact: bool
+    dirty: bool = True
+    X: np.ndarray | None = None
+    Q: np.ndarray | None = None
+    bad: np.ndarray | None = None
+    s: np.ndarray | None = None
+    s_knots: np.ndarray | None = None
+
+
+@dataclass
+class Trajectory:
+    """Concatenated samples: poses (N,4,4), joints (N,6) (NaN = failed), contact (N,) bool,
+    the failure mask (N,) and repair statistics."""
+
+    X: np.ndarray
+    Q: np.ndarray
+    contact: np.ndarray
+    bad: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+
+class TrajectoryBuilder:
+    """Builds one region's trajectory in ``config`` (see the module docstring)."""
+
+    def __init__(self, ctx, config, R_init: np.ndarray, view_dir_B: np.ndarray):
+        self.ctx = ctx
+        self.cfg = ctx.cfg
+        self.config = tuple(int(v) for v in config)
+        self.R_init = np.asarray(R_init, dtype=float)
+        self.view = np.asarray(view_dir_B, dtype=float)
+        self.X_ET = self.cfg.tool.X_ET()
+        K = self.cfg.z_samples
+        self.psi = np.linspace(0.0, 2 * np.pi, K, endpoint=False)
+        self.Rz = np.stack([rot_z(a) for a in self.psi])
+        self.stats = {"repairs": 0, "knots_dropped": 0, "lifts_reduced": [], "iterations": 0}
+
+    # ------------------------------------------------------------------ helpers
+    def _ik(self, X, q_seed=None, margins=False):
+        c = self.cfg
+        if margins:
+            return ik_in_config(
+                X, self.X_ET, self.config, q_seed, c.limit_margin, c.singularity_margin
+            )
+        return ik_in_config(X, self.X_ET, self.config, q_seed)
+
+    def _clear(self, Q: np.ndarray) -> np.ndarray:
+        out = np.full(len(Q), -np.inf)
+        ok = np.all(np.isfinite(Q), axis=1)
+        if np.any(ok):
+            out[ok] = self.ctx.checker.check_path(Q[ok])
+        return out
+
+    def _lifted(self, X: np.ndarray, h: float) -> np.ndarray:
+        Y = X.copy()
+        Y[:3, 3] = Y[:3, 3] - h * Y[:3, 2]
+        return Y
+
+    def _lift_height(self, X: np.ndarray, q: np.ndarray, h_max: float) -> float:
+        """Largest lift (m, <= h_max, >= 5 mm) back along the tool axis that stays feasible."""
+        for h in np.linspace(h_max, min(0.005, h_max), 6):
+            n = max(2, int(np.ceil(h / 0.002)) + 1)
+            line = np.stack([self._lifted(X, x) for x in np.linspace(0.0, h, n)])
+            Q = self._ik(line, q)
+            if not np.all(np.isfinite(Q)):
+                continue
+            if np.max(np.abs(np.diff(Q, axis=0))) > 4 * self.cfg.max_joint_step:
+                continue
+            if np.min(self._clear(Q)) < self.cfg.clearance + 0.001:
+                continue
+            if h < h_max:
+                self.stats["lifts_reduced"].append(round(float(h), 4))
+            return float(h)
+        self.stats["lifts_reduced"].append(0.0)
+        return 0.0
+
+    # ------------------------------------------------------------------ sampling
+    def _sample(self, sg: _Segment) -> None:
+        cfg = self.cfg
+        spline = fit_spline(np.stack(sg.knots), cfg.L)
+        s, X = sample_path(spline, cfg.max_step, cfg.max_rot_step, L=cfg.L)
+        seed = sg.q[0]
+        Q = self._ik(X, seed)
+        # Local refinement where the joints step more than the bound (near-singular spots).
+        for _ in range(5):
+            ok = np.all(np.isfinite(Q), axis=1)
+            step = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
+            over = (step > cfg.max_joint_step) & ok[:-1] & ok[1:]
+            if not np.any(over):
+                break
+            mids = 0.5 * (s[:-1][over] + s[1:][over])
+            s = np.sort(np.concatenate([s, mids]))
+            X = spline(s)
+            Q = self._ik(X, seed)
+        bad = ~np.all(np.isfinite(Q), axis=1)
+        if len(Q) > 1:
+            step = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
+            jump = ~(step <= cfg.max_joint_step)
+            bad[:-1] |= jump
+            bad[1:] |= jump
+        clear = self._clear(Q)
+        bad |= clear < cfg.clearance
+        sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = X, Q, bad, s, spline.s_knots
+        sg.dirty = False
+
+    # ------------------------------------------------------------------ repair
+    def _mid_knot(self, Xa, Xb, qa, qb) -> tuple[np.ndarray, np.ndarray] | None:
+        """A feasible knot between knots a and b: on the surface, normal-aligned as far as
+        feasible, the free z rotation closest in joints to (qa + qb) / 2."""
+        cfg, ctx = self.cfg, self.ctx
+        p = 0.5 * (Xa[:3, 3] + Xb[:3, 3])
+        _, i = ctx.tree.query(p)
+        n0 = ctx.cloud_normals_B[i]
+        # Drop the midpoint onto the local surface, then press.
+        p = p + ((ctx.cloud_B[i] - p) @ n0) * n0
+        n, _ = estimate_normals(
+            ctx.cloud_B,
+            p[None],
+            self.view,
+            cfg.normal_k,
+            cfg.normal_r0,
+            cfg.normal_dr,
+            cfg.normal_rmax,
+            tree=ctx.tree,
+        )
+        n = n[0]
+        pc = p - cfg.press_depth * n
+        q_ref = 0.5 * (qa + qb)
+        R_ideal = align_z(self.R_init, -n)
+
+        def rungs(w: float):
+            Rw = slerp(self.R_init, R_ideal, w)
+            R = np.einsum("ij,kjl->kil", Rw, self.Rz)
+            X = np.broadcast_to(np.eye(4), (len(R), 4, 4)).copy()
+            X[:, :3, :3] = R
+            X[:, :3, 3] = pc
+            Q = self._ik(X, q_ref, margins=True)
+            return X, Q
+
+        def feas(w: float) -> bool:
+            return bool(np.any(np.isfinite(rungs(w)[1][:, 0])))
+
+        w = bisect_weight(feas, cfg.bisect_eps)
+        if w is None:
+            return None
+        X, Q = rungs(w)
+        d = np.max(np.abs(Q - q_ref), axis=1)
+        d[~np.isfinite(d)] = np.inf
+        for k in np.argsort(d):
+            if not np.isfinite(d[k]) or d[k] > 2 * cfg.dp_max_jump:
+                break
+            if self._clear(Q[k : k + 1])[0] >= cfg.clearance + 0.001:
+                return X[k], Q[k]
+        return None
+
+    def _repair(self, sg: _Segment) -> bool:
+        """One repair pass over a contact segment; True if it changed."""
+        idx = np.flatnonzero(sg.bad)
+        if len(idx) == 0:
+            return False
+        runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+        # Knot intervals holding failing samples (one action per interval, from the back so
+        # that indices stay valid).
+        intervals = set()
+        for run in runs:
+            for i in (run[0], run[len(run) // 2], run[-1]):
+                j = int(np.searchsorted(sg.s_knots, sg.s[i], side="right"))
+                intervals.add(min(max(j, 1), len(sg.knots) - 1))
+        if len(sg.s_knots) != len(sg.knots):
+            return False
+        changed = False
+        for j in sorted(intervals, reverse=True):
+            Xa, Xb = sg.knots[j - 1], sg.knots[j]
+            qa, qb = sg.q[j - 1], sg.q[j]
+            gap = sg.s_knots[j] - sg.s_knots[j - 1]
+            mid = self._mid_knot(Xa, Xb, qa, qb) if gap > 0.0015 else None
+            if mid is not None:
+                sg.knots.insert(j, mid[0])
+                sg.q.insert(j, mid[1])
+                self.stats["repairs"] += 1
+                changed = True
+                continue
+            if len(sg.knots) <= 2:
+                continue
+            # Drop the knot of the interval that is not a segment end and moves the joints more.
+            cand = [k for k in (j - 1, j) if 0 < k < len(sg.knots) - 1]
+            if not cand:
+                cand = [j - 1] if j - 1 > 0 else [j]
+            if len(cand) > 1:
+                other = {j - 1: qb, j: qa}
+                cand.sort(key=lambda k: -float(np.max(np.abs(sg.q[k] - other[k]))))
+            k = cand[0]
+            del sg.knots[k]
+            del sg.q[k]
+            self.stats["knots_dropped"] += 1
+            changed = True
+        sg.dirty = changed
+        return changed
+
+    # ------------------------------------------------------------------ build
+    def build(
+        self,
+        X_knot: np.ndarray,
+        q_knot: np.ndarray,
+        pieces: np.ndarray,
+        normals: np.ndarray,
+        points: np.ndarray,
+    ) -> Trajectory:
+        """Segments from the knots (N,4,4), their IK (N,6) and piece ids (N,); sample, repair."""
+        cfg = self.cfg
+        segs: list[_Segment] = []
+        h0 = self._lift_height(X_knot[0], q_knot[0], cfg.standoff)
+        segs.append(_Segment([self._lifted(X_knot[0], h0), X_knot[0]], [q_knot[0]] * 2, False))
+        start = 0
+        n = len(X_knot)
+        for j in range(1, n + 1):
+            if j == n or pieces[j] != pieces[j - 1]:
+                segs.append(
+                    _Segment(list(X_knot[start:j]), list(q_knot[start:j]), True)
+                    if j - start >= 2
+                    else _Segment([X_knot[start]] * 2, [q_knot[start]] * 2, True)
+                )
+                if j < n:
+                    ha = self._lift_height(X_knot[j - 1], q_knot[j - 1], cfg.hop_height)
+                    hb = self._lift_height(X_knot[j], q_knot[j], cfg.hop_height)
+                    a = self._lifted(X_knot[j - 1], ha)
+                    b = self._lifted(X_knot[j], hb)
+                    qa, qb = q_knot[j - 1], q_knot[j]
+                    segs.append(_Segment([X_knot[j - 1], a], [qa, qa], False))
+                    segs.append(_Segment([a, b], [qa, qb], False))
+                    segs.append(_Segment([b, X_knot[j]], [qb, qb], False))
+                start = j
+        hn = self._lift_height(X_knot[-1], q_knot[-1], cfg.standoff)
+        segs.append(_Segment([X_knot[-1], self._lifted(X_knot[-1], hn)], [q_knot[-1]] * 2, False))
+
+        for it in range(cfg.repair_iterations + 1):
+            self.stats["iterations"] = it
+            for sg in segs:
+                if sg.dirty:
+                    self._sample(sg)
+            if it == cfg.repair_iterations:
+                break
+            changed = False
+            for sg in segs:
+                if sg.contact and np.any(sg.bad):
+                    changed |= self._repair(sg)
+            if not changed:
+                break
+        X = np.concatenate([sg.X if i == 0 else sg.X[1:] for i, sg in enumerate(segs)])
+        Q = np.concatenate([sg.Q if i == 0 else sg.Q[1:] for i, sg in enumerate(segs)])
+        bad = np.concatenate([sg.bad if i == 0 else sg.bad[1:] for i, sg in enumerate(segs)])
+        contact = np.concatenate(
+            [np.full(len(sg.X) - (0 if i == 0 else 1), sg.contact) for i, sg in enumerate(segs)]
+        )
+        # Segment junctions: the joint step across them is part of the check too.
+        if len(Q) > 1:
+            step = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
+            jump = ~(step <= cfg.max_joint_step)
+            bad[:-1] |= jump
+            bad[1:] |= jump
+        self.stats["unrepaired_samples"] = int(np.sum(bad))
+        return Trajectory(X=X, Q=Q, contact=contact, bad=bad, stats=dict(self.stats))
+
+    def finish(
+        self,
+        inp,
+        method: str,
+        traj: Trajectory,
+        waypoints_B: np.ndarray,
+        region_points_B: np.ndarray,
+        ik_failures: int | None = None,
+    ) -> RegionPlan:
+        """Time, measure and verify: the :class:`RegionPlan` of ``traj``."""
+        cfg, ctx = self.cfg, self.ctx
+        Q = traj.Q.copy()
+        fails = ~np.all(np.isfinite(Q), axis=1)
+        n_fail = int(np.sum(fails)) if ik_failures is None else int(ik_failures)
+        if np.any(fails):
+            # Keep the file complete: hold the last good joints (what an executor would do),
+            # and the plan is invalid anyway.
+            good = np.flatnonzero(~fails)
+            if len(good) == 0:
+                Q[:] = 0.0
+            else:
+                for i in np.flatnonzero(fails):
+                    prev = good[good < i]
+                    Q[i] = Q[prev[-1]] if len(prev) else Q[good[0]]
+        X = fk_flange_batch(Q) @ self.X_ET
+        t = time_parameterize(
+            Q, X, QD_MAX * cfg.qd_scale, cfg.qdd_max, cfg.tcp_speed, cfg.tcp_rot_speed
+        )
+        plan = RegionPlan(
+            name=inp.name,
+            method=method,
+            t=t,
+            X_BT=X,
+            Q=Q,
+            contact=traj.contact,
+            config=self.config,
+            waypoints_B=np.asarray(waypoints_B),
+        )
+        clean = cleanable_mask(
+            region_points_B, inp.keepouts_B, ctx.cloud_B, cfg.tool.brush_radius, cfg.keepout_margin
+        )
+        m = region_metrics(
+            plan,
+            cfg,
+            ctx.checker,
+            region_points_B,
+            clean,
+            ctx.cloud_B,
+            ctx.cloud_normals_B,
+            ctx.tree,
+            ik_failures=n_fail,
+        )
+        m["cleanable_fraction"] = float(np.mean(clean)) if len(clean) else 0.0
+        for k, v in traj.stats.items():
+            m[k] = v
+        plan.metrics = m
+        plan.failures = verify_region(m, cfg)
+        if traj.stats.get("unrepaired_samples"):
+            plan.failures.append(f"{traj.stats['unrepaired_samples']} samples failed a check")
+        plan.valid = not plan.failures
+        return plan
