@@ -139,7 +139,8 @@ def test_back_projected_depth_lies_on_the_true_surface(capture_dir):
         assert np.percentile(dist, 90) < 3.0e-3
 
 
-def test_another_head_pose_gives_another_valid_capture(tmp_path, cache, capture_dir):
+def test_another_head_pose_gives_another_valid_capture(tmp_path, cache, capture_dir, face_mesh):
+    """Another pose, a deformed head, no noise: valid, different, depth exactly on the mesh."""
     X_BH = head_pose(0.50, 0.04, 0.39, np.deg2rad(10.0), np.deg2rad(5.0))
     out = simulate_capture(
         tmp_path / "cap2",
@@ -149,6 +150,7 @@ def test_another_head_pose_gives_another_valid_capture(tmp_path, cache, capture_
             seed=4,
             depth_noise=DepthNoiseConfig.none(),
             color_noise=0.0,
+            head_deform=1.0,
             cache_dir=cache,
         ),
         progress=False,
@@ -158,6 +160,10 @@ def test_another_head_pose_gives_another_valid_capture(tmp_path, cache, capture_
     np.testing.assert_allclose(truth.X_BH, X_BH)
     first = load_truth(capture_dir)
     assert np.linalg.norm(truth.landmarks_B - first.landmarks_B, axis=1).min() > 0.01
+    assert truth.raw["head"]["deform"] == 1.0
+    for name, f in cap.anchors().items():
+        res = face_mesh.process(cap.load_color(f))
+        assert len(res.multi_face_landmarks or []) == 1, name
     # Noise-free depth on the true surface to quantisation level.
     scene = _mesh_scene(truth.mesh_path)
     f = cap.anchors()["front"]
