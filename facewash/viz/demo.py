@@ -115,10 +115,13 @@ def build_scene(
     plan: PlanData,
     cell_config: CellConfig,
     config: DemoConfig | None = None,
+    others: Mapping[str, PlanData] | None = None,
 ) -> tuple[Path, dict[str, Any]]:
     """Write the standalone Meshcat scene of ``plan`` (``scene.html``): the cell of
     ``cell_config``, the fused cloud, landmarks, cleaning regions, tool poses per region and
-    the arm playing every region's trajectory in turn. Returns the path and a summary."""
+    the arm playing every region's trajectory in turn. The tool poses of ``others`` (plans of
+    other methods, by name) are drawn too, in green under ``tool_poses_NAME`` (toggle them in
+    the Meshcat controls). Returns the path and a summary."""
     from facewash.viz.meshcat_scene import (
         add_cell_scene,
         add_landmarks,
@@ -143,6 +146,17 @@ def build_scene(
         add_regions(meshcat, "cleaning_regions", plan.cleaning)
     for tr in trajs:
         add_tool_poses(meshcat, f"tool_poses/{tr.name}", tr.X_BT, every=config.pose_every)
+    for m, other in (others or {}).items():
+        for tr in other.trajectories.values():
+            if len(tr.t):
+                add_tool_poses(
+                    meshcat,
+                    f"tool_poses_{m}/{tr.name}",
+                    tr.X_BT,
+                    rgb=(0.1, 0.8, 0.2),
+                    arrow_rgb=(0.1, 0.5, 0.1),
+                    every=config.pose_every,
+                )
     frames, spans = 0, []
     if trajs:
         t, Q, spans = chain_trajectories([(tr.t, tr.Q) for tr in trajs], transit=config.transit)
@@ -438,7 +452,11 @@ def build_report(
 
     # Scene.
     scene_path, scene_info = build_scene(
-        out / "scene.html", ours, _cell_config(capture, truth), config
+        out / "scene.html",
+        ours,
+        _cell_config(capture, truth),
+        config,
+        others={m: plans[m] for m in methods[1:]},
     )
     summary["scene"] = scene_info
     bar.step("scene")
@@ -453,8 +471,9 @@ def build_report(
         "3D scene",
         paragraphs=[
             "The cell (RM65-6F, cleaning device, D435, the true head), the fused cloud, the "
-            "landmarks, the cleaning regions, the tool poses (dots; blue segments are the tool "
-            "z axis ending at the TCP) and the arm playing every region in turn "
+            "landmarks, the cleaning regions, the tool poses (red dots, blue segments: the tool "
+            "z axis ending at the TCP; green: the other methods' plans) and the arm playing "
+            "every region in turn "
             f"({scene_info['animation_frames']} frames at {config.animation_rate:g} Hz). "
             f"Moves between regions are straight joint-space moves of {config.transit:g} s "
             "shown for continuity only; they are not part of the plan.",
