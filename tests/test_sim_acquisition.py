@@ -84,8 +84,16 @@ def test_path_keeps_clear_of_the_head(path):
 
 
 def test_unreachable_head_is_a_clear_error():
-    far = head_pose(0.95, 0.0, 0.37)
+    far = head_pose(1.3, 0.0, 0.37)
     with pytest.raises(AcquisitionError, match="no reachable"):
         plan_surround_path(far, CellConfig(X_BH=far), AcquisitionConfig(max_attempts=3))
     with pytest.raises(ValueError, match="n_path_samples"):
         AcquisitionConfig(n_path_samples=100)
+
+
+def test_a_turned_head_falls_back_to_a_smaller_side_yaw():
+    X = head_pose(0.52, 0.0, 0.37, np.deg2rad(20.0))
+    p = plan_surround_path(X, CellConfig(X_BH=X), AcquisitionConfig(n_frames=9))
+    print(f"turned head: side yaw {np.rad2deg(p.side_yaw):.0f} deg, config {p.ik_config}")
+    assert p.side_yaw < AcquisitionConfig().side_yaw
+    assert {config_flags(q) for q in p.knot_Q} == {p.ik_config}

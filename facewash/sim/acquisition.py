@@ -23,7 +23,7 @@ is not overdriven near the front shoulder singularity. Camera pose -> flange pos
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -55,7 +55,8 @@ class AcquisitionConfig:
 
     ``target_H``: aim point in {H} (default 4.5 cm in front of the head centre, between the
     face's centroid and the nose tip); ``distance``: camera to aim point; ``side_yaw``,
-    ``side_pitch``, ``front_pitch``: anchor angles (see module doc); ``rolls``: candidate image
+    ``side_pitch``, ``front_pitch``: anchor angles (see module doc); ``side_yaw_fallbacks``:
+    smaller side yaws tried in turn when ``side_yaw`` admits no path; ``rolls``: candidate image
     rolls about the optical axis for each anchor (smaller |roll| preferred);
     ``max_attempts``: arcs tried per configuration; ``n_frames``/``fps``: the recorded
     frames; ``n_path_samples``: IK samples along the arc; ``speed_fraction``: the path's peak
@@ -68,6 +69,7 @@ class AcquisitionConfig:
     target_H: tuple[float, float, float] = (0.0, 0.0, 0.045)
     distance: float = 0.34
     side_yaw: float = float(np.deg2rad(38.0))
+    side_yaw_fallbacks: tuple[float, ...] = (float(np.deg2rad(32.0)), float(np.deg2rad(26.0)))
     side_pitch: float = float(np.deg2rad(8.0))
     front_pitch: float = float(np.deg2rad(20.0))
     rolls: tuple[float, ...] = tuple(
@@ -104,8 +106,8 @@ class SurroundPath:
     ``anchor_index`` frame index of each anchor; ``X_BC`` (n,4,4) nominal camera poses
     (FK of ``Q`` with the planning ``X_EC``); ``knot_times``/``knot_Q``: the dense re-timed
     path (for a trajectory source); ``ik_config`` the configuration used; ``rolls`` the image
-    roll of each anchor (rad); ``min_clearance`` the smallest link-to-head clearance found (m);
-    ``peak_speed`` (6,) rad/s.
+    roll of each anchor (rad); ``side_yaw`` the side-anchor yaw used (rad);
+    ``min_clearance`` the smallest link-to-head clearance found (m); ``peak_speed`` (6,) rad/s.
     """
 
     times: np.ndarray
@@ -117,6 +119,7 @@ class SurroundPath:
     ik_config: tuple[int, int, int]
     rolls: dict[str, float]
     min_clearance: float
+    side_yaw: float = float(np.deg2rad(38.0))
     peak_speed: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     @property
@@ -245,12 +248,33 @@ def plan_surround_path(
     first combination whose arc is continuous in that one configuration and whose sampled
     clearance (arm links/housing/camera vs. head, ``cell_config`` geometry) is at least
     ``min_clearance`` is that configuration's candidate. The candidate with the least roll,
-    then the shortest joint path, wins. Raises ``AcquisitionError`` if there is none.
+    then the shortest joint path, wins. If no candidate exists at ``config.side_yaw``, the
+    smaller ``side_yaw_fallbacks`` are tried in turn (a turned head puts one side view out
+    of reach); ``SurroundPath.side_yaw`` says which was used. Raises ``AcquisitionError`` if
+    none works.
     """
     config = config or AcquisitionConfig()
     cell_config = cell_config or CellConfig(X_BH=np.asarray(X_BH, float))
     X_BH = _check_pose(X_BH, "X_BH")
     X_EC = _check_pose(cell_config.camera.X_EC if X_EC is None else X_EC, "X_EC")
+    clear = _Clearance(cell_config) if check_clearance else None
+    yaws = [config.side_yaw] + [y for y in config.side_yaw_fallbacks if y < config.side_yaw]
+    errors = []
+    for side_yaw in yaws:
+        try:
+            return _plan_once(X_BH, replace(config, side_yaw=side_yaw), X_EC, clear)
+        except AcquisitionError as e:
+            errors.append(f"side yaw {np.rad2deg(side_yaw):.0f} deg: {e}")
+    raise AcquisitionError(
+        "plan_surround_path: no reachable collision-free surround path for the head at "
+        f"p_BH={np.round(X_BH[:3, 3], 3).tolist()} ({' | '.join(errors)})"
+    )
+
+
+def _plan_once(
+    X_BH: np.ndarray, config: AcquisitionConfig, X_EC: np.ndarray, clear: _Clearance | None
+) -> SurroundPath:
+    """One planning attempt at ``config.side_yaw`` (see :func:`plan_surround_path`)."""
     X_CE = invert(X_EC)
     s = np.linspace(0.0, 1.0, config.n_path_samples)
     yaw, pitch = _arc_angles(s, config)
@@ -274,7 +298,6 @@ def plan_surround_path(
                 for r in config.rolls
             }
         )
-    clear = _Clearance(cell_config) if check_clearance else None
     reasons: list[str] = []
     queue = []
     for cfg in configs:
@@ -322,10 +345,7 @@ def plan_surround_path(
     if not candidates and queue:
         reasons.append(f"no continuous one-configuration arc in {sum(tries.values())} tries")
     if not candidates:
-        raise AcquisitionError(
-            "plan_surround_path: no reachable collision-free surround path for the head at "
-            f"p_BH={np.round(X_BH[:3, 3], 3).tolist()} ({'; '.join(reasons[-4:])})"
-        )
+        raise AcquisitionError("; ".join(reasons[-3:]) or "no candidate")
     _, _, cfg, rolls, Qd, min_c = min(candidates, key=lambda c: (round(c[0], 6), c[1]))
     return _retime(Qd, cfg, dict(zip(ANCHORS, rolls, strict=True)), float(min_c), config, X_EC)
 
@@ -364,5 +384,6 @@ def _retime(
         ik_config=cfg,
         rolls=rolls,
         min_clearance=min_c,
+        side_yaw=config.side_yaw,
         peak_speed=speed,
     )

@@ -233,6 +233,7 @@ def simulate_capture(
     acq_doc = {
         "ik_config": list(path.ik_config),
         "rolls": {k: float(v) for k, v in path.rolls.items()},
+        "side_yaw": path.side_yaw,
         "min_clearance": path.min_clearance,
         "duration": path.duration,
         "fps_effective": (len(path.times) - 1) / path.duration,
