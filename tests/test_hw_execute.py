@@ -77,7 +77,7 @@ def test_region_executes_and_measured_trajectory_matches_plan(plan_dir: Path) ->
     # the tool frame sent is the plan's (um on the wire)
     assert tool and tool[0]["tool_pose"][:3] == [0, 0, int(round(X_ET[2, 3] * 1e6))]
     # measured (polled) joints follow the commanded ones closely and end at the last sample
-    assert reg.q_measured.shape[0] >= len(qs) // 2 - 1
+    assert reg.q_measured.shape[0] >= 5  # polled every ~20 ms by the tracking monitor
     assert reg.max_tracking_error < np.deg2rad(1.0)
     assert np.max(np.abs(q_end - q[-1])) < FAST.settle_tol
     # every state the simulated arm passed through while streaming lies on the planned path

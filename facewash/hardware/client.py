@@ -91,6 +91,7 @@ class RM65Client:
         self._queues: dict[tuple[str, str], deque] = {}
         # replies still owed to requests that timed out: the next one on that key is stale
         self._stale: dict[tuple[str, str], int] = {}
+        self._req_locks: dict[tuple[str, str], threading.Lock] = {}
         self._lost: ConnectionLost | None = None
         self._protocol_errors: list[str] = []
         self._send_lock = threading.Lock()
@@ -224,21 +225,24 @@ class RM65Client:
 
         Acks (``{"command": NAME, FIELD: bool}``) must be true and carry no error code, or
         :class:`ArmErrorReply` is raised. For queries (``reply_state`` given) a ``command``
-        message with the query's name instead of the state is an error reply.
+        message with the query's name instead of the state is an error reply. Thread-safe:
+        concurrent requests expecting the same reply take turns.
         """
         name = msg["command"]
         keys: list[tuple[str, str]] = [("command", name)]
         if reply_state is not None:
             keys.insert(0, ("state", reply_state))
-        self._drain(*keys)
-        self.send(msg)
-        try:
-            reply = self.wait_for(keys, timeout, what=f"reply to '{name}'")
-        except ReplyTimeout:
-            with self._cond:
-                k = keys[0]
-                self._stale[k] = self._stale.get(k, 0) + 1
-            raise
+        with self._cond:
+            lock = self._req_locks.setdefault(keys[0], threading.Lock())
+        with lock:  # requests with the same reply key (from several threads) take turns
+            self._drain(*keys)
+            self.send(msg)
+            try:
+                reply = self.wait_for(keys, timeout, what=f"reply to '{name}'")
+            except ReplyTimeout:
+                with self._cond:
+                    self._stale[keys[0]] = self._stale.get(keys[0], 0) + 1
+                raise
         if reply_state is not None and reply.get("state") == reply_state:
             return reply
         field = ACK_FIELDS.get(name)

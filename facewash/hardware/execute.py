@@ -16,6 +16,7 @@ Units: rad, s; joints as the controller reports them.
 from __future__ import annotations
 
 import argparse
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -227,6 +228,59 @@ def _movej_time(dq: np.ndarray, v: float) -> float:
     return float(np.max(1.5 * np.abs(dq) / (v / 100.0 * rm65.QD_MAX)))
 
 
+class _TrackingMonitor:
+    """Polls the arm's state every ``state_poll`` s in its own thread while a stream runs, so
+    the stream never waits for a reply. Each measured ``q`` is compared with the frames sent
+    between ``tracking_lag_frames`` before the request and its reply; the first failure (arm
+    error, deviation, timeout, lost link) is kept and re-raised in the streaming thread."""
+
+    def __init__(self, sess: ArmSession, name: str, qs: np.ndarray) -> None:
+        self.sess, self.name, self.qs = sess, name, qs
+        self.frames_sent = [0]
+        self.t_meas: list[float] = []
+        self.q_meas: list[np.ndarray] = []
+        self.max_err = 0.0
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._th = threading.Thread(target=self._run, name="rm65-tracking", daemon=True)
+
+    def start(self) -> None:
+        self._th.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._th.is_alive() and threading.current_thread() is not self._th:
+            self._th.join(timeout=self.sess.cfg.reply_timeout + 1.0)
+
+    def raise_if_failed(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def _run(self) -> None:
+        cfg = self.sess.cfg
+        try:
+            while not self._stop.is_set():
+                k0 = self.frames_sent[0]
+                st = self.sess.state()
+                k1 = self.frames_sent[0]
+                self.t_meas.append(time.monotonic())
+                self.q_meas.append(st.q)
+                if k1 > 0:
+                    lo = max(0, k0 - 1 - cfg.tracking_lag_frames)
+                    recent = self.qs[lo:k1]
+                    err = float(np.min(np.max(np.abs(recent - st.q), axis=1)))
+                    self.max_err = max(self.max_err, err)
+                    if err > cfg.tracking_tol:
+                        raise TrackingError(
+                            f"{self.name}: frame {k1 - 1}: measured joints {np.rad2deg(err):.2f}"
+                            f" deg from the commanded ones (bound "
+                            f"{np.rad2deg(cfg.tracking_tol):.2f} deg)"
+                        )
+                self._stop.wait(cfg.state_poll)
+        except BaseException as e:  # noqa: BLE001 - handed to the streaming thread
+            self.error = e
+
+
 class ArmSession:
     """One connection to the arm with the checks shared by execution and acquisition: state
     polls that raise on an arm error, movej with a bounded wait, joint-path streaming with
@@ -293,37 +347,28 @@ class ArmSession:
         self.log.note("region_start", region=name)
         self.movej(q[0], cfg.approach_speed, f"{name}: approach movej")
         qs = resample_joints(t, q, cfg.period)
-        poll_every = max(1, int(round(cfg.state_poll / cfg.period)))
-        t_meas: list[float] = []
-        q_meas: list[np.ndarray] = []
-        max_err = 0.0
         self.client.begin_canfd(self.state().q)
+        mon = _TrackingMonitor(self, name, qs)
+        frames_sent = mon.frames_sent
 
         def on_frame(k: int, q_k: np.ndarray) -> None:
-            nonlocal max_err
+            frames_sent[0] = k + 1
+            mon.raise_if_failed()
             if hook is not None:
                 hook(k, t[0] + k * cfg.period, q_k)
-            if k % poll_every != 0 and k != len(qs) - 1:
-                return
-            st = self.state()
-            t_meas.append(time.monotonic())
-            q_meas.append(st.q)
-            recent = qs[max(0, k - cfg.tracking_lag_frames) : k + 1]
-            err = float(np.min(np.max(np.abs(recent - st.q), axis=1)))
-            max_err = max(max_err, err)
-            if err > cfg.tracking_tol:
-                raise TrackingError(
-                    f"{name}: frame {k}: measured joints {np.rad2deg(err):.2f} deg from"
-                    f" the commanded ones (bound {np.rad2deg(cfg.tracking_tol):.2f} deg)"
-                )
 
+        mon.start()
         try:
             stats = self.client.stream_joints(qs, on_frame=on_frame)
+            mon.stop()
+            mon.raise_if_failed()
         finally:
-            rep.t_measured = np.array(t_meas)
-            rep.q_measured = np.array(q_meas).reshape(-1, 6)
+            mon.stop()
+            rep.t_measured = np.array(mon.t_meas)
+            rep.q_measured = np.array(mon.q_meas).reshape(-1, 6)
             rep.q_commanded = qs
-            rep.max_tracking_error = max_err
+            rep.max_tracking_error = mon.max_err
+        max_err = mon.max_err
         self.log.note("stream_done", region=name, **stats)
         # arrival at the retreat stand-off
         deadline = time.monotonic() + cfg.settle_timeout
