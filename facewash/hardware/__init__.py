@@ -1,1 +1,27 @@
-"""facewash.hardware."""
+"""facewash.hardware: the RM65 controller over its TCP JSON protocol, and what runs on it.
+
+Modules (one concept each):
+
+- ``protocol``: framing (compact JSON + CR LF, :class:`FrameSplitter`), wire units
+  (0.001 deg, 1 um, 0.001 rad, 1e-6; the ONLY place they are converted), ack fields, error
+  codes, ``current_arm_state`` parsing in all three error shapes, joint-limit and movej_canfd
+  (10 deg / 180 deg/s) validation, and the exception family (:class:`RM65Error`).
+- ``client``: :class:`RM65Client`, a reader thread routing messages by ``command``/``state``
+  into waitable queues; every wait has a timeout; movej/movel/movej_canfd, stop/pause, power,
+  tool frames, completion via ``current_trajectory_state``.
+- ``arm_sim``: :class:`ArmSimServer`, a protocol-level controller simulator on 127.0.0.1 with
+  fault injection (:class:`Fault`, CLI ``--fault``); ``facewash arm-sim``.
+- ``plan_file``: plan-directory checks before anything moves (valid flag, SHA-256 of every
+  file, limits, speeds, FK of the joints = pose columns); ``write_joint_plan`` for bring-up.
+- ``execute``: :func:`execute_plan` (dry run by default) and :class:`ArmSession`;
+  ``facewash execute PLAN --arm HOST:PORT [--regions a,b] [--move]``.
+- ``acquire``: the real surround acquisition into a capture folder; ``facewash acquire``.
+- ``session_log``: JSON-lines log of every message sent and received (never overwritten).
+
+Try it without an arm::
+
+    facewash arm-sim --port 8080 --speed-factor 5 &       # Ctrl-C (SIGINT) to stop
+    facewash execute PLAN --arm 127.0.0.1:8080             # dry run: checks, no motion
+    facewash execute PLAN --arm 127.0.0.1:8080 --move      # runs every region
+    facewash arm-sim --port 8081 --fault estop=1.0 --fault delay=0.2@get_current_arm_state
+"""
