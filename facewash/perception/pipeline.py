@@ -325,7 +325,7 @@ def reconstruct(
 
         it = tqdm(frames, desc=f"reconstruct ({cfg.registration})", unit="frame")
     for fr in it:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         X_BC_prior = fr.X_BE @ X_EC
         fc = prepare_frame(
             cap.load_depth(fr),
@@ -337,6 +337,7 @@ def reconstruct(
         )
         rep = fuser.add(fc, X_BC_prior, t=fr.t, anchor=fr.anchor)
         rep["time"] = time.perf_counter() - t0
+        rep["cpu_time"] = time.process_time() - c0  # all threads of the process
     t_fuse = time.perf_counter() - t_start
 
     # Place the model in {B}.
