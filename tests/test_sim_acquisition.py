@@ -49,12 +49,17 @@ def test_path_has_one_configuration_and_is_continuous_within_limits(path):
     assert flags == {path.ik_config}
     assert np.all(path.knot_Q >= Q_LOWER) and np.all(path.knot_Q <= Q_UPPER)
     assert np.max(np.abs(np.diff(path.knot_Q, axis=0))) <= CFG.max_joint_step
-    # Constant joint-space speed, at most speed_fraction of the limits; joint 1 (the swing
-    # near the front shoulder singularity) is the one that sets the pace.
+    # Constant joint-space speed between start/stop ramps, at most speed_fraction of the
+    # limits (joint 1, the swing near the front shoulder singularity, sets the pace).
     qd = np.abs(np.diff(path.knot_Q, axis=0)) / np.diff(path.knot_times)[:, None]
     scaled = np.max(qd / QD_MAX, axis=1)
     assert np.max(scaled) <= CFG.speed_fraction + 1e-9
-    assert np.ptp(scaled) < 1e-6  # constant along the path
+    cruise = (path.knot_times[:-1] > CFG.ramp_time) & (
+        path.knot_times[1:] < path.duration - CFG.ramp_time
+    )
+    assert cruise.sum() > 0.6 * len(scaled)
+    assert np.ptp(scaled[cruise]) < 1e-6  # constant while cruising
+    assert scaled[0] < 0.5 * scaled[cruise][0] and scaled[-1] < 0.5 * scaled[cruise][0]
     assert np.all(np.diff(path.times) > 0) and path.times[0] == 0.0
     print(
         f"duration {path.duration:.2f} s, joint-1 swing {np.ptp(path.Q[:, 0]):.2f} rad, "

@@ -61,7 +61,8 @@ class AcquisitionConfig:
     ``max_attempts``: arcs tried per configuration; ``n_frames``/``fps``: the recorded
     frames; ``n_path_samples``: IK samples along the arc; ``speed_fraction``: the path's peak
     joint speed as a fraction of the RM65 limits, at most (the motion is slowed, never sped
-    up, to honour it); ``min_clearance``: link/housing/camera-to-head clearance required;
+    up, to honour it); ``ramp_time``: s to reach and to leave the cruise speed (the motion
+    starts and ends at rest); ``min_clearance``: link/housing/camera-to-head clearance required;
     ``max_joint_step``: largest joint change between neighbouring path samples (continuity);
     ``ik_config``: force one (shoulder, elbow, wrist) configuration (None: best found).
     """
@@ -81,6 +82,7 @@ class AcquisitionConfig:
     fps: float = 30.0
     n_path_samples: int = 121
     speed_fraction: float = 0.5
+    ramp_time: float = 0.25
     min_clearance: float = 0.015
     max_joint_step: float = 0.2
     ik_config: tuple[int, int, int] | None = None
@@ -96,6 +98,8 @@ class AcquisitionConfig:
             raise ValueError("AcquisitionConfig.n_path_samples must be odd and >= 9")
         if not (0 < self.speed_fraction <= 1):
             raise ValueError("AcquisitionConfig.speed_fraction must be in (0, 1]")
+        if not (0 <= self.ramp_time <= 5):
+            raise ValueError(f"AcquisitionConfig.ramp_time={self.ramp_time} s outside [0, 5]")
 
 
 @dataclass
@@ -358,18 +362,36 @@ def _retime(
     config: AcquisitionConfig,
     X_EC: np.ndarray,
 ) -> SurroundPath:
-    """Constant joint-space speed: step k takes time proportional to max_j |dq_j| / QD_MAX_j."""
+    """Constant joint-space speed between smooth ramps.
+
+    The path parameter sigma counts seconds at full speed: step k adds max_j |dq_j|/QD_MAX_j.
+    sigma(t) has a trapezoidal rate profile: it rises linearly to ``v`` over ``ramp_time``,
+    cruises, and falls back to 0 (so the arm starts and stops without a velocity jump), with
+    ``v <= speed_fraction``; the duration is the nominal ``(n_frames - 1) / fps`` unless that
+    would be faster.
+    """
     dq = np.abs(np.diff(Qd, axis=0))
-    w = np.max(dq / QD_MAX, axis=1)  # s per step at full speed
-    w = np.maximum(w, 1e-9)
-    T_nominal = (config.n_frames - 1) / config.fps
-    T_min = float(w.sum()) / config.speed_fraction
-    T = max(T_nominal, T_min)
-    knot_t = np.r_[0.0, np.cumsum(w)] * (T / w.sum())
+    w = np.maximum(np.max(dq / QD_MAX, axis=1), 1e-9)  # s per step at full speed
+    L = float(w.sum())
+    tr = min(config.ramp_time, L / config.speed_fraction)
+    T = max((config.n_frames - 1) / config.fps, L / config.speed_fraction + tr)
+    v = L / (T - tr)
+    sig = np.r_[0.0, np.cumsum(w)]
+    s_a = v * tr / 2.0
+
+    def t_of(sg: np.ndarray) -> np.ndarray:
+        sg = np.clip(sg, 0.0, L)
+        up = np.sqrt(2.0 * tr * np.maximum(sg, 0.0) / v) if tr > 0 else sg / v
+        down = T - (np.sqrt(2.0 * tr * np.maximum(L - sg, 0.0) / v) if tr > 0 else (L - sg) / v)
+        return np.where(sg <= s_a, up, np.where(sg >= L - s_a, down, sg / v + tr / 2.0))
+
+    knot_t = t_of(sig)
+    knot_t[0], knot_t[-1] = 0.0, T
     mid = (len(Qd) - 1) // 2  # the front anchor sample (s = 0.5)
     t_front = float(knot_t[mid])
     n = config.n_frames
     n1 = int(np.clip(round((n - 1) * t_front / T), 1, n - 2))
+    # Frames uniform in time on each side of the front anchor (which gets a frame exactly).
     times = np.r_[np.linspace(0.0, t_front, n1 + 1), np.linspace(t_front, T, n - n1)[1:]]
     Q = np.column_stack([np.interp(times, knot_t, Qd[:, j]) for j in range(6)])
     X_BC = np.array([fk_flange(q) @ X_EC for q in Q])
