@@ -446,7 +446,7 @@ def generate_head(
         v=HEAD_VERSION,
         scale=round(float(scale), 6),
         deform=round(float(deform), 6),
-        seed=int(seed),
+        seed=int(seed) if deform > 0 else 0,  # the seed only matters with a deformation
         photo_weight=round(float(photo_weight), 6),
         n_rings=int(n_rings),
         subdivisions=int(subdivisions),

@@ -197,39 +197,44 @@ def simulate_capture(
         from facewash.sim.recording import BagWriter
 
         bag = BagWriter(out / "recording.db3", config.intrinsics, fps=int(round(acq.fps)))
-    iterator = range(len(path.times))
-    if progress:
-        from tqdm import tqdm
+    try:
+        iterator = range(len(path.times))
+        if progress:
+            from tqdm import tqdm
 
-        iterator = tqdm(iterator, desc="simulate", unit="frame")
-    for i in iterator:
-        t = float(path.times[i])
-        ctx.SetTime(t)
-        q = np.array(sc.to_pose.get_input_port().Eval(to_pose_ctx), dtype=float)
-        sc.plant.SetPositions(plant_ctx, sc.cell.arm, q)
-        X_BE = sc.plant.CalcRelativeTransform(
-            plant_ctx, sc.plant.world_frame(), sc.cell.flange_frame
-        ).GetAsMatrix4()
-        X_BC = pose_port.Eval(ctx).GetAsMatrix4()
-        if pose_distance(X_BC, X_BE @ X_EC_true) > 1e-6:
-            raise RuntimeError("simulate_capture: sensor pose disagrees with flange @ X_EC")
-        rgb = add_color_noise(color_from_port(color_port, ctx), config.color_noise, rng)
-        depth = apply_depth_noise(depth_from_port(depth_port, ctx), config.depth_noise, rng)
-        depth_u16 = quantize_depth(depth, config.intrinsics.depth_scale)
-        X_BE_reported = perturb_pose_gaussian(
-            X_BE, config.flange_noise_m, config.flange_noise_rad, rng
-        )
-        writer.add(rgb, depth_u16, t, X_BE_reported, q, anchor_of.get(i))
-        frames_true.append(
-            {
-                "t": t,
-                "q": [float(v) for v in q],
-                "T_base_flange": _as_list(X_BE),
-                "T_base_camera": _as_list(X_BC),
-            }
-        )
+            iterator = tqdm(iterator, desc="simulate", unit="frame")
+        for i in iterator:
+            t = float(path.times[i])
+            ctx.SetTime(t)
+            q = np.array(sc.to_pose.get_input_port().Eval(to_pose_ctx), dtype=float)
+            sc.plant.SetPositions(plant_ctx, sc.cell.arm, q)
+            X_BE = sc.plant.CalcRelativeTransform(
+                plant_ctx, sc.plant.world_frame(), sc.cell.flange_frame
+            ).GetAsMatrix4()
+            X_BC = pose_port.Eval(ctx).GetAsMatrix4()
+            if pose_distance(X_BC, X_BE @ X_EC_true) > 1e-6:
+                raise RuntimeError("simulate_capture: sensor pose disagrees with flange @ X_EC")
+            rgb = add_color_noise(color_from_port(color_port, ctx), config.color_noise, rng)
+            depth = apply_depth_noise(depth_from_port(depth_port, ctx), config.depth_noise, rng)
+            depth_u16 = quantize_depth(depth, config.intrinsics.depth_scale)
+            X_BE_reported = perturb_pose_gaussian(
+                X_BE, config.flange_noise_m, config.flange_noise_rad, rng
+            )
+            writer.add(rgb, depth_u16, t, X_BE_reported, q, anchor_of.get(i))
+            frames_true.append(
+                {
+                    "t": t,
+                    "q": [float(v) for v in q],
+                    "T_base_flange": _as_list(X_BE),
+                    "T_base_camera": _as_list(X_BC),
+                }
+            )
+            if bag is not None:
+                bag.add(rgb, depth_u16, t)
+    except BaseException:
         if bag is not None:
-            bag.add(rgb, depth_u16, t)
+            bag.close()
+        raise
     acq_doc = {
         "ik_config": list(path.ik_config),
         "rolls": {k: float(v) for k, v in path.rolls.items()},
