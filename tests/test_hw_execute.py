@@ -215,7 +215,25 @@ def test_fault_spec_parsing() -> None:
             parse_fault(bad)
 
 
-def test_transfer_through_the_head_is_refused_before_any_motion(tmp_path: Path) -> None:
+def _ellipsoid_cloud(n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """Points and outward normals on the default CellConfig head ellipsoid, in {B}."""
+    from facewash.models.cell_config import CellConfig
+
+    c = CellConfig()
+    a = np.array(c.head_ellipsoid)
+    u = np.random.default_rng(0).normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    p_H = u * a
+    n_H = p_H / a**2
+    n_H /= np.linalg.norm(n_H, axis=1, keepdims=True)
+    R, p = c.X_BH[:3, :3], c.X_BH[:3, 3]
+    return p_H @ R.T + p, n_H @ R.T
+
+
+@pytest.mark.parametrize("head", ["T_base_head", "face.ply"])
+def test_transfer_through_the_head_is_refused_before_any_motion(tmp_path: Path, head) -> None:
+    import open3d as o3d
+
     from facewash.models.cell_config import default_X_BH
 
     # both ends clear the default head by > 2 cm, the joint-space line between them does not
@@ -225,7 +243,15 @@ def test_transfer_through_the_head_is_refused_before_any_motion(tmp_path: Path) 
     q = q_to + 0.05 * (t / 0.4)[:, None] * np.array([0, -1, 1, 0, 0, 0])
     p = write_joint_plan(tmp_path / "plan", {"forehead": (t, q)}, X_ET)
     meta = json.loads((p / "plan.json").read_text())
-    meta["T_base_head"] = default_X_BH().tolist()
+    if head == "T_base_head":
+        meta["T_base_head"] = default_X_BH().tolist()
+    else:  # the fused face cloud the planner writes (here: points on the head ellipsoid)
+        pts, nrm = _ellipsoid_cloud()
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        pc.normals = o3d.utility.Vector3dVector(nrm)
+        o3d.io.write_point_cloud(str(p / "face.ply"), pc)
+        meta["files"]["face.ply"] = sha256_file(p / "face.ply")
+        meta["head_model"] = {"voxel": 0.02, "sphere_radius": 0.015}  # coarse: fast to build
     (p / "plan.json").write_text(json.dumps(meta))
     cfg = ArmSimConfig(q_initial=q_from, speed_factor=10.0)
     with ArmSimServer("127.0.0.1", 0, cfg).start() as server:
@@ -247,4 +273,4 @@ def test_unknown_head_pose_is_reported_as_a_warning(plan_dir: Path) -> None:
     with sim() as server:
         r = execute_plan(plan_dir, *server.address)
     assert r.ok and any("not checked" in w for w in r.warnings)
-    assert "warning: head pose unknown" in r.summary()
+    assert "warning: head unknown" in r.summary()

@@ -35,6 +35,7 @@ from facewash.hardware.protocol import (
 )
 from facewash.hardware.session_log import SessionLog, new_log_path
 from facewash.robot import rm65
+from facewash.robot.tool import ToolConfig
 
 __all__ = [
     "ExecuteConfig",
@@ -45,6 +46,7 @@ __all__ = [
     "ArmSession",
     "TransferBlocked",
     "transfer_clearances",
+    "transfer_checker",
     "resample_joints",
     "execute_plan",
     "execute_from_cli",
@@ -200,27 +202,56 @@ def transfer_clearances(
     return out
 
 
-def _head_cell(plan, cell_config):
-    """The cell to check transfers in: the given one, or plan.json ``T_base_head`` (the head
-    ellipsoid of :class:`CellConfig` at that pose, the plan's tool); None if unknown."""
+def _plan_tool(plan) -> ToolConfig:
+    """The device geometry of the plan (plan.json ``tool``), default ToolConfig otherwise."""
+    tool = ToolConfig()
+    t = plan.meta.get("tool", {})
+    X_ET = plan.X_ET
+    if not (np.allclose(X_ET[:3, :3], np.eye(3), atol=1e-9) and np.allclose(X_ET[:2, 3], 0)):
+        return tool
+    kw = {"tool_length": float(X_ET[2, 3])}
+    for k in ("brush_radius", "brush_length", "housing_radius"):
+        if isinstance(t.get(k), int | float) and np.isfinite(t[k]):
+            kw[k] = float(t[k])
+    try:
+        return ToolConfig(**kw)
+    except ValueError:
+        return tool
+
+
+def transfer_checker(plan, cell_config=None, max_distance: float = 0.2):
+    """A clearance checker for the movej transfers and where its head comes from, or
+    ``(None, reason)``. In order: ``cell_config`` (its head, :class:`HeadClearanceChecker`);
+    the plan's fused face cloud ``face.ply`` as the planner's union of spheres
+    (:class:`facewash.planning.head_model.HeadSphereChecker`, ``head_model`` voxel/radius);
+    plan.json ``T_base_head`` (the CellConfig head ellipsoid there)."""
     from facewash.models.cell_config import CellConfig
-    from facewash.robot.tool import ToolConfig
+    from facewash.robot.collision import HeadClearanceChecker
     from facewash.robot.transforms import is_rigid
 
     if cell_config is not None:
-        return cell_config
+        return HeadClearanceChecker(cell_config, max_distance=max_distance), "cell_config"
+    tool = _plan_tool(plan)
+    ply = plan.root / "face.ply"
+    if ply.is_file():
+        from facewash.io.recon_io import read_cloud
+        from facewash.planning.head_model import HeadSphereChecker
+
+        hm = plan.meta.get("head_model") or {}
+        voxel = float(hm.get("voxel") or 0.005)
+        radius = float(hm.get("sphere_radius") or 0.005)
+        pts, _, _ = read_cloud(ply)
+        # many spheres: only pairs within 5 cm matter for a 1 cm clearance bound
+        chk = HeadSphereChecker(pts, tool=tool, voxel=voxel, radius=radius, max_distance=0.05)
+        return chk, f"{ply} (union of {radius * 1000:.0f} mm spheres)"
     X_BH = plan.meta.get("T_base_head")
-    if X_BH is None:
-        return None
-    X_BH = np.asarray(X_BH, dtype=float)
-    if X_BH.shape != (4, 4) or not is_rigid(X_BH, tol=1e-5):
-        raise PlanRefused(f"{plan.root / 'plan.json'}: T_base_head is not a rigid 4x4")
-    X_ET = plan.X_ET
-    tool = ToolConfig()
-    if np.allclose(X_ET[:3, :3], np.eye(3), atol=1e-9) and np.allclose(X_ET[:2, 3], 0):
-        r = plan.brush_radius if np.isfinite(plan.brush_radius) else tool.brush_radius
-        tool = ToolConfig(brush_radius=r, tool_length=float(X_ET[2, 3]))
-    return CellConfig(tool=tool, X_BH=X_BH)
+    if X_BH is not None:
+        X_BH = np.asarray(X_BH, dtype=float)
+        if X_BH.shape != (4, 4) or not is_rigid(X_BH, tol=1e-5):
+            raise PlanRefused(f"{plan.root / 'plan.json'}: T_base_head is not a rigid 4x4")
+        chk = HeadClearanceChecker(CellConfig(tool=tool, X_BH=X_BH), max_distance=max_distance)
+        return chk, "plan.json T_base_head (head ellipsoid)"
+    return None, "no face.ply, no T_base_head in plan.json"
 
 
 def _movej_time(dq: np.ndarray, v: float) -> float:
@@ -429,14 +460,15 @@ def execute_plan(
     Faults during the session do not raise: the arm is stopped and the returned report has
     ``ok=False`` and a message; Ctrl-C stops the arm, then re-raises KeyboardInterrupt.
     The session log is a new file ``session_*.jsonl`` in ``log_dir`` (default: the plan dir).
-    ``cell_config`` (a :class:`facewash.models.cell_config.CellConfig`, default: from
-    plan.json ``T_base_head``) is the head the movej transfers between regions are checked
-    against; without either, the transfers are not checked (a warning in the report).
+    ``cell_config`` (a :class:`facewash.models.cell_config.CellConfig`; default: the plan's
+    ``face.ply`` as the planner's sphere model, else plan.json ``T_base_head``) is the head the
+    movej transfers are checked against (:func:`transfer_checker`); with none of them the
+    transfers are not checked (a warning in the report).
     """
     cfg = config or ExecuteConfig()
     plan_dir = Path(plan_dir)
     plan = load_plan(plan_dir, regions, require_hashes=cfg.require_hashes)
-    head_cell = _head_cell(plan, cell_config)
+    checker, head_source = transfer_checker(plan, cell_config)
     # the resampled streams must pass the pass-through rule frame to frame
     for tr in plan.trajectories.values():
         qs = resample_joints(tr.t, tr.q, cfg.period)
@@ -492,19 +524,16 @@ def execute_plan(
             q_prev = tr.q[-1]
         if cfg.q_safe is not None:
             transfers.append((q_prev, np.asarray(cfg.q_safe, dtype=float)))
-        if head_cell is None:
-            report.warnings.append("head pose unknown: movej transfers not checked for clearance")
-            log.note("transfers_unchecked")
-        else:
-            from facewash.robot.collision import HeadClearanceChecker
-
-            checker = HeadClearanceChecker(
-                head_cell, clearance=cfg.transfer_clearance, max_distance=0.2
+        if checker is None:
+            report.warnings.append(
+                f"head unknown ({head_source}): movej transfers not checked for clearance"
             )
+            log.note("transfers_unchecked", reason=head_source)
+        else:
             clear = transfer_clearances(checker, transfers, cfg.transfer_check_step)
             for rep, c_min in zip(report.regions, clear, strict=False):
                 rep.approach_clearance = c_min
-            log.note("transfer_clearances", clearances=clear)
+            log.note("transfer_clearances", clearances=clear, head=head_source)
             bad = [i for i, c_min in enumerate(clear) if c_min < cfg.transfer_clearance]
             if bad:
                 i = bad[0]
