@@ -36,12 +36,14 @@ class ReconConfig:
     depth_max: float = 1.0  # m
     head_radius: float = 0.13  # m, sphere around the estimated head centre
     head_depth_offset: float = 0.07  # m, head centre behind the face surface along the view
-    pixel_stride: int = 1  # back-project every n-th pixel (1 = all)
+    pixel_stride: int = 2  # back-project every n-th pixel row and column (1 = all)
     # per-frame cloud for ICP: depth binned into bin_px x bin_px blocks (normals from the grid)
-    bin_px: int = 4  # px
+    bin_px: int = 6  # px
     icp_voxel: float = 0.003  # m, voxel of the ICP target model (points + normals)
     normal_radius: float = 0.006  # m, normal estimation radius of the final cloud
-    use_colors: bool = True  # load colour images of all frames (cloud colours)
+    # colour of the fused cloud: False (default) colours it once from the anchor images (the
+    # best-facing anchor per point); True also decodes and fuses every frame's colour image
+    use_colors: bool = False
     # ICP (point-to-plane, Open3D)
     icp_max_distance: float = 0.006  # m, correspondence distance
     icp_max_iterations: int = 30

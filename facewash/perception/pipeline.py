@@ -274,6 +274,34 @@ class Fuser:
         return self.X_BC_prior[i]
 
 
+def colors_from_views(
+    points_B: np.ndarray,
+    normals_B: np.ndarray,
+    views: list[tuple[np.ndarray, np.ndarray]],
+    intr: Any,
+) -> np.ndarray:
+    """Colours (N,3) in [0,1] of points (N,3) in {B} sampled from images: each point takes the
+    pixel of the view (``(X_BC, rgb)``) whose camera ray is best aligned with its normal;
+    points outside every image stay grey."""
+    out = np.full((len(points_B), 3), 0.5)
+    best = np.full(len(points_B), -np.inf)
+    for X_BC, rgb in views:
+        X_CB = invert(X_BC)
+        p_C = transform_points(X_CB, points_B)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.round(intr.fx * p_C[:, 0] / p_C[:, 2] + intr.cx)
+            v = np.round(intr.fy * p_C[:, 1] / p_C[:, 2] + intr.cy)
+        inside = (p_C[:, 2] > 0) & (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
+        cos = -np.einsum("ij,ij->i", normals_B @ X_CB[:3, :3].T, p_C) / (
+            np.linalg.norm(p_C, axis=1) + 1e-12
+        )
+        take = inside & (cos > best)
+        ui, vi = u[take].astype(int), v[take].astype(int)
+        out[take] = rgb[vi, ui, :3] / 255.0
+        best[take] = cos[take]
+    return out
+
+
 def _icp_report(res: IcpResult) -> dict[str, Any]:
     return {
         "valid": bool(res.valid),
@@ -362,6 +390,13 @@ def reconstruct(
             X_BW = fuser.X_BC_prior[i] @ invert(fuser.pose(i))
 
     points_B, normals_B, cols = fuser.final_cloud(X_BW)
+    if not cfg.use_colors:
+        cols = colors_from_views(
+            points_B,
+            normals_B,
+            [(X_BW @ fuser.pose(fr.index), colors[name]) for name, fr in anchors.items()],
+            cap.camera,
+        )
 
     # Landmarks.
     anchor_views: dict[str, AnchorView] = {}
