@@ -22,7 +22,9 @@ class RegionPlan:
     plan's tool); ``Q`` (N,6) joints (rad); ``contact`` (N,) True where the brush is on the
     skin (not approach, retreat or a hop); ``config`` the (shoulder, elbow, wrist) flags the
     region was planned in; ``metrics`` the verified figures (see ``verify.region_metrics``);
-    ``valid`` True only if every check passed; ``failures`` why not (human-readable).
+    ``valid`` True only if every check passed; ``failures`` why not (human-readable);
+    ``waypoints_B`` (W,3) the surface waypoints; ``knots_X_BT`` the reachable attitude-resolved
+    poses the splines pass through (before interpolation).
     """
 
     name: str
@@ -37,6 +39,7 @@ class RegionPlan:
     failures: list[str] = field(default_factory=list)
     waypoints_B: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     planning_time: float = 0.0
+    knots_X_BT: np.ndarray | None = None  # (K,4,4) reachable poses before interpolation
 
     @property
     def samples(self) -> int:

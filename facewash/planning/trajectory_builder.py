@@ -82,6 +82,7 @@ class Trajectory:
     contact: np.ndarray
     bad: np.ndarray
     stats: dict = field(default_factory=dict)
+    knots: np.ndarray | None = None
 
 
 class TrajectoryBuilder:
@@ -323,7 +324,10 @@ class TrajectoryBuilder:
             bad[:-1] |= jump
             bad[1:] |= jump
         self.stats["unrepaired_samples"] = int(np.sum(bad))
-        return Trajectory(X=X, Q=Q, contact=contact, bad=bad, stats=dict(self.stats))
+        knots = [k for sg in segs if sg.contact for k in sg.knots]
+        return Trajectory(
+            X=X, Q=Q, contact=contact, bad=bad, stats=dict(self.stats), knots=np.array(knots)
+        )
 
     def finish(
         self,
@@ -362,6 +366,7 @@ class TrajectoryBuilder:
             contact=traj.contact,
             config=self.config,
             waypoints_B=np.asarray(waypoints_B),
+            knots_X_BT=traj.knots,
         )
         clean = cleanable_mask(
             region_points_B, inp.keepouts_B, ctx.cloud_B, cfg.tool.brush_radius, cfg.keepout_margin

@@ -1,0 +1,314 @@
+"""``plan``: all three layers, capture -> plan directory (``facewash plan CAPTURE --out PLAN``).
+
+capture (``facewash.capture/1``) -> perception ``reconstruct`` (fused cloud, landmarks, anchor
+views in {B}) -> regions ``segment`` (9 cleaning regions, keep-out polygons) -> per-region
+planning (``ours``: :func:`facewash.planning.region_planner.plan_region_ours`; ``paper``: the
+published method, :func:`facewash.planning.baseline.plan_region_paper`) -> the plan directory
+(``facewash.plan/1``, see :mod:`facewash.io.plan_io`). The head geometry for clearance queries
+is the fused cloud as a union of spheres (:mod:`facewash.planning.head_model`).
+Units: m, rad, s; every pose in the arm base {B}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from facewash.io.capture import Capture, ensure_empty_dir, load_capture
+from facewash.io.plan_io import (
+    hash_files,
+    sha256_file,
+    write_plan_json,
+    write_trajectory_csv,
+)
+from facewash.planning.config import METHODS, PlanConfig, PlanningError
+from facewash.planning.head_model import HeadSphereChecker
+from facewash.planning.region_planner import PlanContext, RegionInput, plan_region_ours
+from facewash.planning.result import PlanResult, RegionPlan
+from facewash.robot.kinematics import config_flags
+
+__all__ = ["region_inputs", "plan_reconstruction", "plan", "plan_from_cli", "summary_table"]
+
+
+def _anchor_for(view: str | None, anchors: dict) -> str:
+    for v in (view or "").split("+"):
+        if v in anchors:
+            return v
+    if "front" in anchors:
+        return "front"
+    if not anchors:
+        raise PlanningError("reconstruction has no anchor views (left/front/right)")
+    return next(iter(anchors))
+
+
+def region_inputs(recon, regions, capture: Capture | None = None) -> dict[str, RegionInput]:
+    """One :class:`RegionInput` per cleaning region of ``regions`` (``FaceRegions``) on
+    ``recon`` (``Reconstruction``): points, keep-out polygons, the anchor view's attitude as the
+    initial attitude, its optical axis for normal orientation, the anchor pose's configuration
+    (from the capture's joint readings when present), and the region's landmarks."""
+    keepouts = [np.asarray(v, dtype=float) for v in regions.keepout.values()]
+    cap_anchors = capture.anchors() if capture is not None else {}
+    lm = np.asarray(recon.landmarks_B, dtype=float)
+    out = {}
+    for key, reg in regions.cleaning.items():
+        view = _anchor_for(reg.view, recon.anchors)
+        X_BC = np.asarray(recon.anchors[view].X_BC, dtype=float)
+        hint = None
+        fr = cap_anchors.get(view)
+        if fr is not None and fr.q is not None:
+            hint = tuple(int(v) for v in config_flags(np.asarray(fr.q, dtype=float)))
+        out[key] = RegionInput(
+            name=key,
+            points_B=np.asarray(recon.points_B, dtype=float)[reg.point_indices],
+            keepouts_B=keepouts,
+            R_init=X_BC[:3, :3],
+            view_dir_B=X_BC[:3, 2],
+            config_hint=hint,
+            landmarks_B=lm,
+        )
+    return out
+
+
+def plan_reconstruction(
+    recon,
+    regions,
+    config: PlanConfig | None = None,
+    method: str = "ours",
+    names: list[str] | None = None,
+    capture: Capture | None = None,
+    X_EC: np.ndarray | None = None,
+    progress: bool = False,
+    checker=None,
+) -> PlanResult:
+    """Plan the cleaning regions ``names`` (default all) of a reconstruction (in memory)."""
+    cfg = config or PlanConfig()
+    if method not in METHODS:
+        raise PlanningError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+    inputs = region_inputs(recon, regions, capture)
+    if names is not None:
+        unknown = [n for n in names if n not in inputs]
+        if unknown:
+            raise PlanningError(
+                f"--regions: unknown cleaning region(s) {', '.join(unknown)}; "
+                f"known: {', '.join(inputs)}"
+            )
+        inputs = {n: inputs[n] for n in names}
+    t0 = time.perf_counter()
+    if checker is None:
+        checker = HeadSphereChecker(
+            recon.points_B,
+            cfg.tool,
+            X_EC,
+            voxel=cfg.head_voxel,
+            radius=cfg.head_sphere_radius,
+        )
+    ctx = PlanContext(
+        np.asarray(recon.points_B, dtype=float),
+        np.asarray(recon.normals_B, dtype=float),
+        checker,
+        cfg,
+    )
+    t_model = time.perf_counter() - t0
+    if method == "ours":
+        fn = plan_region_ours
+    else:
+        from facewash.planning.baseline import plan_region_paper
+
+        fn = plan_region_paper
+    it = list(inputs.items())
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(it), desc=f"plan ({method})", unit="region")
+    results: dict[str, RegionPlan] = {}
+    for key, inp in it:
+        if bar is not None:
+            bar.set_postfix_str(key)
+        results[key] = fn(inp, ctx)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return PlanResult(
+        regions=results,
+        method=method,
+        info={"head_model_time": t_model, "head_spheres": int(len(checker.centres_B))},
+    )
+
+
+def _region_json(rp: RegionPlan) -> dict[str, Any]:
+    d: dict[str, Any] = {
+        "name": rp.name,
+        "method": rp.method,
+        "valid": bool(rp.valid),
+        "failures": list(rp.failures),
+        "configuration": list(rp.config) if rp.config is not None else None,
+        "trajectory": f"trajectories/{rp.name}.csv" if rp.samples >= 2 else None,
+        "planning_time": rp.planning_time,
+    }
+    d.update(rp.metrics)
+    d["samples"] = rp.samples
+    d["duration"] = float(rp.t[-1] - rp.t[0]) if rp.samples else 0.0
+    d["waypoints_B"] = np.asarray(rp.waypoints_B).tolist()
+    if rp.knots_X_BT is not None and len(rp.knots_X_BT):
+        d["knots_X_BT"] = np.asarray(rp.knots_X_BT).tolist()
+    return d
+
+
+def write_plan_dir(
+    out: Path,
+    result: PlanResult,
+    recon,
+    regions,
+    cfg: PlanConfig,
+    capture_json: Path | None,
+    timings: dict[str, float],
+) -> list[Path]:
+    """Write the plan folder ``out`` (already checked empty); returns the files written."""
+    from facewash import __version__
+    from facewash.io.recon_io import write_cloud, write_landmarks
+    from facewash.io.regions_io import write_regions
+
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    written.append(write_cloud(out / "face.ply", recon.points_B, recon.normals_B, recon.colors))
+    written.append(write_landmarks(out / "landmarks.json", recon.landmarks_B, recon.landmark_view))
+    written += [Path(p) for p in write_regions(regions, recon, out, allow_existing_dir=True)]
+    (out / "trajectories").mkdir(exist_ok=True)
+    for rp in result.regions.values():
+        if rp.samples >= 2:
+            written.append(
+                write_trajectory_csv(out / "trajectories" / f"{rp.name}.csv", rp.t, rp.X_BT, rp.Q)
+            )
+    written = [p for p in written if p.is_file()]
+    doc = {
+        "format": "facewash.plan/1",
+        "version": __version__,
+        "software": "facewash",
+        "method": result.method,
+        "frame": "base",
+        "parameters": cfg.to_json(),
+        "tool": {
+            "T_flange_tool": cfg.tool.X_ET().tolist(),
+            "brush_radius": cfg.tool.brush_radius,
+            "brush_length": cfg.tool.brush_length,
+            "tool_length": cfg.tool.tool_length,
+            "housing_radius": cfg.tool.housing_radius,
+        },
+        "capture": {
+            "path": str(capture_json) if capture_json is not None else None,
+            "sha256": sha256_file(capture_json) if capture_json is not None else None,
+        },
+        "head_model": {
+            "kind": "union of spheres on the voxel-downsampled fused cloud",
+            "voxel": cfg.head_voxel,
+            "sphere_radius": cfg.head_sphere_radius,
+            "spheres": result.info.get("head_spheres"),
+            "conservative_by_at_most": cfg.head_sphere_radius,
+        },
+        "regions": {k: _region_json(rp) for k, rp in result.regions.items()},
+        "valid": bool(result.valid),
+        "timings": timings,
+        "files": hash_files(out, written),
+    }
+    written.append(write_plan_json(out / "plan.json", doc))
+    return written
+
+
+def plan(
+    capture_dir: str | Path | Capture,
+    out_dir: str | Path,
+    config: PlanConfig | None = None,
+    method: str = "ours",
+    regions: list[str] | None = None,
+    progress: bool = True,
+    overwrite: bool = False,
+) -> PlanResult:
+    """Plan a capture end to end and write the plan directory ``out_dir`` (refused if not empty
+    unless ``overwrite``). ``regions``: cleaning region keys to plan (default all 9).
+    Returns the :class:`PlanResult` (``out_dir`` set); an unreachable head gives invalid
+    regions with their reasons, not an exception."""
+    from facewash.perception.config import ReconConfig
+    from facewash.perception.pipeline import reconstruct
+    from facewash.regions.config import RegionConfig
+    from facewash.regions.pipeline import segment
+
+    cfg = config or PlanConfig()
+    if method not in METHODS:
+        raise PlanningError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+    out = ensure_empty_dir(Path(out_dir), "plan", overwrite)  # refuse before any work
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    cap = capture_dir if isinstance(capture_dir, Capture) else load_capture(capture_dir)
+    recon = reconstruct(cap, ReconConfig(), progress=progress)
+    timings["reconstruct"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    fr = segment(recon, RegionConfig())
+    timings["regions"] = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
+    result = plan_reconstruction(
+        recon, fr, cfg, method, regions, capture=cap, X_EC=X_EC, progress=progress
+    )
+    timings["plan"] = time.perf_counter() - t2
+    timings["total"] = time.perf_counter() - t0
+    result.info["timings"] = timings
+    write_plan_dir(out, result, recon, fr, cfg, cap.json_path, timings)
+    result.out_dir = out
+    return result
+
+
+def summary_table(result: PlanResult) -> str:
+    """A plain-text table of the per-region figures."""
+    cols = (
+        ("region", 18),
+        ("valid", 5),
+        ("samples", 7),
+        ("dur s", 6),
+        ("cover", 6),
+        ("clear mm", 8),
+        ("flips", 5),
+        ("IK fail", 7),
+        ("align deg", 9),
+        ("time s", 6),
+    )
+    lines = [" ".join(f"{c:>{w}}" for c, w in cols)]
+    for k, rp in result.regions.items():
+        m = rp.metrics
+        vals = (
+            k,
+            "yes" if rp.valid else "NO",
+            rp.samples,
+            f"{m.get('duration', 0):.1f}",
+            f"{m.get('coverage', 0) * 100:.1f}%",
+            f"{m.get('min_clearance', float('nan')) * 1e3:.1f}",
+            m.get("configuration_flips", "-"),
+            m.get("ik_failures", "-"),
+            f"{np.degrees(m.get('normal_alignment_error_mean', float('nan'))):.1f}",
+            f"{rp.planning_time:.1f}",
+        )
+        lines.append(" ".join(f"{str(v):>{w}}" for v, (_, w) in zip(vals, cols, strict=True)))
+    lines.append(f"plan valid: {'yes' if result.valid else 'NO'}")
+    for k, rp in result.regions.items():
+        if rp.failures:
+            lines.append(f"  {k}: " + "; ".join(rp.failures))
+    return "\n".join(lines)
+
+
+def plan_from_cli(args: argparse.Namespace) -> int:
+    """``facewash plan CAPTURE --out PLAN [--method ours|paper] [--regions a,b]``.
+
+    Returns 0 when every planned region is valid, 1 when the plan was written but is invalid
+    (see the summary for which regions and why)."""
+    names = None
+    if getattr(args, "regions", None):
+        names = [n.strip() for n in args.regions.split(",") if n.strip()]
+    result = plan(args.capture, args.out, PlanConfig(), method=args.method, regions=names)
+    print(summary_table(result))
+    print(f"plan written to {result.out_dir}")
+    return 0 if result.valid else 1
