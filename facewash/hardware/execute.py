@@ -219,11 +219,14 @@ def _plan_tool(plan) -> ToolConfig:
         return tool
 
 
-def transfer_checker(plan, cell_config=None, max_distance: float = 0.2):
+def transfer_checker(
+    plan, cell_config=None, max_distance: float = 0.2, transfer_voxel: float = 0.01
+):
     """A clearance checker for the movej transfers and where its head comes from, or
     ``(None, reason)``. In order: ``cell_config`` (its head, :class:`HeadClearanceChecker`);
     the plan's fused face cloud ``face.ply`` as the planner's union of spheres
-    (:class:`facewash.planning.head_model.HeadSphereChecker`, ``head_model`` voxel/radius);
+    (:class:`facewash.planning.head_model.HeadSphereChecker`, ``head_model`` voxel/radius, at
+    least ``transfer_voxel`` m);
     plan.json ``T_base_head`` (the CellConfig head ellipsoid there)."""
     from facewash.models.cell_config import CellConfig
     from facewash.robot.collision import HeadClearanceChecker
@@ -238,8 +241,10 @@ def transfer_checker(plan, cell_config=None, max_distance: float = 0.2):
         from facewash.planning.head_model import HeadSphereChecker
 
         hm = plan.meta.get("head_model") or {}
-        voxel = float(hm.get("voxel") or 0.005)
-        radius = float(hm.get("sphere_radius") or 0.005)
+        # coarser than the planner's model (build time grows with the sphere count) but still
+        # covering the surface (radius >= voxel / sqrt 2): conservative by at most ``radius``
+        voxel = max(float(hm.get("voxel") or 0.005), transfer_voxel)
+        radius = max(float(hm.get("sphere_radius") or 0.005), voxel / np.sqrt(2.0) + 1e-4)
         pts, _, _ = read_cloud(ply)
         # many spheres: only pairs within 5 cm matter for a 1 cm clearance bound
         chk = HeadSphereChecker(pts, tool=tool, voxel=voxel, radius=radius, max_distance=0.05)
