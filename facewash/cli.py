@@ -129,6 +129,11 @@ def _add_arm_sim(sub: argparse._SubParsersAction) -> None:
         default="arm_err",
         help="error fields of current_arm_state (old arm_err+sys_err, scalar err, array err)",
     )
+    p.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="allow a --host other than a loopback address (off: 127.0.0.1 only)",
+    )
     p.set_defaults(func=_cmd_arm_sim)
 
 

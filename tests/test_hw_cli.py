@@ -49,3 +49,8 @@ def test_arm_sim_and_execute_from_the_command_line(tmp_path: Path, capsys) -> No
         proc.send_signal(signal.SIGINT)
         rc = proc.wait(timeout=10)
     assert rc == 0
+
+
+def test_arm_sim_refuses_a_non_loopback_address(capsys) -> None:
+    assert main(["arm-sim", "--host", "0.0.0.0", "--port", "0"]) == 2
+    assert "only loopback" in capsys.readouterr().err

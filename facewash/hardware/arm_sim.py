@@ -770,6 +770,8 @@ def arm_sim_from_cli(args: argparse.Namespace) -> int:
         cfg_kwargs["speed_factor"] = float(args.speed_factor)
     if getattr(args, "error_shape", None):
         cfg_kwargs["error_shape"] = args.error_shape
+    if getattr(args, "allow_remote", False):
+        cfg_kwargs["allow_remote"] = True
     server = ArmSimServer(args.host, args.port, ArmSimConfig(**cfg_kwargs), faults)
     server.start()
     print(
