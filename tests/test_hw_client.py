@@ -149,10 +149,16 @@ def test_sim_movej_movel_tool_frame_and_completion() -> None:
         assert np.allclose(cl.get_joint_degree(), Q_A + 0.1, atol=1e-5)
         # tool frame: the reported pose becomes the TCP
         X_BE = fk_flange(Q_A + 0.1)
-        cl.set_manual_tool_frame("brush", X_ET, payload_kg=0.3)
+        cl.set_manual_tool_frame("brush", ToolConfig(tool_length=0.2).X_ET(), payload_kg=0.3)
         with pytest.raises(ArmErrorReply, match="0x100F"):
             cl.set_change_tool_frame("nope")
-        cl.set_change_tool_frame("brush")
+        with pytest.raises(ArmErrorReply):
+            cl.set_manual_tool_frame("brush", X_ET)  # exists: must be updated instead
+        cl.define_tool_frame("brush", X_ET, payload_kg=0.3)  # -> update_tool_frame + change
+        assert [m["command"] for m in sim.received[-2:]] == [
+            "update_tool_frame",
+            "set_change_tool_frame",
+        ]
         X_rep = cl.get_current_arm_state().X_pose
         assert np.linalg.norm(X_rep[:3, 3] - (X_BE @ X_ET)[:3, 3]) < 2e-5  # 0.001 deg wire
         # movel: the TCP moves 3 cm along -z_B in a straight line

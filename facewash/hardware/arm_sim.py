@@ -616,12 +616,19 @@ class ArmSimServer:
                 return
             X_ET = pose_from_wire(m.get("tool_pose"), "tool_pose")
             with L:
-                if len(self._tools) >= 10 and name not in self._tools:
-                    ok = False
-                else:
+                # a new name only (existing frames change with update_tool_frame), at most 10
+                ok = name not in self._tools and len(self._tools) < 10
+                if ok:
                     self._tools[name] = X_ET
-                    ok = True
             self._ack(conn, cmd, ok)
+        elif cmd == "update_tool_frame":
+            name = m.get("tool_name")
+            X_ET = pose_from_wire(m.get("tool_pose"), "tool_pose")
+            with L:
+                ok = name in self._tools and name != "Arm_Tip"
+                if ok:
+                    self._tools[name] = X_ET
+            self._ack(conn, cmd, ok, 0 if ok else ERR_NO_TOOL)
         elif cmd == "set_change_tool_frame":
             name = m.get("tool_name")
             with L:

@@ -299,6 +299,26 @@ class RM65Client:
         self.request({"command": "clear_system_err"}, None, timeout)
 
     # ------------------------------------------------------------------ frames
+    @staticmethod
+    def _tool_msg(command: str, name: str, X_ET, payload_kg: float, p_ECom) -> dict:
+        if not isinstance(name, str) or not (1 <= len(name) <= 10) or not name.isascii():
+            raise CommandValidationError(f"tool frame name {name!r}: 1-10 ASCII characters")
+        if not (0.0 <= float(payload_kg) <= 5.0):
+            raise CommandValidationError(f"tool payload {payload_kg} kg outside [0, 5] kg")
+        com = np.asarray(p_ECom, dtype=float)
+        if com.shape != (3,) or not np.all(np.isfinite(com)) or np.any(np.abs(com) > 1.0):
+            raise CommandValidationError(f"tool COM {p_ECom!r}: 3 finite values within 1 m")
+        X = np.asarray(X_ET, dtype=float)
+        if X.shape != (4, 4) or not np.all(np.isfinite(X)) or np.linalg.norm(X[:3, 3]) > 0.5:
+            raise CommandValidationError("tool pose: a finite 4x4 within 0.5 m of the flange")
+        return {
+            "command": command,
+            "tool_name": name,
+            "tool_pose": pose_to_wire(X),
+            "payload": int(round(float(payload_kg) * 1000.0)),  # g
+            "position": [int(round(v)) for v in com * 1e6],  # 0.001 mm
+        }
+
     def set_manual_tool_frame(
         self,
         name: str,
@@ -307,22 +327,38 @@ class RM65Client:
         p_ECom: Sequence[float] = (0.0, 0.0, 0.0),
         timeout: float | None = None,
     ) -> None:
-        """Define tool frame ``name`` at ``X_ET`` (4x4, m, flange frame); payload kg, COM m."""
-        if not isinstance(name, str) or not (1 <= len(name) <= 10) or not name.isascii():
-            raise CommandValidationError(f"tool frame name {name!r}: 1-10 ASCII characters")
-        if not (0.0 <= float(payload_kg) <= 5.0):
-            raise CommandValidationError(f"tool payload {payload_kg} kg outside [0, 5] kg")
-        com = np.asarray(p_ECom, dtype=float)
-        if com.shape != (3,) or not np.all(np.isfinite(com)) or np.any(np.abs(com) > 1.0):
-            raise CommandValidationError(f"tool COM {p_ECom!r}: 3 finite values within 1 m")
-        msg = {
-            "command": "set_manual_tool_frame",
-            "tool_name": name,
-            "tool_pose": pose_to_wire(X_ET),
-            "payload": int(round(float(payload_kg) * 1000.0)),  # g
-            "position": [int(round(v)) for v in com * 1e6],  # 0.001 mm
-        }
+        """Define a new tool frame ``name`` at ``X_ET`` (4x4, m, flange frame); payload kg,
+        payload COM ``p_ECom`` (m, flange frame)."""
+        msg = self._tool_msg("set_manual_tool_frame", name, X_ET, payload_kg, p_ECom)
         self.request(msg, None, timeout)
+
+    def update_tool_frame(
+        self,
+        name: str,
+        X_ET: np.ndarray,
+        payload_kg: float = 0.0,
+        p_ECom: Sequence[float] = (0.0, 0.0, 0.0),
+        timeout: float | None = None,
+    ) -> None:
+        """Change the existing tool frame ``name`` (same arguments as set_manual_tool_frame)."""
+        msg = self._tool_msg("update_tool_frame", name, X_ET, payload_kg, p_ECom)
+        self.request(msg, None, timeout)
+
+    def define_tool_frame(
+        self,
+        name: str,
+        X_ET: np.ndarray,
+        payload_kg: float = 0.0,
+        p_ECom: Sequence[float] = (0.0, 0.0, 0.0),
+        timeout: float | None = None,
+    ) -> None:
+        """Create tool frame ``name`` or, if the controller refuses because it exists, update
+        it; then make it the active tool frame."""
+        try:
+            self.set_manual_tool_frame(name, X_ET, payload_kg, p_ECom, timeout)
+        except ArmErrorReply:
+            self.update_tool_frame(name, X_ET, payload_kg, p_ECom, timeout)
+        self.set_change_tool_frame(name, timeout)
 
     def set_change_tool_frame(self, name: str, timeout: float | None = None) -> None:
         """Make tool frame ``name`` the active one."""

@@ -100,6 +100,7 @@ class ExecuteConfig:
     power_on: bool = False
     require_hashes: bool = True
     transfer_clearance: float = 0.010
+    tool_payload_kg: float = 0.0
     transfer_check_step: float = 0.02
 
     def __post_init__(self) -> None:
@@ -558,8 +559,7 @@ def execute_plan(
             )
             log.note("dry_run", regions=[r.name for r in report.regions])
             return report
-        c.set_manual_tool_frame(cfg.tool_name, plan.X_ET)
-        c.set_change_tool_frame(cfg.tool_name)
+        c.define_tool_frame(cfg.tool_name, plan.X_ET, payload_kg=cfg.tool_payload_kg)
         for rep in report.regions:
             sess.run_region(plan.trajectories[rep.name], rep)
         if cfg.q_safe is not None:

@@ -79,6 +79,7 @@ ACK_FIELDS: dict[str, str] = {
     "set_arm_power": "arm_power",
     "set_manual_tool_frame": "manual_tool_frame",
     "set_change_tool_frame": "change_tool_frame",
+    "update_tool_frame": "update_state",
     "clear_system_err": "clear_state",
 }
 
