@@ -12,6 +12,7 @@ index), so a playback can be matched to ``capture.json``. Works offline (no came
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -163,14 +164,17 @@ def read_bag(path: str | Path) -> list[tuple[str, int, float, np.ndarray]]:
         s.open(s.get_stream_profiles())
         s.start(q)
     try:
-        while True:
-            ok, f = q.try_wait_for_frame(1000)
-            if not ok:
+        # Read until the playback has stopped and the queue is drained (a loaded machine may
+        # stall the playback thread for a while, so a short wait alone is not the end).
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline:
+            ok, f = q.try_wait_for_frame(200)
+            if ok:
+                kind = "depth" if f.profile.stream_type() == rs.stream.depth else "color"
+                img = np.asanyarray(f.get_data()).copy()
+                out.append((kind, int(f.frame_number), float(f.timestamp), img))
+            elif playback.current_status() == rs.playback_status.stopped:
                 break
-            kind = "depth" if f.profile.stream_type() == rs.stream.depth else "color"
-            out.append(
-                (kind, int(f.frame_number), float(f.timestamp), np.asanyarray(f.get_data()).copy())
-            )
     finally:
         for s in sensors:
             s.stop()
