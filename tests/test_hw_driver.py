@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -18,10 +20,10 @@ from facewash.systems.rm65_driver import RM65Driver
 Q_A = np.deg2rad([0.0, -20.0, 100.0, 0.0, 70.0, 0.0])
 
 
-def diagram(client: RM65Client, times, qs):
+def diagram(client: RM65Client, times, qs, state_poll=None):
     b = DiagramBuilder()
     src = b.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, qs.T)))
-    drv = b.AddSystem(RM65Driver(client, period=0.01))
+    drv = b.AddSystem(RM65Driver(client, period=0.01, state_poll=state_poll))
     log = b.AddSystem(VectorLogSink(6))
     b.Connect(src.get_output_port(), drv.GetInputPort("q_commanded"))
     b.Connect(drv.GetOutputPort("q_measured"), log.get_input_port())
@@ -29,11 +31,12 @@ def diagram(client: RM65Client, times, qs):
     return d, drv, log
 
 
-def test_driver_streams_command_and_reports_measured_state() -> None:
+@pytest.mark.parametrize("state_poll", [None, 0.02])
+def test_driver_streams_command_and_reports_measured_state(state_poll) -> None:
     times = np.array([0.0, 0.4])
     qs = np.stack([Q_A, Q_A + np.array([0.1, -0.05, 0.08, 0.1, -0.1, 0.2])])
     with ArmSimServer(config=ArmSimConfig(q_initial=Q_A)) as sim, RM65Client(*sim.address) as cl:
-        d, drv, log = diagram(cl, times, qs)
+        d, drv, log = diagram(cl, times, qs, state_poll)
         simulator = Simulator(d)
         simulator.set_target_realtime_rate(1.0)
         simulator.Initialize()
@@ -41,8 +44,13 @@ def test_driver_streams_command_and_reports_measured_state() -> None:
         ctx = drv.GetMyContextFromRoot(simulator.get_context())
         q_meas = drv.GetOutputPort("q_measured").Eval(ctx)
         X = drv.GetOutputPort("X_BE_measured").Eval(ctx)
+        time.sleep(0.05)  # let the last frame arrive before counting
         n_sent = len(sim.commands("movej_canfd"))
+        n_state = len(sim.commands("get_current_arm_state"))
         q_sim = sim.q
+        drv.close()
+    if state_poll is not None:  # ~0.5 s / 20 ms polls, not one per 10 ms tick
+        assert n_state < n_sent * 0.8
     assert n_sent == drv.frames_sent >= 45
     assert np.max(np.abs(q_sim - qs[-1])) < 1e-4
     assert np.max(np.abs(q_meas - qs[-1])) < 1e-3

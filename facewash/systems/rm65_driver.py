@@ -21,6 +21,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Even
 
 from facewash.hardware.client import RM65Client
 from facewash.hardware.protocol import ArmFault, RM65Error
+from facewash.hardware.state_poller import StatePoller
 from facewash.robot.transforms import invert
 
 __all__ = ["RM65Driver"]
@@ -32,11 +33,17 @@ class RM65Driver(LeafSystem):
     ``client``: a connected :class:`RM65Client` whose ``canfd_period`` equals ``period`` (s);
     ``X_ET``: the tool frame active on the controller (4x4, m; identity = none set), so the
     reported pose can be mapped to the flange. State: 6 joints (rad) + 16 pose entries.
-    If ``q_commanded`` is not connected the driver only reads state.
+    If ``q_commanded`` is not connected the driver only reads state. ``state_poll`` (s): read
+    the arm's state from a background :class:`StatePoller` at that period instead of one
+    blocking request per tick (use it on a real controller, whose replies take 5-20 ms).
     """
 
     def __init__(
-        self, client: RM65Client, period: float = 0.01, X_ET: np.ndarray | None = None
+        self,
+        client: RM65Client,
+        period: float = 0.01,
+        X_ET: np.ndarray | None = None,
+        state_poll: float | None = None,
     ) -> None:
         super().__init__()
         if abs(client.canfd_period - period) > 1e-9:
@@ -49,6 +56,7 @@ class RM65Driver(LeafSystem):
         self._X_TE = invert(np.eye(4) if X_ET is None else np.asarray(X_ET, dtype=float))
         self._started = False
         self.frames_sent = 0
+        self._poller = StatePoller(client, state_poll) if state_poll is not None else None
         st = client.get_current_arm_state(check=True)
         x0 = np.concatenate([st.q, (st.X_pose @ self._X_TE).ravel()])
         self._q_in = self.DeclareVectorInputPort("q_commanded", 6)
@@ -70,8 +78,16 @@ class RM65Driver(LeafSystem):
         """The client this driver talks through."""
         return self._client
 
+    def close(self) -> None:
+        """Stop the background state poller, if any (the client stays open)."""
+        if self._poller is not None:
+            self._poller.stop()
+
     def _read(self, xd: DiscreteValues) -> np.ndarray:
-        st = self._client.get_current_arm_state()
+        if self._poller is not None:
+            st, _ = self._poller.latest()
+        else:
+            st = self._client.get_current_arm_state()
         if st.errors:
             raise ArmFault(st.errors, "in RM65Driver")
         x = np.concatenate([st.q, (st.X_pose @ self._X_TE).ravel()])
@@ -82,12 +98,16 @@ class RM65Driver(LeafSystem):
         try:
             fn(context, xd)
         except (RM65Error, ValueError, OSError):
+            if self._poller is not None:
+                self._poller.stop()
             self._client.stop_best_effort()
             raise
         return EventStatus.Succeeded()
 
     def _on_init(self, context: Context, xd: DiscreteValues) -> EventStatus:
         def init(context: Context, xd: DiscreteValues) -> None:
+            if self._poller is not None and not self._poller.started:
+                self._poller.start()
             q = self._read(xd)
             self._client.begin_canfd(q)
             self._started = True
