@@ -10,6 +10,7 @@ finite numbers, joint limits, the ``movej_canfd`` step/speed rule).
 
 from __future__ import annotations
 
+import gc
 import socket
 import threading
 import time
@@ -484,6 +485,15 @@ class RM65Client:
         for k, q in enumerate(qs):
             prev = validate_canfd_step(prev, q, self.canfd_period, what=f"stream frame {k}")
         period = self.canfd_period
+        gc_was_enabled = gc.isenabled()
+        gc.disable()  # no collector pauses inside the stream; re-enabled right after
+        try:
+            return self._stream(qs, on_frame, period)
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+
+    def _stream(self, qs: np.ndarray, on_frame, period: float) -> dict[str, float]:
         t0 = time.perf_counter()
         max_late, reanchors = 0.0, 0
         for k, q in enumerate(qs):

@@ -28,15 +28,17 @@ def new_log_path(folder: Path, stem: str = "session") -> Path:
 
 
 class SessionLog:
-    """Thread-safe JSON-lines writer. ``path=None`` keeps the events in memory only.
+    """Thread-safe JSON-lines writer. ``path=None`` keeps the events in memory only
+    (``events``); with a file they are kept in memory too only if ``keep_in_memory``.
 
     The file is created with mode ``"x"`` (refuses to overwrite) and flushed after every line,
     so a crash or Ctrl-C loses nothing already logged.
     """
 
-    def __init__(self, path: Path | None = None) -> None:
+    def __init__(self, path: Path | None = None, keep_in_memory: bool = False) -> None:
         self.path = Path(path) if path is not None else None
         self._lock = threading.Lock()
+        self._keep = self.path is None or keep_in_memory
         self.events: list[dict] = []
         self._f = None
         if self.path is not None:
@@ -46,7 +48,8 @@ class SessionLog:
     def _write(self, direction: str, msg: dict) -> None:
         ev = {"t": time.time(), "mono": time.monotonic(), "dir": direction, "msg": msg}
         with self._lock:
-            self.events.append(ev)
+            if self._keep:
+                self.events.append(ev)
             if self._f is not None and not self._f.closed:
                 self._f.write(json.dumps(ev, separators=(",", ":"), default=str) + "\n")
                 self._f.flush()
