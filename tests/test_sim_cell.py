@@ -137,3 +137,24 @@ def test_station_renders_what_the_trajectory_diagram_renders():
     b = color_from_port(station.diagram.GetOutputPort("color_image"), sctx)
     assert a.std() > 5  # the head is in view, not an empty background
     np.testing.assert_array_equal(a, b)
+
+
+def test_capture_through_the_sim_arm_system_is_the_same_capture(tmp_path):
+    """simulate_capture with the SimArm LeafSystem in the loop (the hardware-swap path)."""
+    from facewash.io.capture import load_capture
+    from facewash.sim.noise import DepthNoiseConfig
+    from facewash.sim.simulate import SimConfig, simulate_capture
+    from facewash.systems.station import sim_arm_factory
+
+    cfg = SimConfig(
+        n_frames=3,
+        depth_noise=DepthNoiseConfig.none(),
+        color_noise=0.0,
+        cache_dir=tmp_path / "cache",
+    )
+    a = load_capture(simulate_capture(tmp_path / "direct", cfg, progress=False))
+    b = load_capture(simulate_capture(tmp_path / "arm", cfg, progress=False, arm=sim_arm_factory))
+    for fa, fb in zip(a.frames, b.frames, strict=True):
+        np.testing.assert_allclose(fa.q, fb.q)
+        np.testing.assert_array_equal(a.load_color(fa), b.load_color(fb))
+        np.testing.assert_array_equal(a.load_depth_raw(fa), b.load_depth_raw(fb))

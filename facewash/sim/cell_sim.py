@@ -45,6 +45,7 @@ from facewash.models.cell import Cell, add_cell
 from facewash.models.cell_config import CellConfig
 
 __all__ = [
+    "ArmFactory",
     "RENDERER_NAME",
     "SimCameraConfig",
     "SimCell",

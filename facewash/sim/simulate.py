@@ -37,7 +37,7 @@ from facewash.io.capture import (
 from facewash.models.cell_config import CellConfig, default_X_BH, head_pose
 from facewash.robot.transforms import is_rigid, pose_distance, transform_points
 from facewash.sim.acquisition import AcquisitionConfig, SurroundPath, plan_surround_path
-from facewash.sim.cell_sim import SimCameraConfig
+from facewash.sim.cell_sim import ArmFactory, SimCameraConfig
 from facewash.sim.head import HeadModel, generate_head
 from facewash.sim.noise import (
     DepthNoiseConfig,
@@ -150,10 +150,18 @@ def _copy_head_files(head: HeadModel, out: Path) -> str:
 
 
 def simulate_capture(
-    out_dir: str | Path, config: SimConfig | None = None, progress: bool = True
+    out_dir: str | Path,
+    config: SimConfig | None = None,
+    progress: bool = True,
+    arm: ArmFactory | None = None,
 ) -> Path:
     """Simulate a surround capture into ``out_dir`` (refused if not empty unless
     ``config.overwrite``); returns the capture folder. See the module doc for what is written.
+
+    ``arm``: optional arm-system hook (see :func:`facewash.sim.cell_sim.add_sim_cell`), e.g.
+    ``facewash.systems.station.sim_arm_factory`` to put the ``SimArm`` LeafSystem between the
+    trajectory source and the geometry; None connects the trajectory directly (the same
+    images: the simulated arm tracks exactly).
     """
     from pydrake.trajectories import PiecewisePolynomial
 
@@ -176,7 +184,9 @@ def simulate_capture(
     acq = replace(config.acquisition, n_frames=config.n_frames)
     path: SurroundPath = plan_surround_path(X_BH, cell_config, acq, X_EC=X_EC_true)
     traj = PiecewisePolynomial.FirstOrderHold(path.knot_times, path.knot_Q.T)
-    diagram, sc = build_trajectory_diagram(cell_config, config.intrinsics, traj, config.camera)
+    diagram, sc = build_trajectory_diagram(
+        cell_config, config.intrinsics, traj, config.camera, arm=arm
+    )
     # The diagram has no dynamics of interest (the arm is driven kinematically; the plant's
     # own state is unused), so each frame is the diagram evaluated at its time.
     ctx = diagram.CreateDefaultContext()
@@ -206,7 +216,7 @@ def simulate_capture(
         for i in iterator:
             t = float(path.times[i])
             ctx.SetTime(t)
-            q = np.array(sc.to_pose.get_input_port().Eval(to_pose_ctx), dtype=float)
+            q = np.array(sc.to_pose.get_input_port().Eval(to_pose_ctx), dtype=float)  # measured
             sc.plant.SetPositions(plant_ctx, sc.cell.arm, q)
             X_BE = sc.plant.CalcRelativeTransform(
                 plant_ctx, sc.plant.world_frame(), sc.cell.flange_frame

@@ -28,7 +28,7 @@ from facewash.models.cell_config import CellConfig
 from facewash.sim.cell_sim import SimCameraConfig, SimCell, add_sim_cell
 from facewash.systems.sim_arm import SimArm
 
-__all__ = ["SCENARIOS", "StationError", "Station", "build_station"]
+__all__ = ["SCENARIOS", "StationError", "Station", "build_station", "sim_arm_factory"]
 
 SCENARIOS = ("sim", "hardware")
 
@@ -48,7 +48,9 @@ class Station:
     sim_cell: SimCell | None = None
 
 
-def _add_sim_arm(builder: DiagramBuilder, cell: Cell):
+def sim_arm_factory(builder: DiagramBuilder, cell: Cell):
+    """Arm hook for :func:`facewash.sim.cell_sim.add_sim_cell` (and ``simulate_capture``):
+    adds a :class:`SimArm`; returns (system, q_commanded input, q_measured output)."""
     arm = builder.AddSystem(SimArm())
     arm.set_name("sim_arm")
     return arm, arm.GetInputPort("q_commanded"), arm.GetOutputPort("q_measured")
@@ -94,7 +96,7 @@ def build_station(
         if client is not None:
             raise StationError("build_station: 'client' is only for scenario='hardware'")
         sc = add_sim_cell(
-            builder, cell_config, intrinsics or d435_color_640x480(), camera, arm=_add_sim_arm
+            builder, cell_config, intrinsics or d435_color_640x480(), camera, arm=sim_arm_factory
         )
         builder.ExportOutput(sc.sensor.color_image_output_port(), "color_image")
         builder.ExportOutput(sc.sensor.depth_image_32F_output_port(), "depth_image_32f")
