@@ -36,7 +36,14 @@ def head_pose(
 
 def default_X_BH() -> np.ndarray:
     """Default head pose: head centre 0.52 m out, 0.37 m up; face surface ~0.46 m from the base
-    axis, inside the reachable band of ``shared/reference/cell_geometry.md``."""
+    axis, inside the reachable band of ``shared/reference/cell_geometry.md``.
+
+    Surround acquisition (``facewash.sim.acquisition.plan_surround_path``, camera 0.34 m from
+    the face, anchors +-38 deg): upright views at this pose. Scanned envelope (x 0.46/0.52/0.58,
+    y +-0.08, z 0.32/0.42, yaw 0/+-20 deg, pitch 0/10 deg; 54 of 108 poses plannable): x 0.46
+    12/12 at yaw 0 and 8/12 at yaw +-20; x 0.52 10/12 at yaw 0, 6-7/12 at +-20; x 0.58 almost
+    never (the side views are out of reach). Turned heads may get rolled views or smaller side
+    yaws (32/26 deg)."""
     return head_pose()
 
 
