@@ -158,3 +158,41 @@ def test_capture_through_the_sim_arm_system_is_the_same_capture(tmp_path):
         np.testing.assert_allclose(fa.q, fb.q)
         np.testing.assert_array_equal(a.load_color(fa), b.load_color(fb))
         np.testing.assert_array_equal(a.load_depth_raw(fa), b.load_depth_raw(fb))
+
+
+def test_station_hardware_scenario_drives_the_arm_simulator_over_tcp():
+    """Same ports, real driver: the station streams to the protocol-level arm simulator on
+    127.0.0.1 and reports what the arm measures."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from facewash.hardware.arm_sim import ArmSimConfig, ArmSimServer
+    from facewash.hardware.client import RM65Client
+
+    q0 = np.deg2rad([0.0, -20.0, 100.0, 0.0, 70.0, 0.0])
+    q1 = q0 + np.array([0.08, -0.04, 0.06, 0.1, -0.08, 0.15])
+    with ArmSimServer(config=ArmSimConfig(q_initial=q0)) as sim, RM65Client(*sim.address) as cl:
+        station = build_station("hardware", CellConfig(), client=cl, period=0.01)
+        try:
+            assert not station.diagram.HasOutputPort("color_image")
+            b = DiagramBuilder()
+            st = b.AddSystem(station.diagram)
+            src = b.AddSystem(
+                TrajectorySource(PiecewisePolynomial.FirstOrderHold([0.0, 0.3], np.c_[q0, q1]))
+            )
+            b.Connect(src.get_output_port(), st.GetInputPort("q_commanded"))
+            d = b.Build()
+            simulator = Simulator(d)
+            simulator.set_target_realtime_rate(1.0)
+            simulator.AdvanceTo(0.4)
+            ctx = st.GetMyContextFromRoot(simulator.get_context())
+            q_meas = st.GetOutputPort("q_measured").Eval(ctx)
+            X_BE = st.GetOutputPort("X_BE_measured").Eval(ctx).GetAsMatrix4()
+        finally:
+            station.arm.close()
+        q_arm = sim.q
+    assert np.max(np.abs(q_arm - q1)) < 1e-4
+    assert np.max(np.abs(q_meas - q1)) < 1e-3
+    assert np.linalg.norm(X_BE[:3, 3] - fk_flange(q_meas)[:3, 3]) < 1e-4

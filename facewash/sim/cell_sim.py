@@ -141,7 +141,11 @@ def add_sim_cell(
     leaves out the renderer and the sensor (``SimCell.sensor`` is then None).
     """
     cam = cam or SimCameraConfig()
-    plant = builder.AddSystem(MultibodyPlant(0.0))
+    # The plant is the model only, not a subsystem: its geometry is posed by
+    # MultibodyPositionToGeometryPose, so the diagram has no (meaningless) arm dynamics and a
+    # Simulator can advance it (e.g. at wall-clock rate with the hardware driver).
+    # MultibodyPositionToGeometryPose keeps the plant alive.
+    plant = MultibodyPlant(0.0)
     plant.set_name("plant")
     scene_graph = builder.AddSystem(SceneGraph())
     scene_graph.set_name("scene_graph")

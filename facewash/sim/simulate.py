@@ -190,7 +190,7 @@ def simulate_capture(
     # The diagram has no dynamics of interest (the arm is driven kinematically; the plant's
     # own state is unused), so each frame is the diagram evaluated at its time.
     ctx = diagram.CreateDefaultContext()
-    plant_ctx = sc.plant.GetMyMutableContextFromRoot(ctx)
+    plant_ctx = sc.plant.CreateDefaultContext()  # the plant is a model, not a subsystem
     to_pose_ctx = sc.to_pose.GetMyContextFromRoot(ctx)
     color_port = diagram.GetOutputPort("color_image")
     depth_port = diagram.GetOutputPort("depth_image_32f")

@@ -56,11 +56,11 @@ def sim_arm_factory(builder: DiagramBuilder, cell: Cell):
     return arm, arm.GetInputPort("q_commanded"), arm.GetOutputPort("q_measured")
 
 
-def _hardware_arm_factory(client, period: float, X_ET):
+def _hardware_arm_factory(client, period: float, X_ET, state_poll):
     def factory(builder: DiagramBuilder, cell: Cell):
         from facewash.systems.rm65_driver import RM65Driver
 
-        arm = builder.AddSystem(RM65Driver(client, period=period, X_ET=X_ET))
+        arm = builder.AddSystem(RM65Driver(client, period=period, X_ET=X_ET, state_poll=state_poll))
         arm.set_name("rm65_driver")
         return arm, arm.GetInputPort("q_commanded"), arm.GetOutputPort("q_measured")
 
@@ -80,13 +80,15 @@ def build_station(
     client=None,
     period: float = 0.01,
     X_ET=None,
+    state_poll: float | None = None,
 ) -> Station:
     """Build the station diagram for ``scenario`` ("sim" or "hardware").
 
     ``cell_config``: the cell (default :class:`CellConfig`); ``intrinsics``/``camera``: the
     simulated camera ("sim" only; default D435 640x480); ``client``: a connected
     ``RM65Client`` ("hardware" only), ``period`` its streaming period (s), ``X_ET`` the tool
-    frame active on the controller (4x4 or None).
+    frame active on the controller (4x4 or None), ``state_poll`` the driver's background
+    state-poll period (s, None = read every tick); call ``station.arm.close()`` when done.
     """
     if scenario not in SCENARIOS:
         raise StationError(f"build_station: scenario must be one of {SCENARIOS}, got {scenario!r}")
@@ -109,7 +111,7 @@ def build_station(
             cell_config,
             intrinsics or d435_color_640x480(),
             camera,
-            arm=_hardware_arm_factory(client, period, X_ET),
+            arm=_hardware_arm_factory(client, period, X_ET, state_poll),
             with_camera=False,
         )
         _add_hardware_camera(builder, sc.cell)
