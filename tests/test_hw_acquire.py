@@ -72,7 +72,7 @@ def test_acquire_records_the_surround_motion_into_a_capture(tmp_path: Path) -> N
     n = 12
     path = plan_surround_path(X_BH, CellConfig(X_BH=X_BH), AcquisitionConfig(n_frames=n))
     rec = tmp_path / "rec.db3"  # librealsense >= 2.57 records ROS2 .db3 (older: .bag)
-    write_recording(rec, path.duration + 2.5)
+    write_recording(rec, path.duration + 4.0)  # margin for a loaded machine
     cfg = ArmSimConfig(q_initial=path.Q[0] + 0.05, speed_factor=10.0)
     with ArmSimServer(config=cfg) as server:
         dry = acquire_capture(tmp_path / "dry", *server.address, camera=rec, n_frames=n)

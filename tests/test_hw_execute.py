@@ -10,6 +10,7 @@ import json
 import os
 import signal
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -185,13 +186,23 @@ def test_ctrl_c_stops_the_arm_and_logs(plan_dir: Path) -> None:
     t, q = joint_path(duration=3.0, amp=0.3)
     p = write_joint_plan(plan_dir.parent / "long", {"lateral": (t, q)}, X_ET)
     with sim() as server:
-        timer = threading.Timer(0.8, os.kill, (os.getpid(), signal.SIGINT))
-        timer.start()
+        done = threading.Event()
+
+        def ctrl_c_once_streaming() -> None:  # a real SIGINT, 20 frames into the stream
+            while not done.is_set():
+                if len(server.commands("movej_canfd")) >= 20:
+                    os.kill(os.getpid(), signal.SIGINT)
+                    return
+                time.sleep(0.005)
+
+        th = threading.Thread(target=ctrl_c_once_streaming, daemon=True)
+        th.start()
         try:
             with pytest.raises(KeyboardInterrupt):
                 execute_plan(p, *server.address, move=True, config=FAST)
         finally:
-            timer.cancel()
+            done.set()
+            th.join()
         stops = server.commands("set_arm_stop")
         moving = server.moving
         n_canfd = len(server.commands("movej_canfd"))
