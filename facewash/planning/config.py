@@ -65,9 +65,11 @@ class PlanConfig:
     Collision:
         clearance [0.010 m]: minimum distance of any arm link, the camera or the housing to
             the head (the brush may touch).
-        head_voxel [0.005 m], head_sphere_radius [0.005 m]: the head from the fused cloud is a
-            union of spheres centred on the voxel-downsampled cloud; clearances are lower bounds
-            of the true clearance by at most ``head_sphere_radius``.
+        head_model ["patches"]: the head for clearance queries, built from the fused cloud:
+            "patches" = overlapping convex pieces of ``head_voxel`` [0.012 m] cells (thickened
+            by 1 mm), "spheres" = spheres of ``head_sphere_radius`` [0.005 m] on a
+            ``head_voxel`` grid (use 0.005 m then). Either way clearances are lower bounds of
+            the clearance to the cloud's surface (see ``facewash.planning.head_model``).
     Coverage:
         coverage_min [0.95]: share of the region's cleanable points (those outside the
             keep-out margin) within the brush radius of the contact path needed for ``valid``.
@@ -101,7 +103,8 @@ class PlanConfig:
     tcp_rot_speed: float = 0.8
     repair_iterations: int = 6
     clearance: float = 0.010
-    head_voxel: float = 0.005
+    head_model: str = "patches"
+    head_voxel: float = 0.012
     head_sphere_radius: float = 0.005
     coverage_min: float = 0.95
 
@@ -139,6 +142,8 @@ class PlanConfig:
             raise PlanningError(f"PlanConfig.normal_k={self.normal_k} must be >= 3")
         if self.z_samples < 1:
             raise PlanningError(f"PlanConfig.z_samples={self.z_samples} must be >= 1")
+        if self.head_model not in ("patches", "spheres"):
+            raise PlanningError(f"PlanConfig.head_model={self.head_model!r}: patches or spheres")
         if self.qd_scale > 1.0:
             raise PlanningError(f"PlanConfig.qd_scale={self.qd_scale} must be <= 1")
 

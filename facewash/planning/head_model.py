@@ -1,13 +1,22 @@
-"""The head as seen by planning: a union of small spheres on the fused cloud, in a Drake cell.
+"""The head as seen by planning: many small convex pieces of the fused cloud, in a Drake cell.
 
 Why not one mesh: Drake answers distance queries against a ``Mesh``/``Convex`` with its convex
 hull, and the hull of a face bridges its concavities (nose tip to cheek, the eye sockets), which
-reports false housing collisions when brushing next to the nose. Here the fused cloud in {B} is
-voxel-downsampled (``voxel``, m) and every voxel centroid becomes an anchored Drake ``Sphere`` of
-``radius`` (m). With ``radius >= voxel / sqrt(2)`` the union of spheres covers the sampled
-surface, so a reported clearance is a lower bound of the clearance to the cloud's surface,
-conservative by at most ``radius`` (documented margin: 5 mm with the defaults). Holes in the
-cloud larger than ~2 ``radius`` are not filled (the cloud must cover the face).
+reports false housing collisions when brushing next to the nose. Two representations of the
+fused cloud in {B}:
+
+* ``"patches"`` (default): the cloud is cut into cubic cells of edge ``voxel`` (m, 12 mm by
+  default); each cell's points, plus those within ``overlap`` of the cell (so neighbouring pieces
+  overlap and leave no gap), thickened by +-``thickness`` / 2 along the cell's PCA normal,
+  become one anchored Drake ``Convex`` (their hull). A piece bulges outward from the surface by
+  at most its sag over 12 mm plus ``thickness`` / 2 (sub-millimetre on cheeks and forehead, a
+  few mm at the nose tip), so link clearances are lower bounds of the true ones, conservative
+  by about that much, and concavities between pieces stay open.
+* ``"spheres"``: a ``Sphere`` of ``radius`` at every voxel centroid; with
+  ``radius >= voxel / sqrt(2)`` the union covers the sampled surface, clearances are
+  conservative by at most ``radius``. Slower to build (one geometry per 5 mm voxel).
+
+Holes in the cloud larger than the piece overlap are not filled (the cloud must cover the face).
 
 The arm, device and camera come from :func:`facewash.models.cell.add_cell`; the cell's own head
 geometry (an ellipsoid stand-in, parked far below the base) is filtered out of every query, so
@@ -20,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.geometry import (
     CollisionFilterDeclaration,
+    Convex,
     GeometryInstance,
     GeometrySet,
     ProximityProperties,
@@ -27,6 +37,7 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from facewash.models.cell import CLEARANCE_ROLES, add_cell
 from facewash.models.cell_config import CellConfig
@@ -50,6 +61,38 @@ def voxel_centres(points_B: np.ndarray, voxel: float) -> np.ndarray:
     return out / counts[:, None]
 
 
+def _patch_pieces(
+    points_B: np.ndarray, voxel: float, overlap: float, thickness: float
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(centre (3,), points (M,3)) of each convex piece (see the module docstring)."""
+    P = np.asarray(points_B, dtype=float)
+    P = P[np.all(np.isfinite(P), axis=1)]
+    key = np.floor(P / voxel).astype(np.int64)
+    cells, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    tree = cKDTree(P)
+    out = []
+    for ci in range(len(cells)):
+        lo = cells[ci] * voxel - overlap
+        hi = (cells[ci] + 1) * voxel + overlap
+        centre = 0.5 * (lo + hi)
+        idx = tree.query_ball_point(centre, 0.5 * np.sqrt(3) * (voxel + 2 * overlap))
+        Q = P[idx]
+        Q = Q[np.all((Q >= lo) & (Q <= hi), axis=1)]
+        if len(Q) < 3:
+            continue
+        c = Q.mean(axis=0)
+        w, V = np.linalg.eigh(np.cov((Q - c).T) if len(Q) > 3 else np.eye(3))
+        n = V[:, 0]
+        pts = np.vstack([Q + 0.5 * thickness * n, Q - 0.5 * thickness * n])
+        try:
+            pts = pts[ConvexHull(pts).vertices]  # only the hull's vertices matter
+        except QhullError:
+            continue
+        out.append((c, pts))
+    return out
+
+
 class HeadSphereChecker:
     """Clearance (m) from links 1-6, the housing and the camera to the sphere-union head.
 
@@ -63,9 +106,12 @@ class HeadSphereChecker:
         points_B: np.ndarray,
         tool: ToolConfig | None = None,
         X_EC: np.ndarray | None = None,
-        voxel: float = 0.005,
+        voxel: float = 0.012,
         radius: float = 0.005,
-        max_distance: float = 0.05,
+        max_distance: float = 0.03,
+        representation: str = "patches",
+        overlap: float = 0.002,
+        thickness: float = 0.001,
     ) -> None:
         cfg = CellConfig(X_BH=_PARKED_HEAD, head_ellipsoid=(0.01, 0.01, 0.01))
         if tool is not None:
@@ -74,6 +120,9 @@ class HeadSphereChecker:
             from facewash.robot.tool import CameraMount
 
             cfg.camera = CameraMount(X_EC=np.asarray(X_EC, dtype=float))
+        if representation not in ("patches", "spheres"):
+            raise ValueError(f"representation={representation!r}: 'patches' or 'spheres'")
+        self.representation = representation
         self.centres_B = voxel_centres(points_B, voxel)
         if len(self.centres_B) == 0:
             raise ValueError("HeadSphereChecker: the face cloud has no finite points")
@@ -84,13 +133,23 @@ class HeadSphereChecker:
         sg = cell.scene_graph
         src = sg.RegisterSource("head_spheres")
         self._sphere_ids = []
-        shape = Sphere(self.radius)
-        for i, c in enumerate(self.centres_B):
-            gid = sg.RegisterAnchoredGeometry(
-                src, GeometryInstance(RigidTransform(c), shape, f"head_sphere_{i}")
-            )
-            sg.AssignRole(src, gid, ProximityProperties())
-            self._sphere_ids.append(gid)
+        if representation == "spheres":
+            shape = Sphere(self.radius)
+            for i, c in enumerate(self.centres_B):
+                gid = sg.RegisterAnchoredGeometry(
+                    src, GeometryInstance(RigidTransform(c), shape, f"head_sphere_{i}")
+                )
+                sg.AssignRole(src, gid, ProximityProperties())
+                self._sphere_ids.append(gid)
+        else:
+            self.pieces = _patch_pieces(points_B, voxel, overlap, thickness)
+            for i, (c, pts) in enumerate(self.pieces):
+                shape = Convex((pts - c).T.copy(), f"head_piece_{i}")
+                gid = sg.RegisterAnchoredGeometry(
+                    src, GeometryInstance(RigidTransform(c), shape, f"head_piece_{i}")
+                )
+                sg.AssignRole(src, gid, ProximityProperties())
+                self._sphere_ids.append(gid)
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()
         self.cell = cell

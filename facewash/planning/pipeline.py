@@ -105,6 +105,7 @@ def plan_reconstruction(
             X_EC,
             voxel=cfg.head_voxel,
             radius=cfg.head_sphere_radius,
+            representation=cfg.head_model,
         )
     ctx = PlanContext(
         np.asarray(recon.points_B, dtype=float),
@@ -137,7 +138,7 @@ def plan_reconstruction(
     return PlanResult(
         regions=results,
         method=method,
-        info={"head_model_time": t_model, "head_spheres": int(len(checker.centres_B))},
+        info={"head_model_time": t_model, "head_geometries": int(len(checker._sphere_ids))},
     )
 
 
@@ -205,11 +206,13 @@ def write_plan_dir(
             "sha256": sha256_file(capture_json) if capture_json is not None else None,
         },
         "head_model": {
-            "kind": "union of spheres on the voxel-downsampled fused cloud",
+            "kind": cfg.head_model,
+            "description": "overlapping convex pieces of the fused cloud (Drake Convex)"
+            if cfg.head_model == "patches"
+            else "union of spheres on the voxel-downsampled fused cloud",
             "voxel": cfg.head_voxel,
-            "sphere_radius": cfg.head_sphere_radius,
-            "spheres": result.info.get("head_spheres"),
-            "conservative_by_at_most": cfg.head_sphere_radius,
+            "sphere_radius": cfg.head_sphere_radius if cfg.head_model == "spheres" else None,
+            "geometries": result.info.get("head_geometries"),
         },
         "regions": {k: _region_json(rp) for k, rp in result.regions.items()},
         "valid": bool(result.valid),

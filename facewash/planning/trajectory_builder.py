@@ -3,8 +3,9 @@
 Frames: {B} for poses (4x4, m), tool {T} z into the skin; joints in rad; time in s.
 
 The path is a list of segments: approach (straight back along the tool axis from a stand-off),
-contact pieces (a C2 SE(3) spline through the knots), hops between pieces (lift, straight
-transit, descend) and the retreat. Each segment is sampled within the step bounds and every
+contact pieces (a C2 SE(3) spline through the knots), hops between pieces (lift along the tool
+axis, a transit that is linear in joint space between the two lifted poses' IK in the region's
+configuration, descend) and the retreat. Each segment is sampled within the step bounds and every
 sample gets its closed-form IK in the region's configuration, seeded for J6 continuity.
 Samples that fail (no IK within limits, another configuration, a joint step above the bound
 after local refinement, or a link/camera/housing clearance below the bound) are repaired in
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from facewash.planning.attitude import align_z, bisect_weight, rot_z, slerp
-from facewash.planning.interpolation import fit_spline, sample_path
+from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
 from facewash.planning.normals import estimate_normals
 from facewash.planning.result import RegionPlan
 from facewash.planning.timing import time_parameterize
@@ -64,6 +65,7 @@ class _Segment:
     knots: list[np.ndarray]
     q: list[np.ndarray]
     contact: bool
+    kind: str = "contact"
     dirty: bool = True
     X: np.ndarray | None = None
     Q: np.ndarray | None = None
@@ -140,7 +142,54 @@ class TrajectoryBuilder:
         return 0.0
 
     # ------------------------------------------------------------------ sampling
+    def _sample_joint_transit(self, sg: _Segment) -> None:
+        """Transit above the skin in joint space: linear from IK(a) to IK(b) (both in the
+        region's configuration), sampled so every joint and TCP step keeps its bound."""
+        cfg = self.cfg
+        qa = self._ik(sg.knots[0][None], sg.q[0])[0]
+        qb = self._ik(sg.knots[-1][None], sg.q[-1])[0]
+        if not (np.all(np.isfinite(qa)) and np.all(np.isfinite(qb))):
+            X = np.stack([sg.knots[0], sg.knots[-1]])
+            Q = np.stack([qa, qb])
+            sg.X, sg.Q, sg.bad = X, Q, np.ones(2, bool)
+            sg.s, sg.s_knots = np.array([0.0, 1.0]), np.array([0.0, 1.0])
+            sg.dirty = False
+            return
+        n = max(2, int(np.ceil(np.max(np.abs(qb - qa)) / (0.8 * cfg.max_joint_step))) + 1)
+        u = np.linspace(0.0, 1.0, n)
+        for _ in range(8):
+            Q = qa[None] * (1 - u[:, None]) + qb[None] * u[:, None]
+            X = fk_flange_batch(Q) @ self.X_ET
+            dp, dr = step_sizes(X)
+            over = (dp > cfg.max_step) | (dr > cfg.max_rot_step)
+            if not np.any(over):
+                break
+            u = np.sort(np.concatenate([u, 0.5 * (u[:-1][over] + u[1:][over])]))
+        flags = config_flags_batch(Q)
+        bad = np.any(flags != np.asarray(self.config), axis=1)
+        bad |= self._clear(Q) < cfg.clearance
+        # The pose knots become FK of the joint ends (identical up to round-off).
+        sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = X, Q, bad, u, np.array([0.0, 1.0])
+        sg.dirty = False
+
     def _sample(self, sg: _Segment) -> None:
+        if sg.kind == "transit":
+            # A straight Cartesian transit first; if it fails, linear in joint space; keep the
+            # better (fewest failing samples).
+            self._sample_cartesian(sg)
+            if np.any(sg.bad):
+                best = (sg.X, sg.Q, sg.bad, sg.s, sg.s_knots)
+                self._sample_joint_transit(sg)
+                if np.sum(sg.bad) >= np.sum(best[2]):
+                    sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = best
+                else:
+                    self.stats["joint_space_transits"] = (
+                        self.stats.get("joint_space_transits", 0) + 1
+                    )
+            return
+        self._sample_cartesian(sg)
+
+    def _sample_cartesian(self, sg: _Segment) -> None:
         cfg = self.cfg
         spline = fit_spline(np.stack(sg.knots), cfg.L)
         s, X = sample_path(spline, cfg.max_step, cfg.max_rot_step, L=cfg.L)
@@ -275,7 +324,9 @@ class TrajectoryBuilder:
         cfg = self.cfg
         segs: list[_Segment] = []
         h0 = self._lift_height(X_knot[0], q_knot[0], cfg.standoff)
-        segs.append(_Segment([self._lifted(X_knot[0], h0), X_knot[0]], [q_knot[0]] * 2, False))
+        segs.append(
+            _Segment([self._lifted(X_knot[0], h0), X_knot[0]], [q_knot[0]] * 2, False, "approach")
+        )
         start = 0
         n = len(X_knot)
         for j in range(1, n + 1):
@@ -291,12 +342,14 @@ class TrajectoryBuilder:
                     a = self._lifted(X_knot[j - 1], ha)
                     b = self._lifted(X_knot[j], hb)
                     qa, qb = q_knot[j - 1], q_knot[j]
-                    segs.append(_Segment([X_knot[j - 1], a], [qa, qa], False))
-                    segs.append(_Segment([a, b], [qa, qb], False))
-                    segs.append(_Segment([b, X_knot[j]], [qb, qb], False))
+                    segs.append(_Segment([X_knot[j - 1], a], [qa, qa], False, "lift"))
+                    segs.append(_Segment([a, b], [qa, qb], False, "transit"))
+                    segs.append(_Segment([b, X_knot[j]], [qb, qb], False, "descend"))
                 start = j
         hn = self._lift_height(X_knot[-1], q_knot[-1], cfg.standoff)
-        segs.append(_Segment([X_knot[-1], self._lifted(X_knot[-1], hn)], [q_knot[-1]] * 2, False))
+        segs.append(
+            _Segment([X_knot[-1], self._lifted(X_knot[-1], hn)], [q_knot[-1]] * 2, False, "retreat")
+        )
 
         for it in range(cfg.repair_iterations + 1):
             self.stats["iterations"] = it
@@ -324,6 +377,9 @@ class TrajectoryBuilder:
             bad[:-1] |= jump
             bad[1:] |= jump
         self.stats["unrepaired_samples"] = int(np.sum(bad))
+        self.stats["failing_segments"] = [
+            (i, sg.kind, int(np.sum(sg.bad))) for i, sg in enumerate(segs) if np.any(sg.bad)
+        ]
         knots = [k for sg in segs if sg.contact for k in sg.knots]
         return Trajectory(
             X=X, Q=Q, contact=contact, bad=bad, stats=dict(self.stats), knots=np.array(knots)

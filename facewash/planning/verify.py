@@ -72,6 +72,11 @@ def region_metrics(
         m["max_tcp_speed_contact"] = float(spd[seg_contact].max()) if np.any(seg_contact) else 0.0
     clear = checker.check_path(Q)
     m["min_clearance"] = float(np.min(clear))
+    cutoff = float(getattr(checker, "max_distance", np.inf))
+    if not np.isfinite(m["min_clearance"]):
+        # Nothing within the query range: the clearance is at least the cut-off.
+        m["min_clearance"] = cutoff
+        m["min_clearance_is_lower_bound"] = True
     m["clearance_violations"] = int(np.sum(clear < cfg.clearance))
     C = X[plan.contact, :3, 3]
     m["contact_samples"] = int(len(C))
