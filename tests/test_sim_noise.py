@@ -105,3 +105,13 @@ def test_gaussian_pose_noise_rms():
     t = np.sqrt(np.mean([np.sum(x[:3, 3] ** 2) for x in d]))
     r = np.sqrt(np.mean([rotation_angle(x[:3, :3]) ** 2 for x in d]))
     assert t == pytest.approx(1e-4, rel=0.08) and r == pytest.approx(1e-3, rel=0.08)
+
+
+def test_depth_is_resampled_from_the_coarser_depth_grid():
+    z = np.tile(np.linspace(0.3, 0.4, W), (H, 1))  # every column its own depth
+    cfg = DepthNoiseConfig(sigma_ref=0.0, missing_fraction=0.0, edge_drop=0.0, flying_fraction=0.0)
+    d = apply_depth_noise(z, cfg, np.random.default_rng(0))
+    distinct = len(np.unique(d[H // 2]))
+    print(f"distinct depths in a row: {distinct} of {W} (scale {cfg.depth_resolution_scale})")
+    assert distinct == pytest.approx(cfg.depth_resolution_scale * W, abs=2)
+    assert np.max(np.abs(d - z)) < 2.5 * 0.1 / W  # at most ~2 colour pixels away

@@ -2,6 +2,9 @@
 
 Depth (D435-like, on an ideal rendered depth image in metres, NaN = no data):
 
+- the coarser depth grid: the D435 depth imager at 640x480 has fx ~ 384 px vs. ~615 for colour,
+  so depth aligned to colour is resampled from a grid ``depth_resolution_scale`` as fine
+  (nearest neighbour: blocky edges, as in ``rs.align`` output);
 - axial noise growing quadratically with depth, ``sigma(z) = sigma_ref * (z / z_ref)^2``
   (stereo: RMS_z ~ z^2 s / (f B); ~1 mm at 0.3 m), partly spatially correlated (the
   stereo matcher's smooth "waves"), partly per pixel;
@@ -43,7 +46,8 @@ class DepthNoiseConfig:
     share of valid pixels dropped, in clusters of ~``missing_cluster_px``; ``edge_jump``: depth
     difference to a 4-neighbour that marks a depth edge; ``edge_drop``: share of edge pixels
     dropped; ``flying_fraction``: share of the remaining edge pixels moved to a random depth
-    between the two sides; ``depth_scale``: metres per uint16 unit.
+    between the two sides; ``depth_resolution_scale``: depth-grid pitch relative to colour
+    (1 = same grid); ``depth_scale``: metres per uint16 unit.
     """
 
     sigma_ref: float = 0.001
@@ -55,6 +59,7 @@ class DepthNoiseConfig:
     edge_jump: float = 0.012
     edge_drop: float = 0.35
     flying_fraction: float = 0.5
+    depth_resolution_scale: float = 0.625
     depth_scale: float = 0.001
 
     def __post_init__(self) -> None:
@@ -64,13 +69,21 @@ class DepthNoiseConfig:
         for name in ("missing_fraction", "edge_drop", "flying_fraction", "correlated_share"):
             if getattr(self, name) > 1:
                 raise ValueError(f"DepthNoiseConfig.{name} must be <= 1")
+        if not (0.1 <= self.depth_resolution_scale <= 1.0):
+            raise ValueError("DepthNoiseConfig.depth_resolution_scale must be in [0.1, 1]")
         if self.z_ref <= 0 or self.depth_scale <= 0 or self.edge_jump <= 0:
             raise ValueError("DepthNoiseConfig: z_ref, depth_scale, edge_jump must be > 0")
 
     @classmethod
     def none(cls) -> DepthNoiseConfig:
         """No noise, no dropouts, no flying pixels (quantisation only)."""
-        return cls(sigma_ref=0.0, missing_fraction=0.0, edge_drop=0.0, flying_fraction=0.0)
+        return cls(
+            sigma_ref=0.0,
+            missing_fraction=0.0,
+            edge_drop=0.0,
+            flying_fraction=0.0,
+            depth_resolution_scale=1.0,
+        )
 
     @classmethod
     def scaled(cls, scale: float) -> DepthNoiseConfig:
@@ -121,6 +134,12 @@ def apply_depth_noise(
     no data). Deterministic for a given ``rng`` state."""
     z = np.array(depth, dtype=np.float64)
     z[~np.isfinite(z) | (z <= 0)] = np.nan
+    if config.depth_resolution_scale < 1.0:
+        H, W = z.shape
+        w = max(int(round(W * config.depth_resolution_scale)), 1)
+        h = max(int(round(H * config.depth_resolution_scale)), 1)
+        coarse = cv2.resize(z, (w, h), interpolation=cv2.INTER_NEAREST)
+        z = cv2.resize(coarse, (W, H), interpolation=cv2.INTER_NEAREST)
     valid = np.isfinite(z)
     out = z.copy()
     if config.sigma_ref > 0:
