@@ -19,6 +19,7 @@ import pytest
 from facewash.hardware.arm_sim import ArmSimConfig, ArmSimServer, Fault, parse_fault
 from facewash.hardware.execute import ExecuteConfig, execute_plan, resample_joints
 from facewash.hardware.plan_file import PlanRefused, sha256_file, write_joint_plan
+from facewash.hardware.protocol import joints_from_wire
 from facewash.hardware.session_log import read_log
 from facewash.robot.tool import ToolConfig
 
@@ -285,3 +286,46 @@ def test_unknown_head_pose_is_reported_as_a_warning(plan_dir: Path) -> None:
         r = execute_plan(plan_dir, *server.address)
     assert r.ok and any("not checked" in w for w in r.warnings)
     assert "warning: head unknown" in r.summary()
+
+
+def test_two_regions_run_in_order_and_a_subset_runs_alone(tmp_path: Path) -> None:
+    t, q = joint_path(duration=0.4, amp=0.1)
+    q2 = q[::-1] + np.array([0.0, 0.05, -0.05, 0.0, 0.0, 0.0])  # starts 0.05 rad off region 1
+    p = write_joint_plan(tmp_path / "plan", {"forehead": (t, q), "nasal": (t, q2)}, X_ET)
+    with sim() as server:
+        r = execute_plan(p, *server.address, move=True, config=FAST)
+        movej = [joints_from_wire(m["joint"]) for m in server.commands("movej")]
+        q_end = server.q
+    assert r.ok, r.message
+    assert [g.name for g in r.regions] == ["forehead", "nasal"]
+    assert all(g.executed for g in r.regions)
+    # one approach movej per region, to each region's first sample
+    assert len(movej) == 2
+    assert np.allclose(movej[0], q[0], atol=1e-5) and np.allclose(movej[1], q2[0], atol=1e-5)
+    assert np.max(np.abs(q_end - q2[-1])) < FAST.settle_tol
+    with sim() as server:
+        r = execute_plan(p, *server.address, regions=["nasal"], move=True, config=FAST)
+        movej = [joints_from_wire(m["joint"]) for m in server.commands("movej")]
+    assert r.ok and [g.name for g in r.regions] == ["nasal"]
+    assert len(movej) == 1 and np.allclose(movej[0], q2[0], atol=1e-5)
+
+
+def test_region_marked_invalid_is_refused(tmp_path: Path) -> None:
+    t, q = joint_path()
+    p = write_joint_plan(tmp_path / "plan", {"forehead": (t, q), "nasal": (t, q)}, X_ET)
+    meta = json.loads((p / "plan.json").read_text())
+    meta["regions"]["nasal"]["valid"] = False
+    (p / "plan.json").write_text(json.dumps(meta))
+    with pytest.raises(PlanRefused, match="region 'nasal' is marked valid=false"):
+        execute_plan(p, "127.0.0.1", 9)
+
+
+def test_a_stop_that_fails_is_reported_not_hidden(plan_dir: Path) -> None:
+    faults = [parse_fault("estop=0.2"), parse_fault("error=set_arm_stop:0x1001")]
+    with sim(faults) as server:
+        r = execute_plan(plan_dir, *server.address, move=True, config=FAST)
+        n_stop = len(server.commands("set_arm_stop"))
+    assert not r.ok and "0x100D" in r.message
+    assert not r.stop_sent and "0x1001" in r.stop_error
+    assert n_stop == 2  # on the session's connection, then once more on a fresh one
+    assert "STOP FAILED" in r.summary()

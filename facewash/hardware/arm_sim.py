@@ -686,6 +686,7 @@ class ArmSimServer:
             T = float(np.max(1.5 * np.abs(q1 - q0) / (v * rm65.QD_MAX)))
             T = max(T / self.config.speed_factor, 0.02)
             self._canfd_target = None
+            self._canfd_last = None  # a planned move ends any pass-through stream
             self._planned = _Planned("movej", conn, np.stack([q0, q1]), T)
             self._paused = False
         self._ack(conn, "movej", True)
@@ -730,6 +731,7 @@ class ArmSimServer:
             path.append(q)
         with self._lock:
             self._canfd_target = None
+            self._canfd_last = None
             T = max(T / self.config.speed_factor, 0.02)
             self._planned = _Planned("movel", conn, np.array(path), T)
             self._paused = False
