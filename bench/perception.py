@@ -74,6 +74,9 @@ def _run(cap_dir: Path, registration: str) -> dict:
         "lm_p95": ev["landmarks"]["p95"] * 1e3,
         "lm_max": ev["landmarks"]["max"] * 1e3,
         "lm_n": ev["landmarks"]["n"],
+        "inner_median": ev["landmarks_inner"]["median"] * 1e3,
+        "inner_p95": ev["landmarks_inner"]["p95"] * 1e3,
+        "oval_median": ev["landmarks_oval"]["median"] * 1e3,
         "cloud_rms": ev["cloud"]["rms"] * 1e3,
         "drift": max(v["at_face"] for v in ev["anchor_pose_error"].values()) * 1e3,
         "ms_per_frame": ms,
@@ -158,6 +161,12 @@ def main(argv: list[str] | None = None) -> int:
         f"{'goal':16s} {'':5s} {g['lm_median']:7.2f} {g['lm_p95']:7.2f} {'':7s} {'':4s} "
         f"{g['cloud_rms']:6.2f} {'':6s} {g['ms_per_frame']:6.1f}"
     )
+    print("\nlandmarks without the 36 face-oval (silhouette) points, and the oval alone (mm):")
+    for name, reg, r in rows:
+        print(
+            f"  {name:16s} {reg:5s} inner median {r['inner_median']:.2f} p95 "
+            f"{r['inner_p95']:.2f} | oval median {r['oval_median']:.2f}"
+        )
     areas = [r["areas"] for _, g_, r in rows if g_ == "model"]
     if areas:
         print("\nmodel: landmark median error per face area (mm), mean over captures")

@@ -213,3 +213,11 @@ def test_config_rejects_bad_values():
         ReconConfig(registration="icp")
     with pytest.raises(ReconConfigError, match="voxel_size"):
         ReconConfig(voxel_size=0.0)
+
+
+def test_face_oval_constant_matches_mediapipe():
+    from mediapipe.python.solutions.face_mesh_connections import FACEMESH_FACE_OVAL
+
+    from facewash.perception.evaluate import FACE_OVAL
+
+    assert sorted(FACE_OVAL) == sorted({i for e in FACEMESH_FACE_OVAL for i in e})

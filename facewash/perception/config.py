@@ -36,6 +36,8 @@ class ReconConfig:
     depth_max: float = 1.0  # m
     head_radius: float = 0.13  # m, sphere around the estimated head centre
     head_depth_offset: float = 0.07  # m, head centre behind the face surface along the view
+    edge_jump: float = 0.0  # m, drop pixels next to a depth jump larger than this (0 = off)
+    edge_dilate_px: int = 1
     pixel_stride: int = 2  # back-project every n-th pixel row and column (1 = all)
     # per-frame cloud for ICP: depth binned into bin_px x bin_px blocks (normals from the grid)
     bin_px: int = 6  # px
@@ -48,6 +50,7 @@ class ReconConfig:
     icp_max_distance: float = 0.006  # m, correspondence distance
     icp_max_iterations: int = 30
     icp_coarse_distance: float = 0.015  # m, first coarse pass (0 disables)
+    icp_robust_scale: float = 0.0  # m, Tukey kernel scale of the fine pass (0 = least squares)
     # validity of a registration
     min_fitness: float = 0.4  # fraction of source points with a correspondence
     max_rmse: float = 0.003  # m, inlier RMSE

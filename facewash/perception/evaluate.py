@@ -18,7 +18,15 @@ from facewash.io.capture import Truth
 from facewash.perception.types import Reconstruction
 from facewash.robot.transforms import invert, rotation_angle, transform_points
 
+# MediaPipe's FACEMESH_FACE_OVAL (the face outline): on the silhouette in every view, the least
+# well-defined landmarks; reported apart from the inner ones.
+FACE_OVAL = (
+    10, 21, 54, 58, 67, 93, 103, 109, 127, 132, 136, 148, 149, 150, 152, 162, 172, 176,
+    234, 251, 284, 288, 297, 323, 332, 338, 356, 361, 365, 377, 378, 379, 389, 397, 400, 454,
+)  # fmt: skip
+
 __all__ = [
+    "FACE_OVAL",
     "landmark_areas",
     "evaluate",
     "format_evaluation",
@@ -86,6 +94,10 @@ def evaluate(recon: Reconstruction, truth: Truth, face_distance: float = 0.35) -
     err = np.linalg.norm(recon.landmarks_B - truth.landmarks_B, axis=1)
     out: dict[str, Any] = {"landmarks": _stats(err), "landmarks_missing": int(np.isnan(err).sum())}
     out["landmark_areas"] = {a: _stats(err[idx]) for a, idx in landmark_areas().items()}
+    oval = np.zeros(len(err), bool)
+    oval[list(FACE_OVAL)] = True
+    out["landmarks_oval"] = _stats(err[oval])
+    out["landmarks_inner"] = _stats(err[~oval])
     out["landmark_errors"] = err
     d = cloud_distance_to_mesh(recon.points_B, truth.mesh_path, truth.X_BH)
     out["cloud"] = _stats(d)
@@ -128,6 +140,9 @@ def format_evaluation(ev: dict[str, Any]) -> str:
     lines = [
         f"landmark error vs truth: median {lm['median'] * 1e3:.2f} mm, p95 {lm['p95'] * 1e3:.2f} "
         f"mm, max {lm['max'] * 1e3:.2f} mm ({lm['n']} located, {ev['landmarks_missing']} missing)",
+        f"  inner (without the face oval): median {ev['landmarks_inner']['median'] * 1e3:.2f} mm,"
+        f" p95 {ev['landmarks_inner']['p95'] * 1e3:.2f} mm; face oval: median "
+        f"{ev['landmarks_oval']['median'] * 1e3:.2f} mm",
         f"cloud distance to true surface: RMS {cl['rms'] * 1e3:.2f} mm, "
         f"p95 {cl['p95'] * 1e3:.2f} mm ({cl['n']} points)",
     ]

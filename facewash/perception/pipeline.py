@@ -38,7 +38,13 @@ from facewash.perception.registration import (
     icp_point_to_plane,
     make_cloud,
 )
-from facewash.perception.rgbd import backproject, binned_cloud, crop_sphere, pixel_rays
+from facewash.perception.rgbd import (
+    backproject,
+    binned_cloud,
+    crop_sphere,
+    depth_edge_mask,
+    pixel_rays,
+)
 from facewash.perception.types import AnchorView, Reconstruction
 from facewash.robot.transforms import invert, transform_points
 
@@ -107,6 +113,10 @@ def prepare_frame(
 ) -> FrameCloud:
     """Back-project, crop (depth range + head sphere around ``p_B_head`` in {B}, using the
     prior camera pose ``X_BC_prior``) and bin one frame (see ``rgbd.binned_cloud``)."""
+    if config.edge_jump > 0:
+        depth_m = np.where(
+            depth_edge_mask(depth_m, config.edge_jump, config.edge_dilate_px), np.nan, depth_m
+        )
     pts, cols, idx = backproject(
         depth_m, intr, color, config.depth_min, config.depth_max, config.pixel_stride
     )
@@ -184,6 +194,7 @@ class Fuser:
                         cfg.icp_max_distance,
                         cfg.icp_max_iterations,
                         cfg.icp_coarse_distance,
+                        cfg.icp_robust_scale,
                     )
                     X_cand = X_W_last @ res.X_TS  # cumulative, right-multiplied
                 else:
@@ -194,6 +205,7 @@ class Fuser:
                         cfg.icp_max_distance,
                         cfg.icp_max_iterations,
                         cfg.icp_coarse_distance,
+                        cfg.icp_robust_scale,
                     )
                     X_cand = res.X_TS
                 check_registration(

@@ -46,11 +46,13 @@ def icp_point_to_plane(
     max_distance: float,
     max_iterations: int = 30,
     coarse_distance: float = 0.0,
+    robust_scale: float = 0.0,
 ) -> IcpResult:
     """Register ``source`` to ``target`` (which must carry normals) by point-to-plane ICP.
 
     ``X_TS_init`` is the initial guess; ``coarse_distance`` (m, 0 = off) runs a first pass
-    with a wider correspondence distance. Distances in metres.
+    with a wider correspondence distance; ``robust_scale`` (m, 0 = plain least squares) uses a
+    Tukey kernel of that scale in the fine pass. Distances in metres.
     """
     if not target.has_normals():
         raise ValueError("icp_point_to_plane: target cloud needs normals")
@@ -67,6 +69,10 @@ def icp_point_to_plane(
     crit = o3d.pipelines.registration.ICPConvergenceCriteria(
         relative_fitness=1e-7, relative_rmse=1e-7, max_iteration=max_iterations
     )
+    if robust_scale > 0:
+        est = o3d.pipelines.registration.TransformationEstimationPointToPlane(
+            o3d.pipelines.registration.TukeyLoss(k=robust_scale)
+        )
     r = o3d.pipelines.registration.registration_icp(source, target, max_distance, X, est, crit)
     X = np.asarray(r.transformation).copy()
     D = invert(np.asarray(X_TS_init, float)) @ X

@@ -11,7 +11,14 @@ import numpy as np
 
 from facewash.io.capture import CameraIntrinsics
 
-__all__ = ["backproject", "binned_cloud", "project", "pixel_rays", "crop_sphere"]
+__all__ = [
+    "backproject",
+    "binned_cloud",
+    "depth_edge_mask",
+    "project",
+    "pixel_rays",
+    "crop_sphere",
+]
 
 
 def pixel_rays(intr: CameraIntrinsics, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -132,3 +139,29 @@ def binned_cloud(
     flip = np.einsum("ij,ij->i", nrm, pts) > 0
     nrm[flip] *= -1
     return pts, nrm
+
+
+def depth_edge_mask(depth_m: np.ndarray, jump: float, dilate_px: int = 1) -> np.ndarray:
+    """Pixels (H,W) bool next to a depth discontinuity: a 4-neighbour differs by more than
+    ``jump`` (m) or has no data, dilated by ``dilate_px``. Stereo depth puts "flying
+    pixels" between foreground and background there; they bias registration and fusion."""
+    import cv2
+
+    z = np.asarray(depth_m, np.float32)
+    zf = np.where(np.isfinite(z), z, np.float32(0.0))
+    edge = np.zeros(z.shape, bool)
+    for a, b in (
+        (zf[1:, :], zf[:-1, :]),
+        (zf[:, 1:], zf[:, :-1]),
+    ):
+        d = (np.abs(a - b) > jump) | (a == 0) | (b == 0)
+        if a.shape[0] != z.shape[0]:
+            edge[1:, :] |= d
+            edge[:-1, :] |= d
+        else:
+            edge[:, 1:] |= d
+            edge[:, :-1] |= d
+    if dilate_px > 0:
+        k = np.ones((2 * dilate_px + 1, 2 * dilate_px + 1), np.uint8)
+        edge = cv2.dilate(edge.astype(np.uint8), k) > 0
+    return edge & (zf > 0)
