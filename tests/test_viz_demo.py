@@ -148,7 +148,7 @@ def test_build_report_from_plan_dirs(capture_dir, plan_dirs, tmp_path) -> None:
 
     out = tmp_path / "report_out"
     out.mkdir()
-    cfg = DemoConfig(detail_regions=("forehead",), animation_rate=5.0)
+    cfg = DemoConfig(detail_regions=("forehead",), animation_rate=5.0, animation_speed=1.0)
     report, summary = build_report(
         out, capture_dir, plan_dirs, {"simulate": 1.0}, cfg, progress=False
     )

@@ -53,7 +53,9 @@ class DemoConfig:
     the recorded arm animation; ``detail_regions``: regions that get pose/joint/step figures
     (None: all); ``transit``: seconds of the display-only joint move between regions in the
     animation; ``pose_every``: draw every n-th tool z axis in the scene; ``regions``: the
-    cleaning regions to plan (None: all nine).
+    cleaning regions to plan (None: all nine); ``animation_speed``: playback speed-up of the
+    recorded animation (the planned motion takes many minutes), raised further if the
+    animation would exceed ``max_animation_frames`` frames (keeps scene.html small).
     """
 
     n_frames: int = 24
@@ -63,6 +65,8 @@ class DemoConfig:
     transit: float = 1.0
     pose_every: int = 8
     regions: tuple[str, ...] | None = None
+    animation_speed: float = 4.0
+    max_animation_frames: int = 3000
 
 
 def _plan_dir_name(method: str, first: bool) -> str:
@@ -157,10 +161,12 @@ def build_scene(
                     arrow_rgb=(0.1, 0.5, 0.1),
                     every=config.pose_every,
                 )
-    frames, spans = 0, []
+    frames, spans, speed = 0, [], float(config.animation_speed)
     if trajs:
         t, Q, spans = chain_trajectories([(tr.t, tr.Q) for tr in trajs], transit=config.transit)
-        frames = animate_joint_trajectory(scene, t, Q, frame_rate=config.animation_rate)
+        total = float(t[-1] - t[0])
+        speed = max(speed, total * config.animation_rate / max(config.max_animation_frames, 1))
+        frames = animate_joint_trajectory(scene, t / speed, Q, frame_rate=config.animation_rate)
     p_head = np.asarray(cell_config.X_BH)[:3, 3]
     set_view(meshcat, p_head, p_head + np.array([-0.55, -0.55, 0.35]))
     out = export_html(meshcat, path)
@@ -169,6 +175,7 @@ def build_scene(
         "regions": len(plan.cleaning),
         "trajectories": [tr.name for tr in trajs],
         "animation_frames": frames,
+        "animation_speed": speed,
         "animation_spans": {tr.name: s for tr, s in zip(trajs, spans, strict=True)},
         "bytes": out.stat().st_size,
     }
@@ -474,7 +481,8 @@ def build_report(
             "landmarks, the cleaning regions, the tool poses (red dots, blue segments: the tool "
             "z axis ending at the TCP; green: the other methods' plans) and the arm playing "
             "every region in turn "
-            f"({scene_info['animation_frames']} frames at {config.animation_rate:g} Hz). "
+            f"({scene_info['animation_frames']} frames at {config.animation_rate:g} Hz, "
+            f"played {scene_info['animation_speed']:.3g}x faster than planned). "
             f"Moves between regions are straight joint-space moves of {config.transit:g} s "
             "shown for continuity only; they are not part of the plan.",
         ],
