@@ -109,7 +109,13 @@ def test_gaussian_pose_noise_rms():
 
 def test_depth_is_resampled_from_the_coarser_depth_grid():
     z = np.tile(np.linspace(0.3, 0.4, W), (H, 1))  # every column its own depth
-    cfg = DepthNoiseConfig(sigma_ref=0.0, missing_fraction=0.0, edge_drop=0.0, flying_fraction=0.0)
+    cfg = DepthNoiseConfig(
+        sigma_ref=0.0,
+        missing_fraction=0.0,
+        edge_drop=0.0,
+        flying_fraction=0.0,
+        depth_resolution_scale=0.625,
+    )
     d = apply_depth_noise(z, cfg, np.random.default_rng(0))
     distinct = len(np.unique(d[H // 2]))
     print(f"distinct depths in a row: {distinct} of {W} (scale {cfg.depth_resolution_scale})")

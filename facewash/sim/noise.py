@@ -2,9 +2,11 @@
 
 Depth (D435-like, on an ideal rendered depth image in metres, NaN = no data):
 
-- the coarser depth grid: the D435 depth imager at 640x480 has fx ~ 384 px vs. ~615 for colour,
-  so depth aligned to colour is resampled from a grid ``depth_resolution_scale`` as fine
-  (nearest neighbour: blocky edges, as in ``rs.align`` output);
+- optionally the coarser depth grid: the D435 depth imager at 640x480 has fx ~ 384 px vs.
+  ~615 for colour, so depth aligned to colour is resampled from a grid
+  ``depth_resolution_scale`` as fine (0.625; nearest neighbour: blocky edges, as in
+  ``rs.align`` output). Off by default (1.0) so the default captures stay as the other
+  stages' tests were tuned on;
 - axial noise growing quadratically with depth, ``sigma(z) = sigma_ref * (z / z_ref)^2``
   (stereo: RMS_z ~ z^2 s / (f B); ~1 mm at 0.3 m), partly spatially correlated (the
   stereo matcher's smooth "waves"), partly per pixel;
@@ -47,7 +49,8 @@ class DepthNoiseConfig:
     difference to a 4-neighbour that marks a depth edge; ``edge_drop``: share of edge pixels
     dropped; ``flying_fraction``: share of the remaining edge pixels moved to a random depth
     between the two sides; ``depth_resolution_scale``: depth-grid pitch relative to colour
-    (1 = same grid); ``depth_scale``: metres per uint16 unit.
+    (1 = same grid, default; 0.625 = the D435's 640x480 depth imager); ``depth_scale``:
+    metres per uint16 unit.
     """
 
     sigma_ref: float = 0.001
@@ -59,7 +62,7 @@ class DepthNoiseConfig:
     edge_jump: float = 0.012
     edge_drop: float = 0.35
     flying_fraction: float = 0.5
-    depth_resolution_scale: float = 0.625
+    depth_resolution_scale: float = 1.0
     depth_scale: float = 0.001
 
     def __post_init__(self) -> None:
