@@ -16,7 +16,9 @@ Upright views are preferred; MediaPipe Face Mesh finds the face at any roll.
 The path follows the arc densely, solved with the closed-form IK in ONE configuration
 (shoulder, elbow, wrist) for the whole arc, then re-timed to a constant joint-space speed (the
 time of each step is set by its slowest joint relative to the joint speed limits), so joint 1
-is not overdriven near the front shoulder singularity. Camera pose -> flange pose:
+is not overdriven near the front shoulder singularity, with short start/stop ramps (the arm
+starts and ends at rest). A turned head can put a side view out of reach: smaller side yaws
+are then tried (``side_yaw_fallbacks``). Camera pose -> flange pose:
 ``X_BE = X_BC @ inv(X_EC)``.
 """
 
