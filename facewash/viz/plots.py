@@ -367,12 +367,14 @@ def plot_table(
         if len(row) != len(header):
             raise PlotError(f"plot_table: row {r} has {len(row)} cells, header {len(header)}")
     text = [[_cell(v) for v in row] for row in rows]
-    fig = _new_figure(max(6.0, 1.15 * len(header)), 0.6 + 0.28 * (len(rows) + 1))
+    widths = [max(len(str(h)), *(len(r[c]) for r in text)) + 3 for c, h in enumerate(header)]
+    fig = _new_figure(max(6.0, 0.075 * sum(widths) + 0.5), 0.6 + 0.28 * (len(rows) + 1))
     ax = fig.add_subplot(1, 1, 1)
     ax.set_axis_off()
     tab = ax.table(cellText=text or [["-"] * len(header)], colLabels=list(header), loc="center")
     tab.auto_set_font_size(False)
     tab.set_fontsize(8)
+    tab.auto_set_column_width(list(range(len(header))))
     tab.scale(1.0, 1.25)
     for c in range(len(header)):
         tab[0, c].set_facecolor("#dde3ea")

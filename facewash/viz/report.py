@@ -143,6 +143,8 @@ def table_html(t: Table) -> str:
         cells = []
         for j, v in enumerate(row):
             cls = ' class="mark" style="background:#ffe0b3"' if (i, j) in marks else ""
+            if isinstance(v, str) and j > 0:
+                cls += ' style="text-align:left"' if not cls else ""
             cells.append(f"<td{cls}>{_esc(format_value(v))}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</table>")
