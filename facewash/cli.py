@@ -117,8 +117,8 @@ def _add_arm_sim(sub: argparse._SubParsersAction) -> None:
         "--fault",
         action="append",
         default=[],
-        help="fault injection (repeatable): drop=N, delay=T[@command], error=command:CODE, "
-        "estop=T[:CODE], hang[=command]",
+        help="fault injection (repeatable): drop=N, delay=T[@command], latency=T[@command], "
+        "error=command:CODE, estop=T[:CODE], hang[=command]",
     )
     p.add_argument(
         "--speed-factor", type=float, default=1.0, help="planned moves run this much faster"

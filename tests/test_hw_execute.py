@@ -219,6 +219,7 @@ def test_ctrl_c_stops_the_arm_and_logs(plan_dir: Path) -> None:
 def test_fault_spec_parsing() -> None:
     assert parse_fault("drop=20") == Fault("drop", after_messages=20)
     assert parse_fault("delay=0.5@movej") == Fault("delay", delay_s=0.5, command="movej")
+    assert parse_fault("latency=0.01") == Fault("latency", delay_s=0.01)
     assert parse_fault("error=movel:0x1003") == Fault("error", command="movel", code=0x1003)
     assert parse_fault("estop=1.5") == Fault("estop", after_motion_s=1.5)
     assert parse_fault("hang").kind == "hang"

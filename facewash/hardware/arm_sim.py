@@ -16,7 +16,8 @@ What it models (units: rad, m, s inside; wire units via :mod:`facewash.hardware.
 - A latched error (limit, over-speed, emergency stop) refuses motion until ``clear_system_err``.
 
 Fault injection (:class:`Fault`, CLI ``--fault``): ``drop=N`` close the connection when the
-(N+1)-th message arrives; ``delay=T[@command]`` answer after T s; ``error=command:code``
+(N+1)-th message arrives; ``delay=T[@command]`` answer after T s, stalling the connection;
+``latency=T[@command]`` answer T s later without stalling; ``error=command:code``
 answer that command with a failure and the code; ``estop=T[:code]`` after T s of motion stop
 the arm and report the code (default 0x100D); ``hang[=command]`` never send the completion.
 """
@@ -71,7 +72,7 @@ ERR_COLLISION = 0x100D
 ERR_NO_TOOL = 0x100F
 ERR_DISABLED = 0x1010
 
-_FAULT_KINDS = ("drop", "delay", "error", "estop", "hang")
+_FAULT_KINDS = ("drop", "delay", "latency", "error", "estop", "hang")
 
 
 # --------------------------------------------------------------------------- faults
@@ -80,7 +81,9 @@ class Fault:
     """One injected fault.
 
     ``kind``: ``"drop"`` (close the connection when message ``after_messages + 1`` arrives;
-    fires once), ``"delay"`` (sleep ``delay_s`` before each reply, to ``command`` only if set),
+    fires once), ``"delay"`` (sleep ``delay_s`` before each reply, to ``command`` only if set;
+    the connection stalls meanwhile), ``"latency"`` (send those replies ``delay_s`` later while
+    the connection goes on: a slow-answering but working controller),
     ``"error"`` (answer ``command`` with a failure carrying ``code``), ``"estop"`` (after
     ``after_motion_s`` s of motion stop the arm and latch ``code``; fires once), ``"hang"`` (no
     completion message for planned motions, or only for ``command``).
@@ -110,16 +113,16 @@ def _parse_code(text: str, spec: str) -> int:
 
 
 def parse_fault(spec: str) -> Fault:
-    """Parse a CLI fault: ``drop=N``, ``delay=T[@cmd]``, ``error=cmd:CODE``, ``estop=T[:CODE]``,
-    ``hang[=cmd]`` (T in s, CODE decimal or 0x hex)."""
+    """Parse a CLI fault: ``drop=N``, ``delay=T[@cmd]``, ``latency=T[@cmd]``,
+    ``error=cmd:CODE``, ``estop=T[:CODE]``, ``hang[=cmd]`` (T in s, CODE decimal or 0x hex)."""
     kind, _, arg = str(spec).partition("=")
     kind = kind.strip()
     try:
         if kind == "drop":
             return Fault("drop", after_messages=int(arg))
-        if kind == "delay":
+        if kind in ("delay", "latency"):
             t, _, cmd = arg.partition("@")
-            return Fault("delay", delay_s=float(t), command=cmd or None)
+            return Fault(kind, delay_s=float(t), command=cmd or None)
         if kind == "error":
             cmd, _, code = arg.partition(":")
             if not cmd or not code:
@@ -506,7 +509,13 @@ class ArmSimServer:
     def _reply(self, conn: _Conn, command: str, msg: dict) -> None:
         d = self._fault("delay", command)
         if d is not None and d.delay_s > 0:
-            time.sleep(d.delay_s)
+            time.sleep(d.delay_s)  # a stalled controller: everything queues behind
+        lat = self._fault("latency", command)
+        if lat is not None and lat.delay_s > 0:
+            th = threading.Timer(lat.delay_s, conn.send, (msg,))  # answered later, others go on
+            th.daemon = True
+            th.start()
+            return
         conn.send(msg)
 
     def _ack(self, conn: _Conn, command: str, ok: bool, code: int = 0) -> None:
