@@ -1,0 +1,182 @@
+"""Planning building blocks on synthetic geometry: attitudes, ladder DP, splines, normals,
+coverage raster with keep-outs, timing, the head model and the plan files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from facewash.io.plan_io import (
+    CSV_HEADER,
+    PlanWriteError,
+    read_trajectory_csv,
+    write_plan_json,
+    write_trajectory_csv,
+)
+from facewash.planning.attitude import align_z, bisect_weight, ladder_dp, rot_z, slerp
+from facewash.planning.config import PlanConfig, PlanningError
+from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
+from facewash.planning.normals import estimate_normals
+from facewash.planning.timing import finite_differences, time_parameterize
+from facewash.planning.waypoints import cleanable_mask, coverage_path, keepout_distance
+from facewash.robot.kinematics import fk_flange_batch
+from facewash.robot.rm65 import QD_MAX
+from facewash.robot.transforms import make_pose, rotation_angle
+
+
+def test_align_z_is_the_smallest_rotation_onto_the_target():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        R0 = Rotation.random(random_state=rng).as_matrix()
+        z = rng.normal(size=3)
+        z /= np.linalg.norm(z)
+        R = align_z(R0, z)
+        assert np.allclose(R[:, 2], z, atol=1e-9)
+        # The turn equals the angle between the z axes: nothing spent about z.
+        ang = np.arccos(np.clip(R0[:, 2] @ z, -1, 1))
+        assert rotation_angle(R0.T @ R) == pytest.approx(ang, abs=1e-7)
+
+
+def test_bisection_finds_the_feasibility_boundary_to_eps():
+    for w_true in (0.0, 0.13, 0.5, 0.97):
+        w = bisect_weight(lambda w, b=w_true: w <= b, eps=0.01)
+        assert w is not None and w <= w_true + 1e-12 and w_true - w <= 0.01
+    assert bisect_weight(lambda w: True) == 1.0
+    assert bisect_weight(lambda w: False) is None
+
+
+def test_slerp_endpoints_and_midpoint():
+    R0 = np.eye(3)
+    R1 = rot_z(1.0)
+    assert np.allclose(slerp(R0, R1, 0.0), R0)
+    assert np.allclose(slerp(R0, R1, 1.0), R1)
+    assert rotation_angle(slerp(R0, R1, 0.5)) == pytest.approx(0.5)
+
+
+def test_ladder_dp_takes_the_least_motion_and_avoids_forbidden_jumps():
+    W, K = 6, 4
+    psi = np.linspace(0, 2 * np.pi, K, endpoint=False)
+    Q = np.zeros((W, K, 6))
+    for k in range(K):
+        Q[:, k, 5] = psi[k]  # rung k: J6 at psi_k
+    Q[:, :, 0] = np.arange(W)[:, None] * 0.01
+    Q[2, 0] = np.nan  # rung 0 unavailable at waypoint 2
+    choice, cost = ladder_dp(Q, psi, rot_weight=0.02, max_jump=np.radians(10))
+    # Staying on one rung is cheapest; rung 0 is broken at layer 2 so the DP stays on 1..3.
+    assert len(set(choice.tolist())) == 1 and choice[0] != 0
+    assert cost == pytest.approx(0.05, abs=1e-9)
+    # A layer without any rung is skipped (-1), the rest still chained.
+    Q[3] = np.nan
+    choice, _ = ladder_dp(Q, psi, max_jump=np.radians(10))
+    assert choice[3] == -1 and np.all(choice[[0, 1, 2, 4, 5]] >= 0)
+
+
+def _knots(n=8, seed=0):
+    rng = np.random.default_rng(seed)
+    X = []
+    for i in range(n):
+        R = Rotation.from_rotvec([0.1 * i, 0.05 * np.sin(i), 0.3 * i]).as_matrix()
+        X.append(make_pose(R, [0.4 + 0.005 * i, 0.01 * np.sin(i), 0.35 + rng.normal() * 1e-3]))
+    return np.stack(X)
+
+
+def test_spline_passes_through_knots_and_samples_keep_the_step_bounds():
+    K = _knots()
+    sp = fit_spline(K, L=0.1)
+    X = sp(sp.s_knots)
+    assert np.allclose(X[:, :3, 3], K[:, :3, 3], atol=1e-9)
+    assert all(rotation_angle(a[:3, :3].T @ b[:3, :3]) < 1e-7 for a, b in zip(X, K, strict=True))
+    s, Xs = sample_path(sp, 0.0012, np.radians(0.5), L=0.1)
+    dp, dr = step_sizes(Xs)
+    assert dp.max() <= 0.0012 and dr.max() <= np.radians(0.5)
+    assert np.all(np.diff(s) > 0)
+
+
+def test_growing_ball_normals_on_a_sphere_are_radial_and_outward():
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(4000, 3))
+    d[:, 2] = -np.abs(d[:, 2])  # the half facing a camera at -z
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    c = np.array([0.5, 0.0, 0.4])
+    P = c + 0.08 * d
+    q = P[:50]
+    n, r = estimate_normals(P, q, view_dirs_B=np.array([0.0, 0.0, 1.0]), k=30, r0=0.002)
+    radial = (q - c) / 0.08
+    assert np.min(np.einsum("ij,ij->i", n, radial)) > 0.98  # outward, within ~11 deg
+    assert np.all(r >= 0.002) and np.all(np.isclose((r - 0.002) / 0.001 % 1, 0) | (r == 0.03))
+
+
+def _plane_patch(n=6000, half=0.05, seed=0):
+    rng = np.random.default_rng(seed)
+    uv = rng.uniform(-half, half, size=(n, 2))
+    P = np.column_stack([np.full(n, 0.45), uv[:, 0], 0.37 + uv[:, 1]])  # plane x = 0.45
+    N = np.tile([-1.0, 0.0, 0.0], (n, 1))
+    return P, N
+
+
+def test_coverage_raster_covers_the_cleanable_area_and_keeps_out():
+    P, _ = _plane_patch()
+    t = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    eye = np.column_stack([np.full(16, 0.45), 0.01 * np.cos(t), 0.37 + 0.006 * np.sin(t)])
+    r, margin = 0.02, 0.008
+    cp = coverage_path(P, [eye], r, 0.03, 0.005, margin, P, outward_B=np.array([-1.0, 0, 0]))
+    assert len(cp.points_B) > 10
+    assert keepout_distance(cp.points_B, [eye]).min() >= r + margin - 1e-9
+    clean = cleanable_mask(P, [eye], P, r, margin)
+    assert 0.3 < clean.mean() < 1.0  # the keep-out removes some area, not all
+    d = np.min(np.linalg.norm(P[clean][:, None] - cp.points_B[None], axis=2), axis=1)
+    assert np.mean(d <= r) >= 0.95
+    # Points inside the eye opening are not cleanable.
+    inside = keepout_distance(P, [eye]) == 0
+    assert inside.any() and not clean[inside].any()
+
+
+def test_time_parameterisation_respects_every_limit_and_starts_and_ends_at_rest():
+    n = 300
+    s = np.linspace(0, 1, n)
+    Q = np.column_stack([0.3 * np.sin(2 * np.pi * s * k) for k in range(1, 7)])
+    X = fk_flange_batch(Q)
+    qd = QD_MAX * 0.5
+    t = time_parameterize(Q, X, qd, qdd_max=2.0, tcp_speed=0.05, tcp_rot_speed=0.8)
+    assert t[0] == 0 and np.all(np.diff(t) > 0)
+    v, a = finite_differences(t, Q)
+    assert np.all(np.abs(v) <= qd * (1 + 1e-9))
+    assert np.max(np.abs(a)) <= 2.0 * (1 + 1e-6)
+    dp = np.linalg.norm(np.diff(X[:, :3, 3], axis=0), axis=1)
+    assert np.max(dp / np.diff(t)) <= 0.05 * (1 + 1e-9)
+
+
+def test_plan_config_rejects_nonsense_naming_the_field():
+    with pytest.raises(PlanningError, match="max_step"):
+        PlanConfig(max_step=0.0)
+    with pytest.raises(PlanningError, match="overlap"):
+        PlanConfig(overlap=1.0)
+    assert PlanConfig().line_spacing == pytest.approx(0.03)
+
+
+def test_trajectory_csv_round_trip_and_pose_columns_are_fk(tmp_path):
+    rng = np.random.default_rng(3)
+    Q = np.cumsum(rng.normal(scale=0.01, size=(50, 6)), axis=0)
+    X_ET = make_pose(p=[0, 0, 0.12])
+    X = fk_flange_batch(Q) @ X_ET
+    t = np.linspace(0, 5, 50)
+    p = write_trajectory_csv(tmp_path / "a.csv", t, X, Q)
+    assert p.read_text().splitlines()[0] == ",".join(CSV_HEADER)
+    t2, pose, Q2 = read_trajectory_csv(p)
+    assert np.allclose(t2, t) and np.allclose(Q2, Q, atol=1e-8)
+    assert np.allclose(pose[:, :3], X[:, :3, 3], atol=1e-8)
+    q = pose[:, 3:]
+    assert np.allclose(np.linalg.norm(q, axis=1), 1, atol=1e-7)
+    assert np.all(np.einsum("ij,ij->i", q[1:], q[:-1]) > 0)  # sign-continuous
+    with pytest.raises(PlanWriteError, match="non-finite"):
+        Q[3, 2] = np.nan
+        write_trajectory_csv(tmp_path / "b.csv", t, X, Q)
+
+
+def test_plan_json_refuses_nan_and_writes_format(tmp_path):
+    p = write_plan_json(tmp_path / "plan.json", {"x": float("inf"), "y": np.float32(1.5)})
+    d = json.loads(p.read_text())
+    assert d["format"] == "facewash.plan/1" and d["x"] is None and d["y"] == 1.5
