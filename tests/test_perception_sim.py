@@ -86,3 +86,11 @@ def test_cli_reports_bad_capture(tmp_path, capsys):
     assert main(["reconstruct", str(tmp_path / "cap"), "--out", str(tmp_path / "o")]) == 2
     assert "capture.json" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_registration_flag(sim_capture, tmp_path):
+    out = tmp_path / "arm"
+    assert main(["reconstruct", str(sim_capture), "--out", str(out), "--registration", "arm"]) == 0
+    doc = json.loads((out / "reconstruction.json").read_text())
+    assert doc["info"]["config"]["registration"] == "arm"
+    assert all(r["reason"] in ("reference", "arm") for r in doc["frame_reports"])

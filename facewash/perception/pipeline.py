@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from facewash.io.capture import Capture, CaptureFrame, load_capture
+from facewash.io.capture import CameraIntrinsics, Capture, CaptureFrame, load_capture
 from facewash.perception.config import ReconConfig
 from facewash.perception.facemesh import detect_landmarks_px
 from facewash.perception.fusion import (
@@ -61,15 +61,15 @@ __all__ = [
 
 def estimate_head_center(
     depth_m: np.ndarray,
-    capture_or_intr: Any,
+    intr: CameraIntrinsics,
     X_BC: np.ndarray,
     landmarks_px: np.ndarray | None,
     config: ReconConfig,
 ) -> np.ndarray:
-    """Head centre p_BH (3,) in {B} from one (front) frame: the face surface depth at the Face
-    Mesh landmarks (or, without a face, the nearest surface in the image centre), pushed
-    ``head_depth_offset`` m further along the camera ray."""
-    intr = getattr(capture_or_intr, "camera", capture_or_intr)
+    """Head centre p_BH (3,) in {B} (m) from one (front) frame with depth (H,W) m and camera
+    pose ``X_BC``: the face surface depth at the Face Mesh landmarks (468,2) px (or, without
+    a face, the nearest surface in the image centre), pushed ``head_depth_offset`` m further
+    along the camera ray."""
     h, w = depth_m.shape
     if landmarks_px is not None:
         uv = np.round(landmarks_px).astype(int)
@@ -354,7 +354,7 @@ def reconstruct(
         lms[name] = detect_landmarks_px(colors[name], cfg.face_min_detection_confidence)
     front = anchors["front"]
     p_B_head = estimate_head_center(
-        cap.load_depth(front), cap, front.X_BE @ X_EC, lms["front"], cfg
+        cap.load_depth(front), cap.camera, front.X_BE @ X_EC, lms["front"], cfg
     )
 
     fuser = Fuser(cfg)
