@@ -85,6 +85,8 @@ def test_acquire_records_the_surround_motion_into_a_capture(tmp_path: Path) -> N
         n_canfd = len(server.commands("movej_canfd"))
     assert rep.ok, rep.message
     assert rep.frames == n and n_canfd > 100
+    # every frame's joints come from measured states close to its capture time
+    assert rep.max_pose_gap < 0.1
     cap = load_capture(out)
     assert len(cap.frames) == n and cap.camera.width == W and cap.camera.fx == pytest.approx(50.0)
     anchors = cap.anchors()
@@ -95,8 +97,8 @@ def test_acquire_records_the_surround_motion_into_a_capture(tmp_path: Path) -> N
         # the recorded joints at an anchor frame are the planned anchor joints
         assert np.max(np.abs(np.asarray(f.q) - path.Q[i])) < np.deg2rad(4.0)
     for f in cap.frames:
-        # reported flange pose = FK of the reported joints (no tool frame active)
-        assert np.linalg.norm(f.X_BE[:3, 3] - fk_flange(np.asarray(f.q))[:3, 3]) < 1e-4
+        # the flange pose is FK of the (interpolated) reported joints
+        assert np.linalg.norm(f.X_BE[:3, 3] - fk_flange(np.asarray(f.q))[:3, 3]) < 1e-6
     ts = [f.t for f in cap.frames]
     assert all(b > a for a, b in zip(ts, ts[1:], strict=False))
     assert (out / Path(rep.log_path).name).exists()

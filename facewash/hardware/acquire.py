@@ -28,7 +28,6 @@ from facewash.io.capture import CameraIntrinsics, CaptureWriter, ensure_empty_di
 from facewash.models.cell_config import CellConfig, head_pose
 from facewash.robot import rm65
 from facewash.robot.kinematics import fk_flange
-from facewash.robot.transforms import pose_distance
 
 __all__ = [
     "CameraError",
@@ -114,11 +113,25 @@ class RealSenseSource:
         fs.keep()
         self._latest = fs
         self._latest_t = time.monotonic()
+        # capture time on the host's monotonic clock when the device stamps in host time
+        # (global/system time domains); otherwise the time the frameset arrived here
+        rs = self._rs
+        try:
+            dom = fs.get_frame_timestamp_domain()
+            if dom in (rs.timestamp_domain.global_time, rs.timestamp_domain.system_time):
+                t = fs.get_timestamp() / 1000.0 - (time.time() - time.monotonic())
+                if abs(t - self._latest_t) < 1.0:
+                    self._latest_capture_t = t
+                    return True
+        except RuntimeError:
+            pass
+        self._latest_capture_t = self._latest_t
         return True
 
-    def latest(self, max_age: float = 0.1) -> tuple[np.ndarray, np.ndarray] | None:
-        """The newest frameset aligned to colour: (RGB (H,W,3) uint8, depth (H,W) uint16), or
-        None if there is none younger than ``max_age`` s."""
+    def latest(self, max_age: float = 0.1) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """The newest frameset aligned to colour: (RGB (H,W,3) uint8, depth (H,W) uint16,
+        capture time in ``time.monotonic()`` s), or None if none is younger than ``max_age`` s.
+        """
         rs = self._rs
         fs = getattr(self, "_latest", None)
         if fs is None or time.monotonic() - self._latest_t > max_age:
@@ -131,7 +144,7 @@ class RealSenseSource:
         if c.get_profile().format() == rs.format.bgr8:
             color = color[:, :, ::-1].copy()
         self._latest = None  # each frameset is used at most once
-        return color, np.asanyarray(d.get_data()).astype(np.uint16)
+        return color, np.asanyarray(d.get_data()).astype(np.uint16), self._latest_capture_t
 
     def close(self) -> None:
         """Stop the pipeline."""
@@ -153,6 +166,7 @@ class AcquireReport:
     duration: float = 0.0
     anchors: dict[str, int] = field(default_factory=dict)
     max_tracking_error: float = float("nan")
+    max_pose_gap: float = 0.0  # s: farthest a frame's capture time is from a measured state
     log_path: Path | None = None
     stop_sent: bool = False
 
@@ -218,15 +232,14 @@ def acquire_capture(
         nxt = 0
         t0 = [0.0]
 
-        def grab() -> bool:
+        def grab(at_rest: bool) -> bool:
             got = cam.latest(max_age=0.1)
             if got is None:
                 return False
-            s = sess.state()
-            X_BE = s.X_pose
-            if pose_distance(X_BE, fk_flange(s.q)) > 2e-3:
-                X_BE = fk_flange(s.q)  # a tool frame is active: report the flange from FK
-            buf.append((got[0], got[1], time.monotonic() - t0[0], X_BE, s.q))
+            color, depth, t_cap = got
+            # while moving, the joints at the capture time are interpolated afterwards from the
+            # tracking monitor's measured history; at rest the current state is exact
+            buf.append([color, depth, t_cap, sess.state().q if at_rest else None])
             return True
 
         def hook(k: int, t_k: float, q_k: np.ndarray) -> None:
@@ -234,7 +247,7 @@ def acquire_capture(
             if k == 0:
                 t0[0] = time.monotonic()
             cam.poll()
-            if nxt < len(frame_t) and t_k + 1e-9 >= frame_t[nxt] and grab():
+            if nxt < len(frame_t) and t_k + 1e-9 >= frame_t[nxt] and grab(False):
                 nxt += 1
 
         rep = RegionReport("surround", len(t_path), report.duration, len(qs), 0.0, 0.0)
@@ -243,17 +256,27 @@ def acquire_capture(
         # the arm rests at the end of the arc: frames still due are taken there
         deadline = time.monotonic() + 1.0
         while nxt < len(frame_t) and time.monotonic() < deadline:
-            if cam.poll() and grab():
+            if cam.poll() and grab(True):
                 nxt += 1
             time.sleep(0.005)
         if len(buf) < len(frame_t):
             raise CameraError(
                 f"--camera {camera}: only {len(buf)} of {len(frame_t)} frames arrived"
             )
+        T = np.asarray(sess.last_monitor.t_meas, dtype=float)
+        Q = np.asarray(sess.last_monitor.q_meas, dtype=float).reshape(-1, 6)
+        if len(T) < 2:
+            raise RM65Error("acquisition: too few arm states measured during the motion")
+        for b in buf:
+            if b[3] is None:
+                b[3] = np.array([np.interp(b[2], T, Q[:, j]) for j in range(6)])
+                report.max_pose_gap = max(report.max_pose_gap, float(np.min(np.abs(T - b[2]))))
         writer = CaptureWriter(out_dir, cam.intrinsics, cell.camera.X_EC, overwrite=True)
         by_index = {i: a for a, i in path.anchor_index.items()}
-        for i, (c, d, t, X_BE, q) in enumerate(buf):
-            writer.add(c, d, t, X_BE, q, by_index.get(i))
+        for i, (c, d, t_cap, q) in enumerate(buf):
+            # the flange pose from the joints the arm reported (= its reported flange pose
+            # without a tool frame; immune to a tool frame left active on the controller)
+            writer.add(c, d, t_cap - t0[0], fk_flange(q), q, by_index.get(i))
         writer.close(
             extra={"source": "rm65", "arm": f"{host}:{port}", "camera_source": str(camera)}
         )

@@ -269,7 +269,9 @@ class _TrackingMonitor:
     """Polls the arm's state every ``state_poll`` s in its own thread while a stream runs, so
     the stream never waits for a reply. Each measured ``q`` is compared with the frames sent
     between ``tracking_lag_frames`` before the request and its reply; the first failure (arm
-    error, deviation, timeout, lost link) is kept and re-raised in the streaming thread."""
+    error, deviation, timeout, lost link) is kept and re-raised in the streaming thread.
+    ``t_meas`` (monotonic s, the middle of each round trip) and ``q_meas`` (rad) keep the
+    measured history."""
 
     def __init__(self, sess: ArmSession, name: str, qs: np.ndarray) -> None:
         self.sess, self.name, self.qs = sess, name, qs
@@ -298,9 +300,10 @@ class _TrackingMonitor:
         try:
             while not self._stop.is_set():
                 k0 = self.frames_sent[0]
+                t_req = time.monotonic()
                 st = self.sess.state()
                 k1 = self.frames_sent[0]
-                self.t_meas.append(time.monotonic())
+                self.t_meas.append(0.5 * (t_req + time.monotonic()))  # mid round trip
                 self.q_meas.append(st.q)
                 if k1 > 0:
                     lo = max(0, k0 - 1 - cfg.tracking_lag_frames)
@@ -386,6 +389,7 @@ class ArmSession:
         qs = resample_joints(t, q, cfg.period)
         self.client.begin_canfd(self.state().q)
         mon = _TrackingMonitor(self, name, qs)
+        self.last_monitor = mon  # its (t_meas, q_meas) history stays readable afterwards
         frames_sent = mon.frames_sent
 
         def on_frame(k: int, q_k: np.ndarray) -> None:
