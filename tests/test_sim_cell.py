@@ -160,9 +160,10 @@ def test_capture_through_the_sim_arm_system_is_the_same_capture(tmp_path):
         np.testing.assert_array_equal(a.load_depth_raw(fa), b.load_depth_raw(fb))
 
 
-def test_station_hardware_scenario_drives_the_arm_simulator_over_tcp():
-    """Same ports, real driver: the station streams to the protocol-level arm simulator on
-    127.0.0.1 and reports what the arm measures."""
+def test_station_hardware_scenario_drives_the_arm_simulator_over_tcp(tmp_path):
+    """Same ports, real systems: the station streams to the protocol-level arm simulator on
+    127.0.0.1 and reports what the arm measures; the camera is a RealSense recording (made by
+    the simulator) played back through pyrealsense2."""
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import TrajectorySource
@@ -170,13 +171,29 @@ def test_station_hardware_scenario_drives_the_arm_simulator_over_tcp():
 
     from facewash.hardware.arm_sim import ArmSimConfig, ArmSimServer
     from facewash.hardware.client import RM65Client
+    from facewash.io.capture import load_capture
+    from facewash.sim.noise import DepthNoiseConfig
+    from facewash.sim.simulate import SimConfig, simulate_capture
+    from facewash.systems.realsense_camera import RealSenseCamera
 
+    cap = load_capture(
+        simulate_capture(
+            tmp_path / "cap",
+            SimConfig(
+                n_frames=3,
+                depth_noise=DepthNoiseConfig.none(),
+                bag=True,
+                cache_dir=tmp_path / "cache",
+            ),
+            progress=False,
+        )
+    )
     q0 = np.deg2rad([0.0, -20.0, 100.0, 0.0, 70.0, 0.0])
     q1 = q0 + np.array([0.08, -0.04, 0.06, 0.1, -0.08, 0.15])
+    cam = RealSenseCamera(cap.root / "recording.db3", period=0.1)
     with ArmSimServer(config=ArmSimConfig(q_initial=q0)) as sim, RM65Client(*sim.address) as cl:
-        station = build_station("hardware", CellConfig(), client=cl, period=0.01)
+        station = build_station("hardware", CellConfig(), client=cl, period=0.01, hw_camera=cam)
         try:
-            assert not station.diagram.HasOutputPort("color_image")
             b = DiagramBuilder()
             st = b.AddSystem(station.diagram)
             src = b.AddSystem(
@@ -190,9 +207,13 @@ def test_station_hardware_scenario_drives_the_arm_simulator_over_tcp():
             ctx = st.GetMyContextFromRoot(simulator.get_context())
             q_meas = st.GetOutputPort("q_measured").Eval(ctx)
             X_BE = st.GetOutputPort("X_BE_measured").Eval(ctx).GetAsMatrix4()
+            rgb = st.GetOutputPort("color_image").Eval(ctx).data[:, :, :3]
         finally:
             station.arm.close()
+            cam.close()
         q_arm = sim.q
     assert np.max(np.abs(q_arm - q1)) < 1e-4
     assert np.max(np.abs(q_meas - q1)) < 1e-3
     assert np.linalg.norm(X_BE[:3, 3] - fk_flange(q_meas)[:3, 3]) < 1e-4
+    # Played back frames are the capture's frames (one per 0.1 s update: frames 0..2 by 0.4 s).
+    np.testing.assert_array_equal(rgb, cap.load_color(cap.frames[-1]))

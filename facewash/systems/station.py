@@ -11,9 +11,10 @@ Manipulation-station style: the same exported ports whether the arm is simulated
   (ImageRgba8U), ``depth_image_32f`` (ImageDepth32F, m, aligned to colour) and ``X_BC``
   (sensor pose, AbstractValue ``RigidTransform``);
 - ``scenario="hardware"`` adds :class:`~facewash.systems.rm65_driver.RM65Driver` on the given
-  client (wall-clock: run with ``Simulator.set_target_realtime_rate(1.0)``). The real camera is
-  a separate system (RealSense), so no camera ports are exported: HOOK for the hardware/
-  perception engineers, add the RealSense LeafSystem in ``_add_hardware_camera``.
+  client (wall-clock: run with ``Simulator.set_target_realtime_rate(1.0)``) and, if given, the
+  real camera system (e.g. :class:`~facewash.systems.realsense_camera.RealSenseCamera`, live
+  or a recording), whose ``color_image`` / ``depth_image_32f`` are exported under the same
+  names as the simulated camera's.
 """
 
 from __future__ import annotations
@@ -39,13 +40,15 @@ class StationError(ValueError):
 
 @dataclass
 class Station:
-    """The built station diagram and handles into it (``sim_cell`` only in ``"sim"``)."""
+    """The built station diagram and handles into it (``sim_cell`` only in ``"sim"``,
+    ``camera`` the real camera system in ``"hardware"`` if one was given)."""
 
     diagram: Diagram
     scenario: str
     cell: Cell
     arm: object
     sim_cell: SimCell | None = None
+    camera: object | None = None
 
 
 def sim_arm_factory(builder: DiagramBuilder, cell: Cell):
@@ -67,9 +70,14 @@ def _hardware_arm_factory(client, period: float, X_ET, state_poll):
     return factory
 
 
-def _add_hardware_camera(builder: DiagramBuilder, station_cell: Cell) -> None:
-    """HOOK: add the real D435 (RealSense LeafSystem) here and export its ports with the same
-    names as the simulated camera (``color_image``, ``depth_image_32f``)."""
+def _add_hardware_camera(builder: DiagramBuilder, camera) -> None:
+    """Add the real camera system and export its images under the simulated camera's names."""
+    for name in ("color_image", "depth_image_32f"):
+        if not camera.HasOutputPort(name):
+            raise StationError(f"build_station: camera system has no output port '{name}'")
+    builder.AddSystem(camera)
+    for name in ("color_image", "depth_image_32f"):
+        builder.ExportOutput(camera.GetOutputPort(name), name)
 
 
 def build_station(
@@ -81,6 +89,7 @@ def build_station(
     period: float = 0.01,
     X_ET=None,
     state_poll: float | None = None,
+    hw_camera=None,
 ) -> Station:
     """Build the station diagram for ``scenario`` ("sim" or "hardware").
 
@@ -88,15 +97,18 @@ def build_station(
     simulated camera ("sim" only; default D435 640x480); ``client``: a connected
     ``RM65Client`` ("hardware" only), ``period`` its streaming period (s), ``X_ET`` the tool
     frame active on the controller (4x4 or None), ``state_poll`` the driver's background
-    state-poll period (s, None = read every tick); call ``station.arm.close()`` when done.
+    state-poll period (s, None = read every tick); call ``station.arm.close()`` when done;
+    ``hw_camera``: the real camera LeafSystem ("hardware" only, optional).
     """
     if scenario not in SCENARIOS:
         raise StationError(f"build_station: scenario must be one of {SCENARIOS}, got {scenario!r}")
     cell_config = cell_config or CellConfig()
     builder = DiagramBuilder()
     if scenario == "sim":
-        if client is not None:
-            raise StationError("build_station: 'client' is only for scenario='hardware'")
+        if client is not None or hw_camera is not None:
+            raise StationError(
+                "build_station: 'client' and 'hw_camera' are only for scenario='hardware'"
+            )
         sc = add_sim_cell(
             builder, cell_config, intrinsics or d435_color_640x480(), camera, arm=sim_arm_factory
         )
@@ -114,7 +126,8 @@ def build_station(
             arm=_hardware_arm_factory(client, period, X_ET, state_poll),
             with_camera=False,
         )
-        _add_hardware_camera(builder, sc.cell)
+        if hw_camera is not None:
+            _add_hardware_camera(builder, hw_camera)
     builder.ExportInput(sc.q_input, "q_commanded")
     builder.ExportOutput(sc.arm.GetOutputPort("q_measured"), "q_measured")
     builder.ExportOutput(sc.arm.GetOutputPort("X_BE_measured"), "X_BE_measured")
@@ -126,4 +139,5 @@ def build_station(
         cell=sc.cell,
         arm=sc.arm,
         sim_cell=sc if scenario == "sim" else None,
+        camera=hw_camera,
     )
