@@ -79,6 +79,7 @@ def _run(cap_dir: Path, registration: str) -> dict:
         "oval_median": ev["landmarks_oval"]["median"] * 1e3,
         "cloud_rms": ev["cloud"]["rms"] * 1e3,
         "drift": max(v["at_face"] for v in ev["anchor_pose_error"].values()) * 1e3,
+        "rel_drift": max(ev["anchor_relative_drift"].values()) * 1e3,
         "ms_per_frame": ms,
         "cpu_ms_per_frame": cpu,
         "total_s": total,
@@ -131,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
 
     hdr = (
         f"{'capture':16s} {'reg':5s} {'lm med':>7s} {'lm p95':>7s} {'lm max':>7s} {'n':>4s} "
-        f"{'cloud':>6s} {'drift':>6s} {'ms/fr':>6s} {'cpu':>6s} {'total':>6s} {'drop':>4s}"
+        f"{'cloud':>6s} {'drift':>6s} {'rel':>5s} {'ms/fr':>6s} {'cpu':>6s} {'total':>6s} "
+        f"{'drop':>4s}"
     )
     print(
         "\nLandmark error, cloud RMS to the true surface, drift at the face: mm. "
@@ -142,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, reg, r in rows:
         print(
             f"{name:16s} {reg:5s} {r['lm_median']:7.2f} {r['lm_p95']:7.2f} {r['lm_max']:7.2f} "
-            f"{r['lm_n']:4d} {r['cloud_rms']:6.2f} {r['drift']:6.2f} {r['ms_per_frame']:6.1f} "
+            f"{r['lm_n']:4d} {r['cloud_rms']:6.2f} {r['drift']:6.2f} {r['rel_drift']:5.2f} "
+            f"{r['ms_per_frame']:6.1f} "
             f"{r['cpu_ms_per_frame']:6.1f} {r['total_s']:6.1f} {r['dropped']:4d}"
         )
     print("-" * len(hdr))
@@ -153,13 +156,14 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"{'mean':16s} {reg:5s} {m['lm_median']:7.2f} {m['lm_p95']:7.2f} "
                 f"{m['lm_max']:7.2f} {m['lm_n']:4.0f} {m['cloud_rms']:6.2f} {m['drift']:6.2f} "
+                f"{m['rel_drift']:5.2f} "
                 f"{m['ms_per_frame']:6.1f} {m['cpu_ms_per_frame']:6.1f} {m['total_s']:6.1f} "
                 f"{m['dropped']:4.0f}"
             )
     g = GOALS
     print(
         f"{'goal':16s} {'':5s} {g['lm_median']:7.2f} {g['lm_p95']:7.2f} {'':7s} {'':4s} "
-        f"{g['cloud_rms']:6.2f} {'':6s} {g['ms_per_frame']:6.1f}"
+        f"{g['cloud_rms']:6.2f} {'':6s} {'':5s} {g['ms_per_frame']:6.1f}"
     )
     print("\nlandmarks without the 36 face-oval (silhouette) points, and the oval alone (mm):")
     for name, reg, r in rows:

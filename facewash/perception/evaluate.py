@@ -116,6 +116,20 @@ def evaluate(recon: Reconstruction, truth: Truth, face_distance: float = 0.35) -
                     "at_face": float(np.linalg.norm((D @ p_face - p_face)[:3])),
                 }
         out["anchor_pose_error"] = poses
+        # registration drift alone (without the common offset that the hand-eye error leaves):
+        # each side anchor's pose relative to the front one, vs the true relative pose
+        i_f = _anchor_index(recon, "front")
+        rel = {}
+        if i_f is not None and "front" in recon.anchors:
+            X_f, T_f = recon.anchors["front"].X_BC, true_cams[i_f]
+            p_face = np.array([0.0, 0.0, face_distance, 1.0])
+            for a in ("left", "right"):
+                i = _anchor_index(recon, a)
+                if i is None or a not in recon.anchors:
+                    continue
+                E = invert(invert(T_f) @ true_cams[i]) @ (invert(X_f) @ recon.anchors[a].X_BC)
+                rel[a] = float(np.linalg.norm((E @ p_face - p_face)[:3]))
+        out["anchor_relative_drift"] = rel
     return out
 
 
@@ -146,6 +160,8 @@ def format_evaluation(ev: dict[str, Any]) -> str:
         f"cloud distance to true surface: RMS {cl['rms'] * 1e3:.2f} mm, "
         f"p95 {cl['p95'] * 1e3:.2f} mm ({cl['n']} points)",
     ]
+    for a, d in ev.get("anchor_relative_drift", {}).items():
+        lines.append(f"anchor {a} relative to front: drift {d * 1e3:.2f} mm at the face")
     for a, s in ev.get("anchor_pose_error", {}).items():
         lines.append(
             f"anchor {a}: camera pose error {s['translation'] * 1e3:.2f} mm, "
