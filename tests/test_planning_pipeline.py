@@ -177,3 +177,98 @@ def test_unreachable_head_is_reported_region_by_region():
         rp = res.regions[name]
         assert not rp.valid
         assert any("unreachable" in f for f in rp.failures), rp.failures
+
+
+def test_simulated_arm_executes_a_region_in_the_diagram(planned, capture):
+    """JointTrajectorySource -> SimArm -> position-to-pose -> SceneGraph with the TRUE head:
+    along the executed path the brush stays on the true surface (distance measured with
+    Open3D against the true mesh) and no link, the camera or the housing touches the head
+    (Drake distance query against the true mesh, a convex hull: conservative)."""
+    import open3d as o3d
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from facewash.io.capture import d435_color_640x480
+    from facewash.models.cell import head_only_filter
+    from facewash.models.cell_config import CellConfig
+    from facewash.sim.cell_sim import add_sim_cell
+    from facewash.systems.planner_system import JointTrajectorySource
+    from facewash.systems.sim_arm import SimArm
+
+    ours, _ = planned
+    rp = ours.regions["forehead"]
+    truth = load_truth(capture)
+
+    def arm(builder, cell):
+        a = builder.AddSystem(SimArm())
+        return a, a.get_input_port(0), a.GetOutputPort("q_measured")
+
+    builder = DiagramBuilder()
+    cfg_cell = CellConfig(X_BH=truth.X_BH, head_mesh=truth.mesh_path)
+    sc = add_sim_cell(builder, cfg_cell, d435_color_640x480(), arm=arm, with_camera=False)
+    src = builder.AddSystem(JointTrajectorySource(rp))
+    builder.Connect(src.GetOutputPort("q_commanded"), sc.q_input)
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    sg_ctx = sc.scene_graph.GetMyMutableContextFromRoot(ctx)
+    sc.scene_graph.collision_filter_manager(sg_ctx).Apply(head_only_filter(sc.cell))
+    arm_ctx = sc.arm.GetMyContextFromRoot(ctx)
+    src_ctx = src.GetMyContextFromRoot(ctx)
+
+    mesh = o3d.t.geometry.TriangleMesh.from_legacy(o3d.io.read_triangle_mesh(str(truth.mesh_path)))
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(mesh)
+    X_HB = np.linalg.inv(truth.X_BH)
+    X_ET = PlanConfig().tool.X_ET()
+    roles = sc.cell.roles
+    depth, min_link = [], np.inf
+    for t in rp.t[::4]:
+        sim.AdvanceTo(float(t))
+        X_BE = sc.arm.GetOutputPort("X_BE_measured").Eval(arm_ctx).GetAsMatrix4()
+        p_BT = (X_BE @ X_ET)[:3, 3]
+        if src.GetOutputPort("in_contact").Eval(src_ctx)[0] > 0.5:
+            p_H = transform_points(X_HB, p_BT[None]).astype(np.float32)
+            depth.append(float(scene.compute_signed_distance(p_H).numpy()[0]))
+        qo = sc.scene_graph.get_query_output_port().Eval(sg_ctx)
+        for p in qo.ComputeSignedDistancePairwiseClosestPoints(0.05):
+            if "brush" in (roles.get(p.id_A), roles.get(p.id_B)):
+                continue
+            min_link = min(min_link, p.distance)
+    depth = np.array(depth)
+    assert len(depth) > 20
+    # On the true skin: the TCP is pressed ~1 mm in; allow the reconstruction error.
+    assert np.median(np.abs(depth)) < 0.003, np.percentile(np.abs(depth), [50, 95])
+    assert np.max(np.abs(depth)) < 0.006
+    assert min_link > 0.0, min_link
+    assert sim.get_context().get_time() == pytest.approx(rp.t[::4][-1])
+
+
+def test_planner_system_plans_from_its_input_ports():
+    """PlannerSystem in a diagram: reconstruction + regions in, a verified plan out, cached."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.framework import DiagramBuilder
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from planning_synthetic import synthetic_recon
+
+    from facewash.models.cell_config import head_pose
+    from facewash.regions.pipeline import segment
+    from facewash.systems.planner_system import PlannerSystem
+
+    recon = synthetic_recon(head_pose(), n_points=12000, seed=4)
+    regions = segment(recon)
+    builder = DiagramBuilder()
+    ps = builder.AddSystem(PlannerSystem(PlanConfig(), "ours", ["nasal"]))
+    builder.ExportInput(ps.GetInputPort("reconstruction"), "reconstruction")
+    builder.ExportInput(ps.GetInputPort("regions"), "regions")
+    builder.ExportOutput(ps.GetOutputPort("plan"), "plan")
+    d = builder.Build()
+    ctx = d.CreateDefaultContext()
+    d.get_input_port(0).FixValue(ctx, AbstractValue.Make(recon))
+    d.get_input_port(1).FixValue(ctx, AbstractValue.Make(regions))
+    res = d.get_output_port(0).Eval(ctx)
+    assert list(res.regions) == ["nasal"]
+    rp = res.regions["nasal"]
+    assert rp.samples > 10 and rp.metrics["configuration_flips"] == 0
+    assert d.get_output_port(0).Eval(ctx) is res  # cached, not re-planned
