@@ -48,7 +48,13 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
         default="d435",
         help="depth noise: 'd435' (default), 'none', or a scale factor such as 2.0",
     )
-    p.add_argument("--bag", action="store_true", help="also write a RealSense .bag recording")
+    p.add_argument(
+        "--bag", action="store_true", help="also write a RealSense recording (recording.db3)"
+    )
+    p.add_argument(
+        "--deform", type=float, default=0.0, help="head shape deformation (0 = none, ~1 = 4 mm)"
+    )
+    p.add_argument("--photo", type=Path, default=None, help="face photo for the head texture")
     p.set_defaults(func=_cmd_simulate)
 
 

@@ -27,12 +27,16 @@ def test_cli_writes_a_capture_and_a_matching_recording(tmp_path, monkeypatch):
             "--head-pose",
             "0.52,0.0,0.37,-8",
             "--bag",
+            "--deform",
+            "0.5",
         ]
     )
     assert rc == 0
     cap = load_capture(out)
     assert len(cap.frames) == 4
-    assert load_truth(out).X_BH[0, 3] == pytest.approx(0.52)
+    truth = load_truth(out)
+    assert truth.X_BH[0, 3] == pytest.approx(0.52)
+    assert truth.raw["head"]["deform"] == 0.5
     frames = read_bag(out / "recording.db3")
     color = {n: img for kind, n, _, img in frames if kind == "color"}
     depth = {n: img for kind, n, _, img in frames if kind == "depth"}

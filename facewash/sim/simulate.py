@@ -326,6 +326,10 @@ def simulate_from_cli(args: argparse.Namespace) -> int:
         kw["X_BH"] = parse_head_pose(args.head_pose)
     if getattr(args, "frames", None) is not None:
         kw["n_frames"] = int(args.frames)
+    if getattr(args, "deform", None):
+        kw["head_deform"] = float(args.deform)
+    if getattr(args, "photo", None) is not None:
+        kw["photo"] = Path(args.photo)
     noise = getattr(args, "noise", "d435")
     kw["depth_noise"] = _parse_noise(noise)
     if noise.strip().lower() == "none":
