@@ -311,6 +311,17 @@ def test_two_regions_run_in_order_and_a_subset_runs_alone(tmp_path: Path) -> Non
     assert len(movej) == 1 and np.allclose(movej[0], q2[0], atol=1e-5)
 
 
+def test_a_busy_arm_is_not_started(plan_dir: Path) -> None:
+    from facewash.hardware.client import RM65Client
+
+    with sim() as server, RM65Client(*server.address) as other:
+        other.movej(Q_A - 0.3, v=1)  # someone else's slow move is running
+        r = execute_plan(plan_dir, *server.address, move=True, config=FAST)
+        sent = [m["command"] for m in server.received]
+    assert not r.ok and "still running a movej trajectory" in r.message
+    assert sent.count("movej") == 1 and "movej_canfd" not in sent
+
+
 def test_region_marked_invalid_is_refused(tmp_path: Path) -> None:
     t, q = joint_path()
     p = write_joint_plan(tmp_path / "plan", {"forehead": (t, q), "nasal": (t, q)}, X_ET)

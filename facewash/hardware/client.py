@@ -283,6 +283,16 @@ class RM65Client:
         reply = self.request({"command": "get_joint_degree"}, "joint_degree", timeout)
         return joints_from_wire(reply.get("joint"), "joint_degree.joint")
 
+    def get_arm_current_trajectory(self, timeout: float | None = None) -> str:
+        """What the arm is running now: ``"none"``, ``"movej"``, ``"movel"``, ``"movec"``..."""
+        reply = self.request(
+            {"command": "get_arm_current_trajectory"}, "arm_current_trajectory", timeout
+        )
+        kind = reply.get("type")
+        if not isinstance(kind, str):
+            raise ProtocolError(f"arm_current_trajectory.type: expected a string, got {kind!r}")
+        return kind
+
     def get_arm_power_state(self, timeout: float | None = None) -> bool:
         """True when the arm is powered."""
         reply = self.request({"command": "get_arm_power_state"}, "arm_power_state", timeout)

@@ -511,6 +511,13 @@ def execute_plan(
         st = c.get_current_arm_state()
         if st.errors:
             raise ArmFault(st.errors, "before execution")
+        try:
+            running = c.get_arm_current_trajectory()
+        except ReplyTimeout:  # older firmware may not answer this query
+            running = "unknown"
+            report.warnings.append("the arm did not say whether a trajectory is running")
+        if running not in ("none", "unknown"):
+            raise ArmNotReady(f"the arm is still running a {running} trajectory; not starting")
         report.q_start = st.q
         q_prev = st.q
         for name, tr in plan.trajectories.items():
