@@ -136,6 +136,12 @@ def _add_arm_sim(sub: argparse._SubParsersAction) -> None:
         help="error fields of current_arm_state (old arm_err+sys_err, scalar err, array err)",
     )
     p.add_argument(
+        "--q0",
+        type=str,
+        default=None,
+        help="initial joint angles, 6 comma-separated degrees (default 0,-20,100,0,70,0)",
+    )
+    p.add_argument(
         "--allow-remote",
         action="store_true",
         help="allow a --host other than a loopback address (off: 127.0.0.1 only)",

@@ -54,3 +54,7 @@ def test_arm_sim_and_execute_from_the_command_line(tmp_path: Path, capsys) -> No
 def test_arm_sim_refuses_a_non_loopback_address(capsys) -> None:
     assert main(["arm-sim", "--host", "0.0.0.0", "--port", "0"]) == 2
     assert "only loopback" in capsys.readouterr().err
+    assert main(["arm-sim", "--port", "0", "--q0", "1,2,3"]) == 2
+    assert "--q0" in capsys.readouterr().err
+    assert main(["arm-sim", "--port", "0", "--q0", "0,0,0,0,200,0"]) == 2  # beyond J5 limit
+    assert "q_initial" in capsys.readouterr().err

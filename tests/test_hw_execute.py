@@ -62,20 +62,26 @@ def check_log_complete(report, server: ArmSimServer) -> list[dict]:
     return ev
 
 
-def test_region_executes_and_measured_trajectory_matches_plan(plan_dir: Path) -> None:
+@pytest.mark.parametrize("period", [0.01, 0.02])  # high-follow 10 ms, low-follow 20 ms
+def test_region_executes_and_measured_trajectory_matches_plan(plan_dir: Path, period) -> None:
     t, q = joint_path()
+    cfg = ExecuteConfig(
+        completion_margin=1.0, reply_timeout=1.0, period=period, follow=period <= 0.01
+    )
     with sim() as server:
-        report = execute_plan(plan_dir, *server.address, move=True, config=FAST)
+        report = execute_plan(plan_dir, *server.address, move=True, config=cfg)
         q_end = server.q
         t_h, q_h = server.history()
-        n_canfd = len(server.commands("movej_canfd"))
+        canfd = server.commands("movej_canfd")
+        n_canfd = len(canfd)
         t_canfd = server.command_times("movej_canfd")
         tool = server.commands("set_manual_tool_frame")
     assert report.ok, report.message
     (reg,) = report.regions
     assert reg.executed and reg.name == "forehead"
-    qs = resample_joints(t, q, FAST.period)
+    qs = resample_joints(t, q, period)
     assert n_canfd == len(qs) == reg.frames
+    assert all(m["follow"] is (period <= 0.01) for m in canfd)
     # the tool frame sent is the plan's (um on the wire)
     assert tool and tool[0]["tool_pose"][:3] == [0, 0, int(round(X_ET[2, 3] * 1e6))]
     # measured (polled) joints follow the commanded ones closely and end at the last sample

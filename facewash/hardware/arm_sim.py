@@ -790,6 +790,14 @@ def arm_sim_from_cli(args: argparse.Namespace) -> int:
         cfg_kwargs["error_shape"] = args.error_shape
     if getattr(args, "allow_remote", False):
         cfg_kwargs["allow_remote"] = True
+    if getattr(args, "q0", None):
+        try:
+            q0 = [float(v) for v in args.q0.split(",")]
+        except ValueError as e:
+            raise ValueError(f"--q0 {args.q0!r}: expected 6 comma-separated degrees") from e
+        if len(q0) != 6:
+            raise ValueError(f"--q0 {args.q0!r}: expected 6 comma-separated degrees")
+        cfg_kwargs["q_initial"] = np.deg2rad(q0)
     server = ArmSimServer(args.host, args.port, ArmSimConfig(**cfg_kwargs), faults)
     server.start()
     print(
