@@ -35,7 +35,8 @@ def test_committed_without_outputs(path: Path) -> None:
 @pytest.fixture(scope="module")
 def nb_env(tmp_path_factory) -> dict[str, str]:
     cache = os.environ.get("FACEWASH_NB_CACHE") or os.environ.get("FACEWASH_TEST_CACHE")
-    root = Path(cache) if cache else tmp_path_factory.getbasetemp() / "nb_cache"
+    # The same folder test_viz_demo.py uses, so both share one simulated capture.
+    root = Path(cache) if cache else tmp_path_factory.getbasetemp() / "viz_cache"
     return {"FACEWASH_NB_CACHE": str(root), "FACEWASH_NB_FRAMES": "12"}
 
 

@@ -34,14 +34,16 @@ def _cache_root(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def capture_dir(tmp_path_factory) -> Path:
-    from facewash.sim.simulate import SimConfig, simulate_capture
+    """The simulated capture shared with the notebooks (facewash.viz.notebook cache)."""
+    from facewash.viz.notebook import cached_capture
 
-    d = _cache_root(tmp_path_factory) / f"viz_capture_{N_FRAMES}"
-    if not (d / "capture.json").is_file():
-        if d.exists():
-            shutil.rmtree(d)
-        simulate_capture(d, SimConfig(n_frames=N_FRAMES, seed=0), progress=False)
-    return d
+    mp = pytest.MonkeyPatch()
+    if not os.environ.get("FACEWASH_NB_CACHE"):
+        mp.setenv("FACEWASH_NB_CACHE", str(_cache_root(tmp_path_factory)))
+    try:
+        return cached_capture(N_FRAMES, seed=0)
+    finally:
+        mp.undo()
 
 
 def _region_trajectory(X_ET: np.ndarray, c: np.ndarray, n_out: np.ndarray) -> np.ndarray | None:
@@ -62,14 +64,19 @@ def _region_trajectory(X_ET: np.ndarray, c: np.ndarray, n_out: np.ndarray) -> np
     return np.array(Q)
 
 
+_RECON: dict[Path, tuple] = {}
+
+
 def _write_fixture_plan(capture_dir: Path, d: Path, method: str) -> Path:
     from facewash.io.recon_io import write_cloud, write_landmarks
     from facewash.io.regions_io import write_regions
     from facewash.perception.pipeline import reconstruct
     from facewash.regions.pipeline import segment
 
-    recon = reconstruct(capture_dir)
-    regions = segment(recon)
+    if capture_dir not in _RECON:
+        recon = reconstruct(capture_dir)
+        _RECON[capture_dir] = (recon, segment(recon))
+    recon, regions = _RECON[capture_dir]
     d.mkdir(parents=True)
     write_cloud(d / "face.ply", recon.points_B, recon.normals_B, recon.colors)
     write_landmarks(d / "landmarks.json", recon.landmarks_B, recon.landmark_view)
