@@ -136,8 +136,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{'drop':>4s}"
     )
     print(
-        "\nLandmark error, cloud RMS to the true surface, drift at the face: mm. "
-        "ms/fr: median per-frame loop time."
+        "\nLandmark error, cloud RMS to the true surface, drift: mm. ms/fr: median per-frame "
+        "loop wall time; cpu: its CPU time (all threads).\ndrift: camera error at the face, max "
+        "over the anchors (includes the hand-eye error the motion cannot observe); rel: side "
+        "anchors relative to the front one (registration drift alone).\nThe machine is shared: "
+        "compare rows of the same run."
     )
     print(hdr)
     print("-" * len(hdr))
