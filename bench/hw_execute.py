@@ -52,7 +52,7 @@ def _run(name: str, t, q, latency: float, sync_poll: bool) -> str:
         sess.run_joint_path(name, t, q, rep, hook=hook)
         wall = time.monotonic() - t0
         st = sess.client.stream_stats
-        sess.client.close()
+        sess.close()
     n_polls = polls[0] + len(rep.q_measured)
     return (
         f"| {name:<34} | {int(st['frames']):6d} | {rep.duration:7.2f} | {wall:7.2f} | "

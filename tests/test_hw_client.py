@@ -257,3 +257,30 @@ def test_late_reply_to_a_timed_out_request_is_not_taken_for_the_next_one() -> No
         assert any(e["msg"].get("event") == "stale_reply_dropped" for e in cl.log.events)
         sim.clear_faults()
         cl.set_arm_stop()
+
+
+def test_udp_realtime_push_from_the_simulator() -> None:
+    from facewash.hardware.udp_push import RealtimePushReceiver
+
+    cfg = ArmSimConfig(q_initial=Q_A, speed_factor=10.0)
+    with ArmSimServer(config=cfg) as sim, RM65Client(*sim.address) as cl:
+        with RealtimePushReceiver("127.0.0.1", 0, max_age=0.2) as rx:
+            with pytest.raises(ReplyTimeout):
+                rx.latest()
+            with pytest.raises(ArmErrorReply):  # the simulator only pushes to loopback
+                cl.set_realtime_push("10.1.2.3", rx.port, 0.005)
+            with pytest.raises(CommandValidationError, match="5 ms"):
+                cl.set_realtime_push("127.0.0.1", rx.port, 0.007)
+            cl.set_realtime_push("127.0.0.1", rx.port, 0.005)
+            time.sleep(0.1)
+            st, _ = rx.latest()
+            assert np.allclose(st.q, Q_A, atol=1e-5) and st.ok and rx.count >= 5
+            cl.movej(Q_A + 0.2, v=50)
+            cl.wait_trajectory(timeout=3.0)
+            time.sleep(0.05)
+            assert np.allclose(rx.latest()[0].q, Q_A + 0.2, atol=1e-5)
+            cl.set_realtime_push("127.0.0.1", rx.port, 0.005, enable=False)
+            time.sleep(0.3)
+            with pytest.raises(ReplyTimeout, match="stopped"):
+                rx.latest()
+            assert rx.bad == 0

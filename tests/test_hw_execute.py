@@ -347,3 +347,21 @@ def test_a_stop_that_fails_is_reported_not_hidden(plan_dir: Path) -> None:
     assert not r.stop_sent and "0x1001" in r.stop_error
     assert n_stop == 2  # on the session's connection, then once more on a fresh one
     assert "STOP FAILED" in r.summary()
+
+
+def test_region_tracked_with_the_udp_push_instead_of_polling(plan_dir: Path) -> None:
+    cfg = ExecuteConfig(completion_margin=1.0, reply_timeout=1.0, udp_push_port=0)
+    with sim() as server:
+        r = execute_plan(plan_dir, *server.address, move=True, config=cfg)
+        t_canfd = server.command_times("movej_canfd")
+        t_state = server.command_times("get_current_arm_state")
+        pushes = server.pushed
+        push_cmds = server.commands("set_realtime_push")
+    assert r.ok, r.message
+    reg = r.regions[0]
+    assert reg.executed and len(reg.q_measured) >= 5 and reg.max_tracking_error < np.deg2rad(1)
+    # no TCP state polls while streaming: the tracking monitor read the UDP push
+    during = (t_state > t_canfd[0]) & (t_state < t_canfd[-1])
+    assert not np.any(during)
+    assert pushes > 50
+    assert [m["enable"] for m in push_cmds] == [True, False]  # switched off at the end

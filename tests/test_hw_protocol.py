@@ -153,3 +153,27 @@ def test_joint_limit_and_canfd_rule_validation() -> None:
     big[3] = np.deg2rad(10.5)
     with pytest.raises(CommandValidationError, match="10.0 deg"):
         validate_canfd_step(q0, big, 1.0)
+
+
+@pytest.mark.parametrize("orient", ["euler", "quat"])
+def test_realtime_push_datagram(orient: str) -> None:
+    from facewash.hardware.protocol import parse_realtime_state
+
+    q = np.deg2rad(np.array([13434, -69764, 2926, -4742, -45721, -223]) / 1000)
+    X = fk_flange(q)
+    wp = {"position": pose_to_wire(X)[:3]}
+    if orient == "euler":
+        wp["euler"] = pose_to_wire(X)[3:]
+    else:
+        wp["quat"] = pose_quat_to_wire(X)[3:]
+    msg = {
+        "state": "realtime_arm_joint_state",
+        "joint_status": {"joint_position": joints_to_wire(q)},
+        "waypoint": wp,
+        "err": [0x1005],
+    }
+    st = parse_realtime_state(msg)
+    assert np.allclose(st.q, q, atol=1e-5) and st.errors == (0x1005,)
+    assert np.linalg.norm(st.X_pose[:3, 3] - X[:3, 3]) < 2e-6
+    with pytest.raises(ProtocolError, match="joint_status"):
+        parse_realtime_state({"state": "realtime_arm_joint_state", "waypoint": wp})

@@ -298,7 +298,7 @@ def acquire_capture(
         if cam is not None:
             cam.close()
         if sess is not None:
-            sess.client.close()
+            sess.close()
         log.note("acquire_end", ok=report.ok, message=report.message)
         log.close()
     return report

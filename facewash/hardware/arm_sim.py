@@ -284,6 +284,9 @@ class ArmSimServer:
         self._hist_t: list[float] = []
         self._hist_q: list[np.ndarray] = []
         self._conns: list[_Conn] = []
+        self._push: tuple[str, int, float] | None = None  # (ip, port, period s)
+        self._push_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.pushed = 0
         self._running = False
         self._threads: list[threading.Thread] = []
         self._srv: socket.socket | None = None
@@ -309,7 +312,11 @@ class ArmSimServer:
         self._srv = srv
         self._port = srv.getsockname()[1]
         self._running = True
-        for target, name in ((self._accept_loop, "accept"), (self._physics_loop, "physics")):
+        for target, name in (
+            (self._accept_loop, "accept"),
+            (self._physics_loop, "physics"),
+            (self._push_loop, "udp-push"),
+        ):
             th = threading.Thread(target=target, name=f"arm-sim-{name}", daemon=True)
             th.start()
             self._threads.append(th)
@@ -322,6 +329,7 @@ class ArmSimServer:
             c.close()
         if self._srv is not None:
             self._srv.close()
+        self._push_sock.close()
         for th in self._threads:
             th.join(timeout=2.0)
         self._threads.clear()
@@ -449,6 +457,37 @@ class ArmSimServer:
             last = now
             with self._lock:
                 self._step(h, now)
+
+    def _push_loop(self) -> None:
+        next_t = time.monotonic()
+        while self._running:
+            with self._lock:
+                push = self._push
+                if push is not None:
+                    msg = {
+                        "state": "realtime_arm_joint_state",
+                        "joint_status": {
+                            "joint_position": joints_to_wire(self._q),
+                            "joint_en_flag": [1 if self._powered else 0] * 6,
+                            "joint_err_code": [0] * 6,
+                        },
+                        "waypoint": {
+                            "position": pose_to_wire(self._reported_pose())[:3],
+                            "euler": pose_to_wire(self._reported_pose())[3:],
+                        },
+                        **self._error_fields(self._err),
+                    }
+            if push is None:
+                time.sleep(0.01)
+                next_t = time.monotonic()
+                continue
+            try:
+                self._push_sock.sendto(encode_message(msg), push[:2])
+                self.pushed += 1
+            except OSError:
+                pass
+            next_t += push[2]
+            time.sleep(max(0.0, next_t - time.monotonic()))
 
     def _step(self, h: float, now: float) -> None:
         moving = False
@@ -655,6 +694,23 @@ class ArmSimServer:
                     "position": [0, 0, 0],
                 }
             self._reply(conn, cmd, msg)
+        elif cmd == "set_realtime_push":
+            ip, port, cycle = m.get("ip"), m.get("port"), m.get("cycle")
+            try:
+                ok_ip = ipaddress.ip_address(ip).is_loopback or self.config.allow_remote
+            except (ValueError, TypeError):
+                ok_ip = False
+            ok = (
+                ok_ip
+                and isinstance(port, int)
+                and 0 < port < 65536
+                and isinstance(cycle, int)
+                and 1 <= cycle <= 200
+            )
+            if ok:
+                with L:
+                    self._push = (ip, port, 0.005 * cycle) if m.get("enable", True) else None
+            self._ack(conn, cmd, ok)
         elif cmd == "get_arm_current_trajectory":
             with L:
                 p = self._planned

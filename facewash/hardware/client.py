@@ -283,6 +283,26 @@ class RM65Client:
         reply = self.request({"command": "get_joint_degree"}, "joint_degree", timeout)
         return joints_from_wire(reply.get("joint"), "joint_degree.joint")
 
+    def set_realtime_push(
+        self, ip: str, port: int, cycle: float = 0.005, enable: bool = True, timeout=None
+    ) -> None:
+        """Ask the controller to push ``realtime_arm_joint_state`` datagrams to ``ip:port``
+        every ``cycle`` s (a multiple of 5 ms, 5 ms..1 s); ``enable=False`` stops it."""
+        n = int(round(cycle / 0.005))
+        if not (1 <= n <= 200) or abs(n * 0.005 - cycle) > 1e-9:
+            raise CommandValidationError(f"realtime push cycle {cycle} s: a multiple of 5 ms")
+        if not (0 < int(port) < 65536) or not isinstance(ip, str) or not ip:
+            raise CommandValidationError(f"realtime push target {ip!r}:{port}: invalid")
+        msg = {
+            "command": "set_realtime_push",
+            "cycle": n,
+            "enable": bool(enable),
+            "port": int(port),
+            "force_coordinate": 0,
+            "ip": ip,
+        }
+        self.request(msg, None, timeout)
+
     def get_arm_current_trajectory(self, timeout: float | None = None) -> str:
         """What the arm is running now: ``"none"``, ``"movej"``, ``"movel"``, ``"movec"``..."""
         reply = self.request(

@@ -34,6 +34,7 @@ from facewash.hardware.protocol import (
     RM65Error,
 )
 from facewash.hardware.session_log import SessionLog, new_log_path
+from facewash.hardware.udp_push import RealtimePushReceiver
 from facewash.robot import rm65
 from facewash.robot.tool import ToolConfig
 
@@ -101,6 +102,9 @@ class ExecuteConfig:
     require_hashes: bool = True
     transfer_clearance: float = 0.010
     tool_payload_kg: float = 0.0
+    udp_push_port: int | None = None
+    udp_push_host: str = "127.0.0.1"
+    udp_push_cycle: float = 0.005
     transfer_check_step: float = 0.02
 
     def __post_init__(self) -> None:
@@ -301,7 +305,7 @@ class _TrackingMonitor:
             while not self._stop.is_set():
                 k0 = self.frames_sent[0]
                 t_req = time.monotonic()
-                st = self.sess.state()
+                st = self.sess.measured_state()
                 k1 = self.frames_sent[0]
                 self.t_meas.append(0.5 * (t_req + time.monotonic()))  # mid round trip
                 self.q_meas.append(st.q)
@@ -336,6 +340,40 @@ class ArmSession:
             canfd_period=cfg.period,
             follow=cfg.follow,
         )
+        self.push: RealtimePushReceiver | None = None
+        if cfg.udp_push_port is not None:
+            self.push = RealtimePushReceiver(
+                cfg.udp_push_host, cfg.udp_push_port, max_age=max(0.1, 10 * cfg.udp_push_cycle)
+            ).start()
+            try:
+                self.client.set_realtime_push(cfg.udp_push_host, self.push.port, cfg.udp_push_cycle)
+            except BaseException:
+                self.close()
+                raise
+            log.note("udp_push", host=cfg.udp_push_host, port=self.push.port)
+
+    def close(self) -> None:
+        """Stop the UDP push (best effort) and close the connection."""
+        if self.push is not None:
+            if self.client.connected:
+                try:
+                    self.client.set_realtime_push(
+                        self.cfg.udp_push_host, self.push.port, self.cfg.udp_push_cycle, False
+                    )
+                except RM65Error:
+                    pass
+            self.push.stop()
+        self.client.close()
+
+    def measured_state(self):
+        """The arm's state for tracking: the newest UDP push when enabled (no request), else a
+        ``get_current_arm_state`` round trip. Raises ArmFault on an arm error."""
+        if self.push is None:
+            return self.state()
+        st, _ = self.push.latest()
+        if st.errors:
+            raise ArmFault(st.errors, "in the realtime push")
+        return st
 
     def state(self):
         st = self.client.get_current_arm_state()
@@ -595,7 +633,7 @@ def execute_plan(
             report.stop_error = "never connected"
     finally:
         if sess is not None:
-            sess.client.close()
+            sess.close()
         log.note("session_end", ok=report.ok, message=report.message)
         log.close()
     return report

@@ -54,6 +54,7 @@ __all__ = [
     "pose_quat_from_wire",
     "ArmState",
     "parse_arm_state",
+    "parse_realtime_state",
     "parse_error_codes",
     "describe_error",
     "validate_joints",
@@ -80,6 +81,7 @@ ACK_FIELDS: dict[str, str] = {
     "set_manual_tool_frame": "manual_tool_frame",
     "set_change_tool_frame": "change_tool_frame",
     "update_tool_frame": "update_state",
+    "set_realtime_push": "state",
     "clear_system_err": "clear_state",
 }
 
@@ -350,6 +352,28 @@ def parse_arm_state(msg: dict) -> ArmState:
     q = joints_from_wire(st.get("joint"), "arm_state.joint")
     X = pose_from_wire(st.get("pose"), "arm_state.pose")
     return ArmState(q=q, X_pose=X, errors=parse_error_codes(st), raw=msg)
+
+
+def parse_realtime_state(msg: dict) -> ArmState:
+    """Parse a UDP ``realtime_arm_joint_state`` datagram (3rd-gen controller push).
+
+    ``joint_status.joint_position`` (0.001 deg) and ``waypoint.position`` (um) + ``euler``
+    (0.001 rad) or ``quat`` (1e-6, w x y z); errors in any of the three shapes.
+    """
+    if msg.get("state") != "realtime_arm_joint_state":
+        raise ProtocolError(f"not a realtime_arm_joint_state datagram: {str(msg)[:120]}")
+    js, wp = msg.get("joint_status"), msg.get("waypoint")
+    if not isinstance(js, dict) or not isinstance(wp, dict):
+        raise ProtocolError("realtime_arm_joint_state: joint_status and waypoint objects needed")
+    q = joints_from_wire(js.get("joint_position"), "joint_status.joint_position")
+    pos = _int_list(wp.get("position"), 3, "waypoint.position")
+    if "euler" in wp:
+        X = pose_from_wire(pos + _int_list(wp["euler"], 3, "waypoint.euler"), "waypoint")
+    else:
+        X = pose_quat_from_wire(pos + _int_list(wp.get("quat"), 4, "waypoint.quat"), "waypoint")
+    return ArmState(
+        q=q, X_pose=X, errors=parse_error_codes(msg, "realtime_arm_joint_state"), raw=msg
+    )
 
 
 # --------------------------------------------------------------------------- validation
