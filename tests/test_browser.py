@@ -190,3 +190,27 @@ def test_recorded_animation_plays_in_chromium(tmp_path) -> None:
         changed[animate] = int((np.abs(a - b).sum(axis=2) > 40).sum())
     assert changed[True] > 1000, changed
     assert changed[False] < 50, changed
+
+
+@pytest.fixture(scope="module")
+def demo_out(tmp_path_factory) -> Path:
+    from facewash.viz.demo import DemoConfig, run_demo
+
+    out = tmp_path_factory.mktemp("browser_demo") / "demo"
+    cfg = DemoConfig(methods=("ours",), regions=("forehead",), animation_rate=5.0)
+    assert run_demo(out, seed=0, n_frames=12, config=cfg, progress=False) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_demo_outputs_open_in_chromium(demo_out, tmp_path) -> None:
+    """The real `facewash demo` outputs: every report figure decodes, the scene renders the
+    textured head and the arm."""
+    n_ok, n_all = _image_status(demo_out / "report.html", tmp_path)
+    assert n_all >= 8 and n_ok == n_all
+    img = _screenshot(demo_out / "scene.html", tmp_path, size=(900, 700), budget_ms=3000)
+    view = img[40:, :]
+    assert view.std() > 12
+    b, g, r = (view[:, :, i].astype(int) for i in range(3))
+    skin = (r > 120) & (r - b > 30) & (r > g) & (g > b)
+    assert skin.sum() > 300, f"head not visible ({skin.sum()} px)"
