@@ -11,6 +11,11 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from facewash.perception.types import Reconstruction
+    from facewash.viz.plots import PhotoView
 
 __all__ = ["cache_dir", "cached_capture", "fresh_dir", "anchor_views"]
 
@@ -51,7 +56,7 @@ def fresh_dir(name: str) -> Path:
     return Path(tempfile.mkdtemp(prefix=f"facewash_{name}_"))
 
 
-def anchor_views(recon) -> list:
+def anchor_views(recon: Reconstruction) -> list[PhotoView]:
     """The reconstruction's anchor views as :class:`facewash.viz.plots.PhotoView` (left,
     front, right), with the registration-corrected camera poses ``X_BC``."""
     from facewash.viz.plots import PhotoView
