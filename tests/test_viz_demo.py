@@ -224,3 +224,22 @@ def test_run_demo_end_to_end(tmp_path, capsys) -> None:
     p.feed((out / "report.html").read_text())
     assert p.imgs and all((out / ref).is_file() for ref in p.imgs)
     assert any("forehead_joints" in ref for ref in p.imgs)
+
+
+def test_cli_demo_refuses_non_empty_folder_in_one_line(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    (tmp_path / "keep.txt").write_text("user data")
+    r = subprocess.run(
+        [sys.executable, "-m", "facewash.cli", "demo", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        f"facewash demo: error: {tmp_path}: demo output folder is not empty; choose a new "
+        "folder (nothing was overwritten)"
+    ]
+    assert (tmp_path / "keep.txt").read_text() == "user data"

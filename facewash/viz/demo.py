@@ -31,6 +31,7 @@ from facewash.viz.report import Figure, Section, Table, write_report
 
 __all__ = [
     "DemoError",
+    "OutputExistsError",
     "DemoConfig",
     "run_demo",
     "build_report",
@@ -42,6 +43,11 @@ __all__ = [
 
 class DemoError(ValueError):
     """The demo cannot run or its inputs are inconsistent (names the folder/stage)."""
+
+
+class OutputExistsError(FileExistsError, DemoError):
+    """The output folder/file already holds something; nothing was overwritten. Both a
+    ``FileExistsError`` and a ``ValueError`` (so the CLI reports it as one line)."""
 
 
 @dataclass(frozen=True)
@@ -286,7 +292,7 @@ def build_report(
     out = Path(out_dir)
     for name in ("scene.html", "report.html"):
         if (out / name).exists():
-            raise FileExistsError(f"{out / name}: exists; choose a new output folder")
+            raise OutputExistsError(f"{out / name}: exists; choose a new output folder")
     if not plan_dirs:
         raise DemoError("build_report: no plan directories given")
     capture = load_capture(capture_dir)
@@ -576,7 +582,10 @@ def run_demo(
     write the HTML report into the new or empty folder ``out_dir`` (a non-empty one is
     refused, nothing is overwritten). Prints a summary table and where the report is.
     Returns 0 when the report was written (plans may still be invalid: see the report)."""
-    out = ensure_empty_dir(Path(out_dir), "demo output")  # refuse before any work
+    try:
+        out = ensure_empty_dir(Path(out_dir), "demo output")  # refuse before any work
+    except FileExistsError as e:
+        raise OutputExistsError(str(e)) from None
     from facewash.planning.config import PlanConfig
     from facewash.planning.pipeline import plan
     from facewash.sim.simulate import SimConfig, simulate_capture
