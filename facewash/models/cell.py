@@ -324,13 +324,16 @@ def add_cell(
     illus = IllustrationProperties()
     percep = PerceptionProperties()
     percep.AddProperty("label", "id", RenderLabel(int(head_body.index())))
-    if config.head_texture is not None:
-        tex = str(Path(config.head_texture).resolve())
-        percep.AddProperty("phong", "diffuse_map", tex)
-        illus.AddProperty("phong", "diffuse_map", tex)
-    elif config.head_mesh is None or not _obj_has_materials(Path(config.head_mesh)):
-        percep.AddProperty("phong", "diffuse", SKIN)
+    # Only set what Drake will use, so users see no "ignored property" warnings: an OBJ with
+    # its own .mtl keeps it in every role; a diffuse map is honoured only by the perception role.
+    has_mtl = config.head_mesh is not None and _obj_has_materials(Path(config.head_mesh))
+    if not has_mtl:
         illus.AddProperty("phong", "diffuse", SKIN)
+        if config.head_texture is not None:
+            tex = str(Path(config.head_texture).resolve())
+            percep.AddProperty("phong", "diffuse_map", tex)
+        else:
+            percep.AddProperty("phong", "diffuse", SKIN)
     head_visual = GeometryInstance(X_I, head_shape, "head_visual")
     head_visual.set_illustration_properties(illus)
     head_visual.set_perception_properties(percep)
