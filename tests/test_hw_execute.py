@@ -350,7 +350,9 @@ def test_a_stop_that_fails_is_reported_not_hidden(plan_dir: Path) -> None:
 
 
 def test_region_tracked_with_the_udp_push_instead_of_polling(plan_dir: Path) -> None:
-    cfg = ExecuteConfig(completion_margin=1.0, reply_timeout=1.0, udp_push_port=0)
+    cfg = ExecuteConfig(
+        completion_margin=1.0, reply_timeout=1.0, udp_push_port=0, udp_push_max_age=0.5
+    )
     with sim() as server:
         r = execute_plan(plan_dir, *server.address, move=True, config=cfg)
         t_canfd = server.command_times("movej_canfd")

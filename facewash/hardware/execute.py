@@ -105,6 +105,7 @@ class ExecuteConfig:
     udp_push_port: int | None = None
     udp_push_host: str = "127.0.0.1"
     udp_push_cycle: float = 0.005
+    udp_push_max_age: float = 0.1
     transfer_check_step: float = 0.02
 
     def __post_init__(self) -> None:
@@ -343,7 +344,7 @@ class ArmSession:
         self.push: RealtimePushReceiver | None = None
         if cfg.udp_push_port is not None:
             self.push = RealtimePushReceiver(
-                cfg.udp_push_host, cfg.udp_push_port, max_age=max(0.1, 10 * cfg.udp_push_cycle)
+                cfg.udp_push_host, cfg.udp_push_port, max_age=cfg.udp_push_max_age
             ).start()
             try:
                 self.client.set_realtime_push(cfg.udp_push_host, self.push.port, cfg.udp_push_cycle)
