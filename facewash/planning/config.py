@@ -38,6 +38,8 @@ class PlanConfig:
         min_line_length [0.004 m]: raster pieces shorter than this become a single waypoint.
     Normals (growing spherical neighbourhood + PCA):
         normal_k [30], normal_r0 [0.006 m], normal_dr [0.001 m], normal_rmax [0.03 m].
+        normal_smoothing [0.003 m]: ours smooths the waypoint normals along each raster piece
+            (Gaussian over arc length, this sigma) so the attitude does not jitter with noise.
     Attitude:
         bisect_eps [0.01]: tolerance on the Slerp weight between the initial (anchor view) and
             the ideal (normal-aligned) attitude.
@@ -48,7 +50,7 @@ class PlanConfig:
             interpolated between them do not fall off a limit.
         dp_max_jump [10 deg]: largest joint change between consecutive waypoints the ladder DP
             accepts without a heavy penalty.
-        dp_rot_weight [0.02 m/rad]: DP cost per radian of rotation about z, added to the joint
+        dp_rot_weight [0.1]: DP cost per radian of rotation about z, added to the joint
             motion (rad) so equal-motion choices prefer a steady brush.
     Interpolation:
         L [0.1 m]: characteristic length of the SE(3) distance sqrt(|dp|^2 + (L dtheta)^2).
@@ -59,7 +61,8 @@ class PlanConfig:
     Joint trajectory and timing:
         max_joint_step [1 deg]: bound on any joint's change between samples (rad).
         qd_scale [0.5]: share of the RM65 joint speed limits used.
-        qdd_max [2.0 rad/s^2]: joint acceleration bound (the vendor publishes none).
+        qdd_max [5.0 rad/s^2]: joint acceleration bound (the vendor publishes none; the JSON API
+            caps it at 52 rad/s^2).
         tcp_speed [0.050 m/s]: TCP speed limit near the face; tcp_rot_speed [0.8 rad/s].
         repair_iterations [6]: passes of the per-sample repair loop (ours only).
     Collision:
@@ -84,12 +87,13 @@ class PlanConfig:
     normal_r0: float = 0.006
     normal_dr: float = 0.001
     normal_rmax: float = 0.03
+    normal_smoothing: float = 0.003
     bisect_eps: float = 0.01
     z_samples: int = 24
     singularity_margin: float = math.radians(10.0)
     limit_margin: float = math.radians(3.0)
     dp_max_jump: float = math.radians(10.0)
-    dp_rot_weight: float = 0.02
+    dp_rot_weight: float = 0.1
     L: float = 0.1
     max_step: float = 0.0012
     max_rot_step: float = math.radians(0.5)
@@ -98,7 +102,7 @@ class PlanConfig:
     hop_height: float = 0.030
     max_joint_step: float = math.radians(1.0)
     qd_scale: float = 0.5
-    qdd_max: float = 2.0
+    qdd_max: float = 5.0
     tcp_speed: float = 0.050
     tcp_rot_speed: float = 0.8
     repair_iterations: int = 6

@@ -79,6 +79,25 @@ class PlanContext:
             self.tree = cKDTree(self.cloud_B)
 
 
+def smooth_along_pieces(
+    N: np.ndarray, P: np.ndarray, piece: np.ndarray, sigma: float
+) -> np.ndarray:
+    """Normals (W,3) smoothed along each raster piece: Gaussian weights of width ``sigma`` (m)
+    over the arc length between waypoints P (W,3); renormalised. ``sigma`` <= 0: unchanged."""
+    if sigma <= 0 or len(N) < 3:
+        return N
+    out = N.copy()
+    for pc in np.unique(piece):
+        idx = np.flatnonzero(piece == pc)
+        if len(idx) < 3:
+            continue
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P[idx], axis=0), axis=1))])
+        w = np.exp(-0.5 * ((s[:, None] - s[None, :]) / sigma) ** 2)
+        m = w @ N[idx]
+        out[idx] = m / np.linalg.norm(m, axis=1, keepdims=True)
+    return out
+
+
 def _poses(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     """(K,4,4) poses from rotations (K,3,3) and one position (3,)."""
     X = np.broadcast_to(np.eye(4), (len(R), 4, 4)).copy()
@@ -148,6 +167,7 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         cfg.normal_rmax,
         tree=ctx.tree,
     )
+    N = smooth_along_pieces(N, P, cp.piece, cfg.normal_smoothing)
     Pc = P - cfg.press_depth * N
     R_init = np.asarray(inp.R_init, dtype=float)
     R_ideal = np.stack([align_z(R_init, -n) for n in N])
@@ -181,57 +201,73 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         _, cost = ladder_dp(Qc, psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
         hint_bonus = int(inp.config_hint is not None and tuple(inp.config_hint) == c)
         scores[c] = (n_ok, -round(cost, 1), hint_bonus)
-    config = max(scores, key=scores.get)
-    if scores[config][0] == 0:
-        # No ideal rung anywhere: the configuration reaching the initial attitude most often.
+    order = sorted(scores, key=scores.get, reverse=True)
+    if scores[order[0]][0] == 0:
+        # No ideal rung anywhere: the configurations reaching the initial attitude most often.
         c2 = {
             c: sum(np.any(np.isfinite(node_q_in(i, 0.0, c)[:, 0])) for i in range(W))
             for c in scores
         }
-        config = max(c2, key=c2.get)
-        if c2[config] == 0:
+        order = sorted(c2, key=c2.get, reverse=True)
+        if c2[order[0]] == 0:
             return _failed(inp, "ours", "unreachable: no IK solution at any waypoint", t0)
 
-    def node_q(i: int, w: float) -> np.ndarray:
-        return node_q_in(i, w, config)
+    def resolve(config):
+        """Weights (bisection), rungs and the DP choice with lazy clearance, in ``config``."""
 
-    # Largest alignment weight per waypoint with a kinematically feasible rung (bisection).
-    weights = np.full(W, np.nan)
-    Qn = np.full((W, K, 6), np.nan)
-    for i in range(W):
-        w = bisect_weight(lambda w, i=i: bool(np.any(np.isfinite(node_q(i, w)[:, 0]))))
-        if w is not None:
-            weights[i] = w
-            Qn[i] = node_q(i, w)
-    # Ladder DP; clearance is checked lazily on the chosen rungs: a colliding rung is removed
-    # and the DP re-run; a waypoint left without rungs first retries at lower alignment.
-    checked = np.zeros((W, K), bool)
-    for _ in range(8 * W + 10):
+        def node_q(i: int, w: float) -> np.ndarray:
+            return node_q_in(i, w, config)
+
+        weights = np.full(W, np.nan)
+        Qn = np.full((W, K, 6), np.nan)
+        for i in range(W):
+            w = bisect_weight(
+                lambda w, i=i: bool(np.any(np.isfinite(node_q(i, w)[:, 0]))), cfg.bisect_eps
+            )
+            if w is not None:
+                weights[i] = w
+                Qn[i] = node_q(i, w)
+        # Ladder DP; clearance is checked lazily on the chosen rungs: a colliding rung is
+        # removed and the DP re-run; a waypoint left without rungs retries at lower alignment.
+        checked = np.zeros((W, K), bool)
+        for _ in range(8 * W + 10):
+            kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), 1))
+            if len(kept) == 0:
+                break
+            choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
+            todo = [(i, k) for i, k in zip(kept, choice, strict=True) if k >= 0]
+            todo = [(i, k) for i, k in todo if not checked[i, k]]
+            if not todo:
+                break
+            clear = ctx.checker.check_path(np.stack([Qn[i, k] for i, k in todo]))
+            for (i, k), c in zip(todo, clear, strict=True):
+                checked[i, k] = True
+                if c < cfg.clearance + 0.001:
+                    Qn[i, k] = np.nan
+                    if not np.any(np.isfinite(Qn[i, :, 0])) and weights[i] > 0.0:
+                        weights[i] = max(0.0, weights[i] - 0.25)
+                        Qn[i] = node_q(i, weights[i])
+                        checked[i] = False
         kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), axis=1))
         if len(kept) == 0:
-            break
+            return kept, np.zeros(0, int), weights, Qn
         choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
-        todo = [(i, k) for i, k in zip(kept, choice, strict=True) if k >= 0 and not checked[i, k]]
-        if not todo:
+        good = choice >= 0
+        return kept[good], choice[good], weights, Qn
+
+    # Try the best-scoring configurations until one keeps every waypoint (at most 3).
+    best = None
+    for config in order[:3]:
+        kept, choice, weights, Qn = resolve(config)
+        if best is None or len(kept) > len(best[1]):
+            best = (config, kept, choice, weights, Qn)
+        if len(kept) == W:
             break
-        Qc = np.stack([Qn[i, k] for i, k in todo])
-        clear = ctx.checker.check_path(Qc)
-        for (i, k), c in zip(todo, clear, strict=True):
-            checked[i, k] = True
-            if c < cfg.clearance + 0.001:
-                Qn[i, k] = np.nan
-                if not np.any(np.isfinite(Qn[i, :, 0])) and weights[i] > 0.0:
-                    weights[i] = max(0.0, weights[i] - 0.25)
-                    Qn[i] = node_q(i, weights[i])
-                    checked[i] = False
-    kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), axis=1))
+    config, kept, choice, weights, Qn = best
     if len(kept) == 0:
         return _failed(
             inp, "ours", f"unreachable: none of {W} waypoints has a collision-free IK", t0
         )
-    choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
-    good = choice >= 0
-    kept, choice = kept[good], choice[good]
     q_knot = Qn[kept, choice]
     X_knot = np.stack(
         [

@@ -3,10 +3,11 @@
 Input: joint samples ``Q`` (N,6) rad and tool positions ``p_BT`` (N,3) m (and rotations), the
 path is linear in joint space between samples. Each segment first gets the shortest duration
 its joint speed (``qd_max``, rad/s), TCP speed (m/s) and TCP angular speed (rad/s) limits allow;
-then segments are slowed where the finite-difference joint acceleration
-``(v_{i} - v_{i-1}) / ((dt_{i-1} + dt_i) / 2)`` exceeds ``qdd_max`` (rad/s^2), the path starting
-and ending at rest, until every bound holds. Durations only ever grow, so the velocity bounds
-keep holding (a discrete equivalent of TOPP; the result is checked by ``verify``).
+then forward / backward passes (a discrete equivalent of TOPP) slow segments where the
+finite-difference joint acceleration ``(v_{i} - v_{i-1}) / ((dt_{i-1} + dt_i) / 2)`` would
+exceed ``qdd_max`` (rad/s^2), the path starting and ending at rest. Durations only ever grow
+from the velocity-limited ones, so the velocity bounds keep holding; the result is checked by
+``verify``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,62 @@ def finite_differences(t: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.nda
     return v, a
 
 
+def _feasible(d: np.ndarray, c: np.ndarray, p: float | None, amax: float, x: float) -> bool:
+    tau = 1.0 / x if p is None else 0.5 * (p + 1.0 / x)
+    return bool(np.all(np.abs(d * x - c) <= amax * tau * (1 + 1e-9) + 1e-15))
+
+
+def _largest_rate(d: np.ndarray, c: np.ndarray, p: float | None, amax: float, hi: float) -> float:
+    """Largest rate x in (0, hi] with |d x - c| <= amax tau(x) for every joint, where
+    tau = (p + 1/x) / 2 (or 1/x at the start). Multiplying by x > 0 turns each joint's two
+    one-sided bounds into quadratics in x; the answer is hi or one of their roots."""
+    if _feasible(d, c, p, amax, hi):
+        return hi
+    pp = 0.0 if p is None else p
+    half = 0.5 if p is not None else 1.0
+    # +-(d x^2 - c x) - amax * half * (pp x + 1) <= 0
+    cands = []
+    for sgn in (1.0, -1.0):
+        A = sgn * d
+        B = -sgn * c - amax * half * pp
+        C = np.full_like(d, -amax * half)
+        for a2, b1, c0 in zip(A, B, C, strict=True):
+            if abs(a2) < 1e-15:
+                if abs(b1) > 1e-15:
+                    cands.append(-c0 / b1)
+                continue
+            disc = b1 * b1 - 4 * a2 * c0
+            if disc < 0:
+                continue
+            sq = np.sqrt(disc)
+            cands += [(-b1 - sq) / (2 * a2), (-b1 + sq) / (2 * a2)]
+    cands = sorted((x for x in cands if 0 < x < hi), reverse=True)
+    for x in cands:
+        for y in (x * (1 - 1e-9), x * (1 - 1e-6)):
+            if _feasible(d, c, p, amax, y):
+                return y
+    # Only very slow motion is left (always feasible as x -> 0).
+    x = hi
+    while x > 1e-9 and not _feasible(d, c, p, amax, x):
+        x *= 0.5
+    return x
+
+
+def _pass(D: np.ndarray, U: np.ndarray, amax: float) -> np.ndarray:
+    """One forward pass of the discrete speed profile: segment rates u (N-1,) (segments/s),
+    u_i <= U_i, each as large as the acceleration bound at its start sample allows given
+    u_{i-1} (rest before the first segment). ``D`` (N-1,6) the joint change per segment."""
+    u = np.zeros(len(U))
+    c = np.zeros(D.shape[1])
+    p = None
+    for i in range(len(U)):
+        x = _largest_rate(D[i], c, p, amax, U[i])
+        u[i] = x
+        c = D[i] * x
+        p = 1.0 / x
+    return u
+
+
 def time_parameterize(
     Q: np.ndarray,
     X_BT: np.ndarray,
@@ -36,12 +93,18 @@ def time_parameterize(
     tcp_rot_speed: float,
     max_iter: int = 500,
 ) -> np.ndarray:
-    """Sample times t (N,) s, t[0] = 0, meeting the limits described in the module docstring."""
+    """Sample times t (N,) s, t[0] = 0, meeting the limits described in the module docstring.
+
+    Velocity limits give each segment a largest rate; a forward pass (from rest) and a
+    backward pass (to rest) lower the rates where the acceleration bound needs it, the
+    smaller of the two is kept, and a final local stretching pass removes what the two
+    one-sided passes leave (rarely anything)."""
     Q = np.asarray(Q, dtype=float)
     n = len(Q)
     if n < 2:
         return np.zeros(n)
-    dq = np.abs(np.diff(Q, axis=0))
+    D = np.diff(Q, axis=0)
+    dq = np.abs(D)
     dp = np.linalg.norm(np.diff(X_BT[:, :3, 3], axis=0), axis=1)
     R = X_BT[:, :3, :3]
     rel = np.einsum("nji,njk->nik", R[:-1], R[1:])
@@ -50,10 +113,15 @@ def time_parameterize(
     dt = np.maximum(dt, dp / tcp_speed)
     dt = np.maximum(dt, dth / tcp_rot_speed)
     dt = np.maximum(dt, 1e-4)
+    U = 1.0 / dt
+    a = 0.999 * qdd_max
+    uf = _pass(D, U, a)
+    ub = _pass(-D[::-1], U[::-1], a)[::-1]
+    dt = 1.0 / np.minimum(uf, ub)
     for _ in range(max_iter):
         t = np.concatenate([[0.0], np.cumsum(dt)])
-        _, a = finite_differences(t, Q)
-        amax = np.max(np.abs(a), axis=1)
+        _, acc = finite_differences(t, Q)
+        amax = np.max(np.abs(acc), axis=1)
         over = amax > qdd_max * (1 - 1e-9)
         if not np.any(over):
             break
