@@ -167,6 +167,14 @@ def _add_execute(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="movej_canfd period in s (<= 0.01 high-follow, <= 0.02 low-follow; default 0.01)",
     )
+    p.add_argument(
+        "--udp-push",
+        type=str,
+        default=None,
+        metavar="[HOST:]PORT",
+        help="track with the controller's UDP state push to this host address and port "
+        "(3rd-gen controllers; default: poll over TCP)",
+    )
     p.set_defaults(func=_cmd_execute)
 
 

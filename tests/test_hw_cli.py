@@ -36,7 +36,7 @@ def test_arm_sim_and_execute_from_the_command_line(tmp_path: Path, capsys) -> No
         assert main(["execute", str(plan), "--arm", arm]) == 0
         out = capsys.readouterr().out
         assert "dry run" in out and "OK" in out and "nasal" in out
-        assert main(["execute", str(plan), "--arm", arm, "--move", "--period", "0.01"]) == 0
+        assert main(["execute", str(plan), "--arm", arm, "--move", "--udp-push", "0"]) == 0
         out = capsys.readouterr().out
         assert "execution" in out and "OK" in out and "max tracking error" in out
         assert main(["execute", str(plan), "--arm", arm, "--regions", "forehead"]) == 2
@@ -45,6 +45,7 @@ def test_arm_sim_and_execute_from_the_command_line(tmp_path: Path, capsys) -> No
         assert len(logs) == 2
         sent = [e["msg"]["command"] for e in read_log(logs[1]) if e["dir"] == "tx"]
         assert sent.count("movej_canfd") == 51 and "set_manual_tool_frame" in sent
+        assert sent.count("set_realtime_push") == 2  # on, then off
     finally:
         proc.send_signal(signal.SIGINT)
         rc = proc.wait(timeout=10)

@@ -17,6 +17,9 @@ Modules (one concept each):
   ``facewash execute PLAN --arm HOST:PORT [--regions a,b] [--move]``.
 - ``acquire``: the real surround acquisition into a capture folder; ``facewash acquire``.
 - ``session_log``: JSON-lines log of every message sent and received (never overwritten).
+- ``state_poller``: background ``get_current_arm_state`` at a fixed period (RM65Driver).
+- ``udp_push``: receiver of the 3rd-gen UDP ``realtime_arm_joint_state`` push
+  (``ExecuteConfig.udp_push_port``; ``facewash execute --udp-push PORT``).
 
 Try it without an arm::
 

@@ -648,6 +648,16 @@ def execute_from_cli(args: argparse.Namespace) -> int:
     if getattr(args, "period", None):
         kw["period"] = float(args.period)
         kw["follow"] = kw["period"] <= 0.01
+    if getattr(args, "udp_push", None):
+        h, p = (
+            parse_host_port(args.udp_push, default_port=8089)
+            if ":" in args.udp_push
+            else (
+                "127.0.0.1",
+                int(args.udp_push),
+            )
+        )
+        kw["udp_push_host"], kw["udp_push_port"] = h, p
     report = execute_plan(
         args.plan, host, port, regions=regions, move=bool(args.move), config=ExecuteConfig(**kw)
     )
