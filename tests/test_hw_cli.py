@@ -39,6 +39,8 @@ def test_arm_sim_and_execute_from_the_command_line(tmp_path: Path, capsys) -> No
         assert main(["execute", str(plan), "--arm", arm, "--move", "--udp-push", "0"]) == 0
         out = capsys.readouterr().out
         assert "execution" in out and "OK" in out and "max tracking error" in out
+        assert main(["execute", str(plan), "--arm", arm, "--udp-push", "x"]) == 2
+        assert "--udp-push" in capsys.readouterr().err
         assert main(["execute", str(plan), "--arm", arm, "--regions", "forehead"]) == 2
         assert "no trajectory for region" in capsys.readouterr().err
         logs = sorted(plan.glob("session_*.jsonl"))

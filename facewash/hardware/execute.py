@@ -649,15 +649,15 @@ def execute_from_cli(args: argparse.Namespace) -> int:
         kw["period"] = float(args.period)
         kw["follow"] = kw["period"] <= 0.01
     if getattr(args, "udp_push", None):
-        h, p = (
-            parse_host_port(args.udp_push, default_port=8089)
-            if ":" in args.udp_push
-            else (
-                "127.0.0.1",
-                int(args.udp_push),
-            )
-        )
-        kw["udp_push_host"], kw["udp_push_port"] = h, p
+        text = args.udp_push
+        host, _, port_s = text.rpartition(":")
+        try:
+            port = int(port_s)
+        except ValueError:
+            raise ValueError(f"--udp-push {text!r}: PORT must be an integer") from None
+        if not 0 <= port < 65536:
+            raise ValueError(f"--udp-push {text!r}: PORT out of range (0 = any free port)")
+        kw["udp_push_host"], kw["udp_push_port"] = host or "127.0.0.1", port
     report = execute_plan(
         args.plan, host, port, regions=regions, move=bool(args.move), config=ExecuteConfig(**kw)
     )
