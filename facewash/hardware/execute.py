@@ -650,14 +650,14 @@ def execute_from_cli(args: argparse.Namespace) -> int:
         kw["follow"] = kw["period"] <= 0.01
     if getattr(args, "udp_push", None):
         text = args.udp_push
-        host, _, port_s = text.rpartition(":")
+        u_host, _, u_port_s = text.rpartition(":")
         try:
-            port = int(port_s)
+            u_port = int(u_port_s)
         except ValueError:
             raise ValueError(f"--udp-push {text!r}: PORT must be an integer") from None
-        if not 0 <= port < 65536:
+        if not 0 <= u_port < 65536:
             raise ValueError(f"--udp-push {text!r}: PORT out of range (0 = any free port)")
-        kw["udp_push_host"], kw["udp_push_port"] = host or "127.0.0.1", port
+        kw["udp_push_host"], kw["udp_push_port"] = u_host or "127.0.0.1", u_port
     report = execute_plan(
         args.plan, host, port, regions=regions, move=bool(args.move), config=ExecuteConfig(**kw)
     )
