@@ -167,6 +167,7 @@ def build_scene(
                     arrow_rgb=(0.1, 0.5, 0.1),
                     every=config.pose_every,
                 )
+        meshcat.SetProperty(f"tool_poses_{m}", "visible", False)  # toggle on in the controls
     frames, spans, speed = 0, [], float(config.animation_speed)
     if trajs:
         t, Q, spans = chain_trajectories([(tr.t, tr.Q) for tr in trajs], transit=config.transit)
@@ -174,7 +175,7 @@ def build_scene(
         speed = max(speed, total * config.animation_rate / max(config.max_animation_frames, 1))
         frames = animate_joint_trajectory(scene, t / speed, Q, frame_rate=config.animation_rate)
     p_head = np.asarray(cell_config.X_BH)[:3, 3]
-    set_view(meshcat, p_head, p_head + np.array([-0.55, -0.55, 0.35]))
+    set_view(meshcat, p_head + np.array([-0.12, 0.0, 0.0]), p_head + np.array([-0.35, -0.5, 0.2]))
     out = export_html(meshcat, path)
     info = {
         "landmarks": n_lm,
@@ -485,8 +486,8 @@ def build_report(
         paragraphs=[
             "The cell (RM65-6F, cleaning device, D435, the true head), the fused cloud, the "
             "landmarks, the cleaning regions, the tool poses (red dots, blue segments: the tool "
-            "z axis ending at the TCP; green: the other methods' plans) and the arm playing "
-            "every region in turn "
+            "z axis ending at the TCP; green, hidden at first: the other methods' plans) and "
+            "the arm playing every region in turn "
             f"({scene_info['animation_frames']} frames at {config.animation_rate:g} Hz, "
             f"played {scene_info['animation_speed']:.3g}x faster than planned). "
             f"Moves between regions are straight joint-space moves of {config.transit:g} s "
