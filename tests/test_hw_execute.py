@@ -367,3 +367,31 @@ def test_region_tracked_with_the_udp_push_instead_of_polling(plan_dir: Path) -> 
     assert not np.any(during)
     assert pushes > 50
     assert [m["enable"] for m in push_cmds] == [True, False]  # switched off at the end
+
+
+def test_udp_push_dying_mid_stream_stops_the_arm(plan_dir: Path) -> None:
+    cfg = ExecuteConfig(
+        completion_margin=1.0, reply_timeout=1.0, udp_push_port=0, udp_push_max_age=0.15
+    )
+    with sim() as server:
+        done = threading.Event()
+
+        def kill_push() -> None:
+            while not done.is_set():
+                if len(server.commands("movej_canfd")) >= 10:
+                    server.stop_push()
+                    return
+                time.sleep(0.002)
+
+        th = threading.Thread(target=kill_push, daemon=True)
+        th.start()
+        try:
+            r = execute_plan(plan_dir, *server.address, move=True, config=cfg)
+        finally:
+            done.set()
+            th.join()
+        stops = server.commands("set_arm_stop")
+        moving = server.moving
+    assert not r.ok and "ReplyTimeout" in r.message and "push" in r.message
+    assert r.stop_sent and stops and not moving
+    check_log_complete(r, server)

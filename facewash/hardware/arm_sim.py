@@ -361,6 +361,11 @@ class ArmSimServer:
                 self._canfd_target is not None and not np.allclose(self._canfd_target, self._q)
             )
 
+    def stop_push(self) -> None:
+        """Stop the UDP realtime push (as if the controller's push died)."""
+        with self._lock:
+            self._push = None
+
     def add_fault(self, fault: Fault) -> None:
         """Inject a fault from now on."""
         with self._lock:
