@@ -223,6 +223,33 @@ def nb03() -> nbformat.NotebookNode:
             "    )\n"
             "    display(Image(filename=str(png)))"
         ),
+        new_markdown_cell(
+            "## The poses in 3D\n\nOurs in red/blue, the method's in green; the arm plays our "
+            "forehead trajectory. Saved as a standalone HTML file."
+        ),
+        new_code_cell(
+            "from facewash.io.capture import load_truth\n"
+            "from facewash.models.cell_config import CellConfig\n"
+            "from facewash.viz.meshcat_scene import (\n"
+            "    add_cell_scene, add_point_cloud, add_tool_poses, animate_joint_trajectory,\n"
+            "    export_html, set_view, start_meshcat,\n"
+            ")\n\n"
+            "truth = load_truth(CAPTURE)\n"
+            "meshcat = start_meshcat()\n"
+            "scene = add_cell_scene(\n"
+            "    meshcat, CellConfig(X_BH=truth.X_BH, head_mesh=truth.mesh_path), q=a.Q[0]\n"
+            ")\n"
+            "add_point_cloud(meshcat, 'face_cloud', plans['ours'].cloud_B, "
+            "colors=plans['ours'].colors)\n"
+            "add_tool_poses(meshcat, 'ours', a.X_BT, every=8)\n"
+            "add_tool_poses(meshcat, 'paper', b.X_BT, rgb=(0.1, 0.8, 0.2), "
+            "arrow_rgb=(0.1, 0.5, 0.1), every=8)\n"
+            "frames = animate_joint_trajectory(scene, a.t / 4.0, a.Q, frame_rate=10.0)\n"
+            "c = truth.X_BH[:3, 3]\n"
+            "set_view(meshcat, c + [-0.1, 0, 0.03], c + np.array([-0.35, -0.45, 0.2]))\n"
+            "html = export_html(meshcat, OUT / 'forehead.html')\n"
+            "print(f'{frames} animation frames (4x speed); scene: {html}')"
+        ),
         new_markdown_cell("## Metrics side by side"),
         new_code_cell(
             "from facewash.viz.report import table_html\n"
