@@ -72,7 +72,9 @@ class ReconConfig:
     max_reproj_px: float = 8.0  # px, a view's candidate must reproject this close elsewhere
     face_min_detection_confidence: float = 0.5
     refine_landmarks: bool = True  # multi-view reprojection refinement on the surface
-    landmark_extra_views: int = 6  # non-anchor frames also run through Face Mesh for it
+    # non-anchor frames also run through Face Mesh for it (20: p95 -0.1..-0.2 mm vs 6 on the
+    # 3 bench captures, median about the same; see bench/landmarks.py)
+    landmark_extra_views: int = 20
     refine_radius: float = 0.008  # m, search radius on the surface
     refine_cap_px: float = 6.0  # px, truncation of the reprojection cost
 
