@@ -220,6 +220,12 @@ def test_run_demo_end_to_end(tmp_path, capsys) -> None:
     assert "forehead" in printed
     for name in ("capture/capture.json", "plan/plan.json", "plan_paper/plan.json", "scene.html"):
         assert (out / name).is_file(), name
+    summary = json.loads((out / "summary.json").read_text())
+    plan_doc = json.loads((out / "plan" / "plan.json").read_text())
+    assert summary["methods"]["ours"]["valid"] == plan_doc["valid"]
+    fh = summary["methods"]["ours"]["regions"]["forehead"]
+    assert fh["coverage"] == plan_doc["regions"]["forehead"]["coverage"]
+    assert "knots_X_BT" not in fh and summary["timings"]["total"] > 0
     p = _Refs()
     p.feed((out / "report.html").read_text())
     assert p.imgs and all((out / ref).is_file() for ref in p.imgs)

@@ -9,6 +9,7 @@
     scene.html      Meshcat scene (cell, cloud, landmarks, regions, tool poses, arm animation);
                     standalone, opens without a server
     report.html     the report: figures, tables (ours beside the method's), metrics, links
+    summary.json    the numbers of the run (validity, metrics, accuracy in m, timings in s)
 
 ``build_report`` does the last three from an existing capture and plan directories.
 """
@@ -613,5 +614,46 @@ def run_demo(
     report, summary = build_report(out, cap, plan_dirs, timings, config, progress, results)
     timings["report"] = time.perf_counter() - t2
     timings["total"] = time.perf_counter() - t0
+    _write_summary_json(out / "summary.json", summary, timings)
     _print_summary(summary, timings, report)
     return 0
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def _write_summary_json(
+    path: Path, summary: Mapping[str, Any], timings: Mapping[str, float]
+) -> Path:
+    """The numbers of the run (validity, metrics, accuracy in m, timings in s) as JSON; the
+    bulky per-region pose lists stay in plan.json."""
+    import json
+
+    bulky = ("waypoints_B", "knots_X_BT")
+    doc: dict[str, Any] = {"format": "facewash.demo_summary/1", "timings": dict(timings)}
+    for k, v in summary.items():
+        if k == "methods":
+            v = {
+                m: {
+                    **d,
+                    "regions": {
+                        n: {a: b for a, b in e.items() if a not in bulky}
+                        for n, e in d.get("regions", {}).items()
+                    },
+                }
+                for m, d in v.items()
+            }
+        doc[k] = v
+    path.write_text(json.dumps(_jsonable(doc), indent=1))
+    return path
