@@ -166,10 +166,11 @@ class HeadSphereChecker:
         sg.collision_filter_manager(self.sg_context).Apply(decl)
         self._sphere_set = set(self._sphere_ids)
 
-    def _pairs(self, q: np.ndarray):
+    def _pairs(self, q: np.ndarray, max_distance: float | None = None):
         self.cell.set_q(self.plant_context, q)
         qo = self.cell.scene_graph.get_query_output_port().Eval(self.sg_context)
-        return qo.ComputeSignedDistancePairwiseClosestPoints(self.max_distance)
+        md = self.max_distance if max_distance is None else max_distance
+        return qo.ComputeSignedDistancePairwiseClosestPoints(md)
 
     def distances(self, q: np.ndarray) -> dict[str, float]:
         """Signed distance (m) per role (link_1..link_6, housing, camera) to the head spheres at
@@ -188,15 +189,17 @@ class HeadSphereChecker:
         role = min(d, key=d.get)
         return (float(d[role]), role) if np.isfinite(d[role]) else (float("inf"), "")
 
-    def check_path(self, Q: np.ndarray) -> np.ndarray:
-        """Minimum clearance (m, ``inf`` beyond ``max_distance``) at each row of ``Q`` (N,6)."""
+    def check_path(self, Q: np.ndarray, max_distance: float | None = None) -> np.ndarray:
+        """Minimum clearance (m, ``inf`` beyond ``max_distance``, default the checker's) at
+        each row of ``Q`` (N,6); rows with NaN give ``-inf``. A small ``max_distance`` (just
+        above the clearance bound) makes a pass/fail check cheaper."""
         Q = np.asarray(Q, dtype=float)
         out = np.full(len(Q), np.inf)
         for i, q in enumerate(Q):
             if not np.all(np.isfinite(q)):
                 out[i] = -np.inf
                 continue
-            for p in self._pairs(q):
+            for p in self._pairs(q, max_distance):
                 if p.distance < out[i]:
                     out[i] = p.distance
         return out

@@ -69,6 +69,11 @@ def region_inputs(recon, regions, capture: Capture | None = None) -> dict[str, R
             view_dir_B=X_BC[:3, 2],
             config_hint=hint,
             landmarks_B=lm,
+            R_alternatives=[
+                np.asarray(a.X_BC, dtype=float)[:3, :3]
+                for k, a in recon.anchors.items()
+                if k != view
+            ],
         )
     return out
 

@@ -51,7 +51,9 @@ class RegionInput:
     ``R_init`` (3,3) the initial tool attitude (the anchor view's camera attitude);
     ``view_dir_B`` (3,) that camera's z axis (orients normals outward); ``config_hint`` the
     anchor pose's (shoulder, elbow, wrist), preferred when it is (nearly) as good as the best;
-    ``landmarks_B`` (L,3) the region's landmarks (the method's waypoints).
+    ``landmarks_B`` (L,3) the region's landmarks (the method's waypoints);
+    ``R_alternatives`` other initial attitudes (the other anchor views) that ours falls back
+    on for a waypoint the region's own anchor attitude cannot reach.
     """
 
     name: str
@@ -61,6 +63,7 @@ class RegionInput:
     view_dir_B: np.ndarray
     config_hint: tuple[int, int, int] | None = None
     landmarks_B: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    R_alternatives: list[np.ndarray] = field(default_factory=list)
 
 
 @dataclass
@@ -170,14 +173,17 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     N = smooth_along_pieces(N, P, cp.piece, cfg.normal_smoothing)
     Pc = P - cfg.press_depth * N
     R_init = np.asarray(inp.R_init, dtype=float)
+    W = len(P)
+    # Per-waypoint initial attitude (the region's anchor view; another anchor's where that one
+    # cannot reach the waypoint at all) and the ideal attitude turned minimally from it.
+    R0 = np.repeat(R_init[None], W, axis=0)
     R_ideal = np.stack([align_z(R_init, -n) for n in N])
     K = cfg.z_samples
     psi = np.linspace(0.0, 2 * np.pi, K, endpoint=False)
     Rz = np.stack([rot_z(a) for a in psi])
-    W = len(P)
 
     def rungs(i: int, w: float) -> np.ndarray:
-        Ri = slerp(R_init, R_ideal[i], w) if w < 1.0 else R_ideal[i]
+        Ri = slerp(R0[i], R_ideal[i], w) if w < 1.0 else R_ideal[i]
         return _poses(np.einsum("ij,kjl->kil", Ri, Rz), Pc[i])
 
     def node_q_in(i: int, w: float, config) -> np.ndarray:
@@ -220,13 +226,20 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
 
         weights = np.full(W, np.nan)
         Qn = np.full((W, K, 6), np.nan)
+        R0[:] = R_init
+        R_ideal[:] = np.stack([align_z(R_init, -n) for n in N])
         for i in range(W):
-            w = bisect_weight(
-                lambda w, i=i: bool(np.any(np.isfinite(node_q(i, w)[:, 0]))), cfg.bisect_eps
-            )
-            if w is not None:
-                weights[i] = w
-                Qn[i] = node_q(i, w)
+            for R_alt in [R_init, *inp.R_alternatives]:
+                R0[i] = R_alt
+                R_ideal[i] = align_z(R_alt, -N[i])
+                w = bisect_weight(
+                    lambda w, i=i: bool(np.any(np.isfinite(node_q(i, w)[:, 0]))),
+                    cfg.bisect_eps,
+                )
+                if w is not None:
+                    weights[i] = w
+                    Qn[i] = node_q(i, w)
+                    break
         # Ladder DP; clearance is checked lazily on the chosen rungs: a colliding rung is
         # removed and the DP re-run; a waypoint left without rungs retries at lower alignment.
         checked = np.zeros((W, K), bool)
@@ -239,7 +252,9 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
             todo = [(i, k) for i, k in todo if not checked[i, k]]
             if not todo:
                 break
-            clear = ctx.checker.check_path(np.stack([Qn[i, k] for i, k in todo]))
+            clear = ctx.checker.check_path(
+                np.stack([Qn[i, k] for i, k in todo]), cfg.clearance + 0.002
+            )
             for (i, k), c in zip(todo, clear, strict=True):
                 checked[i, k] = True
                 if c < cfg.clearance + 0.001:
@@ -250,20 +265,20 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
                         checked[i] = False
         kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), axis=1))
         if len(kept) == 0:
-            return kept, np.zeros(0, int), weights, Qn
+            return kept, np.zeros(0, int), weights, Qn, R0.copy(), R_ideal.copy()
         choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
         good = choice >= 0
-        return kept[good], choice[good], weights, Qn
+        return kept[good], choice[good], weights, Qn, R0.copy(), R_ideal.copy()
 
-    # Try the best-scoring configurations until one keeps every waypoint (at most 3).
+    # Try the best-scoring configurations until one keeps 95% of the waypoints (at most 3).
     best = None
     for config in order[:3]:
-        kept, choice, weights, Qn = resolve(config)
-        if best is None or len(kept) > len(best[1]):
-            best = (config, kept, choice, weights, Qn)
-        if len(kept) == W:
+        res = resolve(config)
+        if best is None or len(res[0]) > len(best[1]):
+            best = (config, *res)
+        if len(res[0]) >= 0.95 * W:
             break
-    config, kept, choice, weights, Qn = best
+    config, kept, choice, weights, Qn, R0_, Ri_ = best
     if len(kept) == 0:
         return _failed(
             inp, "ours", f"unreachable: none of {W} waypoints has a collision-free IK", t0
@@ -272,16 +287,33 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     X_knot = np.stack(
         [
             make_pose(
-                (slerp(R_init, R_ideal[i], weights[i]) if weights[i] < 1 else R_ideal[i])
-                @ rot_z(psi[k]),
+                (slerp(R0_[i], Ri_[i], weights[i]) if weights[i] < 1 else Ri_[i]) @ rot_z(psi[k]),
                 Pc[i],
             )
             for i, k in zip(kept, choice, strict=True)
         ]
     )
     pieces = cp.piece[kept]
-    builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B)
-    traj = builder.build(X_knot, q_knot, pieces, N[kept], P[kept])
+    # Build; as a last resort, pieces that still fail after repair (e.g. a hop that cannot be
+    # flown in this configuration) are left out and the rest rebuilt: coverage may drop (and
+    # is then reported), but nothing unexecutable is kept.
+    pieces_dropped = []
+    for _ in range(6):
+        builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B)
+        traj = builder.build(X_knot, q_knot, pieces, N[kept], P[kept])
+        if not builder.failing_pieces or len(np.unique(pieces)) <= 1:
+            break
+        size = {int(p): int(np.sum(pieces == p)) for p in np.unique(pieces)}
+        drop = set()
+        for group in builder.failing_pieces:
+            g = [p for p in group if p in size]
+            if g:
+                drop.add(min(g, key=lambda p: size[p]))
+        if len(drop) >= len(size):
+            break
+        keep = ~np.isin(pieces, list(drop))
+        pieces_dropped += sorted(drop)
+        kept, X_knot, q_knot, pieces = kept[keep], X_knot[keep], q_knot[keep], pieces[keep]
     plan = builder.finish(inp, "ours", traj, P[kept], pts)
     m = plan.metrics
     m["waypoints"] = int(W)
@@ -289,6 +321,7 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     m["waypoints_dropped_keepout"] = int(cp.dropped_keepout)
     m["waypoint_alignment_weight_min"] = float(np.nanmin(weights[kept]))
     m["pieces"] = int(len(np.unique(pieces)))
+    m["pieces_dropped"] = [int(p) for p in pieces_dropped]
     plan.planning_time = time.perf_counter() - t0
     m["planning_time"] = plan.planning_time
     return plan

@@ -24,6 +24,7 @@ import numpy as np
 
 from facewash.planning.attitude import align_z, bisect_weight, rot_z, slerp
 from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
+from facewash.planning.joint_trajectory import unwrap_j6
 from facewash.planning.normals import estimate_normals
 from facewash.planning.result import RegionPlan
 from facewash.planning.timing import time_parameterize
@@ -66,6 +67,7 @@ class _Segment:
     q: list[np.ndarray]
     contact: bool
     kind: str = "contact"
+    pieces: tuple = ()
     dirty: bool = True
     X: np.ndarray | None = None
     Q: np.ndarray | None = None
@@ -112,10 +114,11 @@ class TrajectoryBuilder:
         return ik_in_config(X, self.X_ET, self.config, q_seed)
 
     def _clear(self, Q: np.ndarray) -> np.ndarray:
+        """Clearance (m) per row, exact up to clearance + 2 mm (``inf`` beyond: a pass)."""
         out = np.full(len(Q), -np.inf)
         ok = np.all(np.isfinite(Q), axis=1)
         if np.any(ok):
-            out[ok] = self.ctx.checker.check_path(Q[ok])
+            out[ok] = self.ctx.checker.check_path(Q[ok], self.cfg.clearance + 0.002)
         return out
 
     def _lifted(self, X: np.ndarray, h: float) -> np.ndarray:
@@ -194,7 +197,7 @@ class TrajectoryBuilder:
         spline = fit_spline(np.stack(sg.knots), cfg.L)
         s, X = sample_path(spline, cfg.max_step, cfg.max_rot_step, L=cfg.L)
         seed = sg.q[0]
-        Q = self._ik(X, seed)
+        Q = unwrap_j6(self._ik(X, seed))
         # Local refinement where the joints step more than the bound (near-singular spots).
         for _ in range(5):
             ok = np.all(np.isfinite(Q), axis=1)
@@ -205,7 +208,7 @@ class TrajectoryBuilder:
             mids = 0.5 * (s[:-1][over] + s[1:][over])
             s = np.sort(np.concatenate([s, mids]))
             X = spline(s)
-            Q = self._ik(X, seed)
+            Q = unwrap_j6(self._ik(X, seed))
         bad = ~np.all(np.isfinite(Q), axis=1)
         if len(Q) > 1:
             step = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
@@ -325,16 +328,23 @@ class TrajectoryBuilder:
         segs: list[_Segment] = []
         h0 = self._lift_height(X_knot[0], q_knot[0], cfg.standoff)
         segs.append(
-            _Segment([self._lifted(X_knot[0], h0), X_knot[0]], [q_knot[0]] * 2, False, "approach")
+            _Segment(
+                [self._lifted(X_knot[0], h0), X_knot[0]],
+                [q_knot[0]] * 2,
+                False,
+                "approach",
+                (int(pieces[0]),),
+            )
         )
         start = 0
         n = len(X_knot)
         for j in range(1, n + 1):
             if j == n or pieces[j] != pieces[j - 1]:
+                pc = (int(pieces[start]),)
                 segs.append(
-                    _Segment(list(X_knot[start:j]), list(q_knot[start:j]), True)
+                    _Segment(list(X_knot[start:j]), list(q_knot[start:j]), True, "contact", pc)
                     if j - start >= 2
-                    else _Segment([X_knot[start]] * 2, [q_knot[start]] * 2, True)
+                    else _Segment([X_knot[start]] * 2, [q_knot[start]] * 2, True, "contact", pc)
                 )
                 if j < n:
                     ha = self._lift_height(X_knot[j - 1], q_knot[j - 1], cfg.hop_height)
@@ -342,13 +352,20 @@ class TrajectoryBuilder:
                     a = self._lifted(X_knot[j - 1], ha)
                     b = self._lifted(X_knot[j], hb)
                     qa, qb = q_knot[j - 1], q_knot[j]
-                    segs.append(_Segment([X_knot[j - 1], a], [qa, qa], False, "lift"))
-                    segs.append(_Segment([a, b], [qa, qb], False, "transit"))
-                    segs.append(_Segment([b, X_knot[j]], [qb, qb], False, "descend"))
+                    pab = (int(pieces[j - 1]), int(pieces[j]))
+                    segs.append(_Segment([X_knot[j - 1], a], [qa, qa], False, "lift", pab))
+                    segs.append(_Segment([a, b], [qa, qb], False, "transit", pab))
+                    segs.append(_Segment([b, X_knot[j]], [qb, qb], False, "descend", pab))
                 start = j
         hn = self._lift_height(X_knot[-1], q_knot[-1], cfg.standoff)
         segs.append(
-            _Segment([X_knot[-1], self._lifted(X_knot[-1], hn)], [q_knot[-1]] * 2, False, "retreat")
+            _Segment(
+                [X_knot[-1], self._lifted(X_knot[-1], hn)],
+                [q_knot[-1]] * 2,
+                False,
+                "retreat",
+                (int(pieces[-1]),),
+            )
         )
 
         for it in range(cfg.repair_iterations + 1):
@@ -380,6 +397,8 @@ class TrajectoryBuilder:
         self.stats["failing_segments"] = [
             (i, sg.kind, int(np.sum(sg.bad))) for i, sg in enumerate(segs) if np.any(sg.bad)
         ]
+        # The pieces whose removal would remove each failure (for the caller's last resort).
+        self.failing_pieces = [sg.pieces for sg in segs if np.any(sg.bad)]
         knots = [k for sg in segs if sg.contact for k in sg.knots]
         return Trajectory(
             X=X, Q=Q, contact=contact, bad=bad, stats=dict(self.stats), knots=np.array(knots)
