@@ -194,12 +194,10 @@ def test_recorded_animation_plays_in_chromium(tmp_path) -> None:
 
 @pytest.fixture(scope="module")
 def demo_out(tmp_path_factory) -> Path:
-    from facewash.viz.demo import DemoConfig, run_demo
+    """The real demo run of test_viz_demo.py (run here if that module did not run first)."""
+    from test_viz_demo import run_demo_once
 
-    out = tmp_path_factory.mktemp("browser_demo") / "demo"
-    cfg = DemoConfig(methods=("ours",), regions=("forehead",), animation_rate=5.0)
-    assert run_demo(out, seed=0, n_frames=12, config=cfg, progress=False) == 0
-    return out
+    return run_demo_once(tmp_path_factory.getbasetemp())[0]
 
 
 @pytest.mark.slow

@@ -203,19 +203,35 @@ def test_run_demo_refuses_non_empty_folder(tmp_path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
 
 
-@pytest.mark.slow
-def test_run_demo_end_to_end(tmp_path, capsys) -> None:
-    """simulate -> plan (ours and paper, forehead only) -> report, through run_demo."""
+def run_demo_once(basetemp: Path) -> tuple[Path, str]:
+    """Run the real demo (ours and paper, forehead only) once per pytest session; the browser
+    test reuses the same run. Returns the output folder and what it printed."""
+    import contextlib
     import importlib.util
+    import io
 
     if importlib.util.find_spec("facewash.planning.pipeline") is None:
         pytest.skip("facewash.planning.pipeline is not available yet")
     from facewash.viz.demo import DemoConfig, run_demo
 
-    out = tmp_path / "demo"
-    cfg = DemoConfig(regions=("forehead",), animation_rate=5.0)
-    assert run_demo(out, seed=0, n_frames=N_FRAMES, config=cfg, progress=False) == 0
-    printed = capsys.readouterr().out
+    root = basetemp / "viz_demo_run"
+    out, log = root / "demo", root / "stdout.txt"
+    if not log.is_file():
+        if root.exists():
+            shutil.rmtree(root)  # a run that did not finish in this session
+        root.mkdir(parents=True)
+        cfg = DemoConfig(regions=("forehead",), animation_rate=5.0)
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            assert run_demo(out, seed=0, n_frames=N_FRAMES, config=cfg, progress=False) == 0
+        log.write_text(buf.getvalue())
+    return out, log.read_text()
+
+
+@pytest.mark.slow
+def test_run_demo_end_to_end(tmp_path_factory) -> None:
+    """simulate -> plan (ours and paper, forehead only) -> report, through run_demo."""
+    out, printed = run_demo_once(tmp_path_factory.getbasetemp())
     assert f"report: {(out / 'report.html').resolve()}" in printed
     assert "forehead" in printed
     for name in ("capture/capture.json", "plan/plan.json", "plan_paper/plan.json", "scene.html"):
