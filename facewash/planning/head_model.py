@@ -108,7 +108,7 @@ class HeadSphereChecker:
         X_EC: np.ndarray | None = None,
         voxel: float = 0.012,
         radius: float = 0.005,
-        max_distance: float = 0.03,
+        max_distance: float = 0.02,
         representation: str = "patches",
         overlap: float = 0.002,
         thickness: float = 0.001,

@@ -2,23 +2,25 @@
 
 Frames: everything in the arm base {B}; tool {T} z into the skin; m, rad, s.
 
-1. Waypoints: boustrophedon raster on the region surface, outside the keep-out zones
-   (:func:`facewash.planning.waypoints.coverage_path`).
-2. Normals: growing-ball PCA on the fused cloud, oriented against the anchor camera's z.
-3. Attitudes: the initial attitude is the anchor view's camera attitude; the ideal one turns it
-   minimally so z_T = -n. The brush is round, so the rotation psi about z_T is free: each
-   waypoint gets ``z_samples`` rungs; a rung is feasible when the IK has a solution within
-   limits in the region's configuration and the links keep their clearance. If no rung of the
-   ideal attitude is feasible, the Slerp weight towards the ideal is bisected (largest weight
-   with a feasible rung). Dynamic programming over the ladder picks the rungs with the least
-   joint motion.
-4. Each contact piece is a C2 SE(3) spline; approach / retreat / hops are straight moves along
-   the tool axis. Samples keep every step within the bounds.
-5. Every sample gets its IK in the region's configuration; failing samples (no IK, another
-   configuration, a joint jump, or a clearance violation) are repaired: first the free z
-   rotation, then attitude bisection towards the initial attitude at that sample, then the
-   repaired pose becomes a knot and the piece is re-splined; repeat.
-6. Time parameterisation and verification (:mod:`facewash.planning.verify`).
+1. Waypoints: boustrophedon raster on the face cloud over the region (brush centres may sit
+   just outside it), outside the keep-out zones by ``brush_radius + keepout_margin``, plus a
+   greedy gap fill of missed cleanable points (:func:`facewash.planning.waypoints.coverage_path`).
+2. Normals: growing-ball PCA on the fused cloud, oriented against the anchor camera's z,
+   lightly smoothed along each raster piece.
+3. Attitudes: the initial attitude is the anchor view's camera attitude (another anchor's for a
+   waypoint that one cannot reach at all); the ideal one turns it minimally so z_T = -n. The
+   brush is round, so the rotation psi about z_T is free: each waypoint gets ``z_samples``
+   rungs; a rung is feasible when the IK has a solution within the limits (minus
+   ``limit_margin``), away from the wrist / elbow singularities (``singularity_margin``), in
+   the region's configuration. If no rung of the ideal attitude is feasible, the Slerp weight
+   towards the ideal is bisected (largest weight with a feasible rung). Dynamic programming
+   over the ladder picks the rungs with the least joint motion; rungs it picks are checked for
+   link clearance (Drake) and a colliding one is removed and the DP re-run. The configuration
+   is the one with the most reachable waypoints and the cheapest ladder (up to three are
+   tried when waypoints drop out).
+4-6. Splines, joint trajectory, repair, timing and verification:
+   :mod:`facewash.planning.trajectory_builder`. Pieces that still fail after repair are left
+   out (coverage then reports it), so what is written is executable.
 """
 
 from __future__ import annotations
