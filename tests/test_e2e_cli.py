@@ -36,7 +36,7 @@ import pytest
 FACEWASH = Path(sys.executable).with_name("facewash")
 FRAMES = 20
 SEED = 11
-PLAN_REGIONS = ("nasal",)  # planned (and executed) here; a full plan is too slow for CI
+PLAN_REGIONS = ("right_infraorbital",)  # planned + executed here; a full plan takes > 2 min
 CSV_HEADER = "t,x,y,z,qw,qx,qy,qz,j1,j2,j3,j4,j5,j6"
 ANATOMICAL = {("forehead", None), ("nasal", None), ("labial", None), ("mental", None)} | {
     (n, s)
@@ -365,6 +365,22 @@ def test_the_plan_is_valid(plan_dir: Path) -> None:
 
 
 # --------------------------------------------------------------------------- execute
+def jog_arm(arm: str, q: np.ndarray, timeout: float = 60.0) -> None:
+    """What the operator does before ``execute``: bring the arm to a pose clear of the head
+    (a plain movej over the real socket, then wait until the arm reports arrival)."""
+    import time
+
+    from facewash.hardware.client import RM65Client
+
+    host, port = arm.split(":")
+    with RM65Client(host, int(port)) as c:
+        c.movej(q, v=50, timeout=10)
+        deadline = time.monotonic() + timeout
+        while np.abs(c.get_current_arm_state().q - q).max() > 1e-3:
+            assert time.monotonic() < deadline, "arm-sim did not reach the jog target"
+            time.sleep(0.1)
+
+
 @needs_planner
 def test_execute_dry_run_then_move_one_region(plan_dir: Path, arm_sim: str, work: Path) -> None:
     from facewash.hardware.protocol import joints_from_wire
@@ -374,6 +390,10 @@ def test_execute_dry_run_then_move_one_region(plan_dir: Path, arm_sim: str, work
     shutil.copytree(plan_dir, plan)
     region = PLAN_REGIONS[0]
     before = tree_hashes(plan)
+    # The operator brings the arm to the region's approach stand-off (row 0, verified clear
+    # by the planner); test_execute_after_acquisition covers starting from the capture pose.
+    _, a0 = read_csv(plan / "trajectories" / f"{region}.csv")
+    jog_arm(arm_sim, a0[0, 8:])
 
     out = ok(run("execute", plan, "--arm", arm_sim, "--regions", region)).stdout
     assert "dry run" in out and "OK" in out and region in out, out
@@ -399,6 +419,25 @@ def test_execute_dry_run_then_move_one_region(plan_dir: Path, arm_sim: str, work
     # Executing only added session logs; the plan itself is unchanged.
     after = tree_hashes(plan)
     assert {k: v for k, v in after.items() if not k.startswith("session_")} == before
+
+
+@needs_planner
+def test_execute_after_acquisition_approaches_without_crossing_the_head(
+    capture: Path, plan_dir: Path, arm_sim: str, work: Path
+) -> None:
+    """The real flow is acquire -> plan -> execute with the arm still where the acquisition
+    left it (the last capture frame). From there, execute's approach movej to the region must
+    pass its clearance check (a dry run: nothing moves)."""
+    from facewash.io.capture import load_capture
+
+    plan = work / "plan_after_acquire"
+    shutil.copytree(plan_dir, plan)
+    q_last = load_capture(capture).frames[-1].q
+    assert q_last is not None, "the simulated capture records joint angles"
+    jog_arm(arm_sim, q_last)
+    proc = run("execute", plan, "--arm", arm_sim, "--regions", PLAN_REGIONS[0])
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "dry run" in proc.stdout and "OK" in proc.stdout
 
 
 @needs_planner
@@ -488,3 +527,12 @@ def test_corrupted_capture_json_is_a_one_line_error(
     assert "capture.json" in line and field in line, line
     assert not out.exists() or not any(out.iterdir()), "a failed command wrote output"
     assert tree_hashes(capture) == original
+
+
+def test_wrong_folders_are_one_line_errors(capture: Path, work: Path) -> None:
+    """``regions`` on a capture (not a reconstruction) and ``execute`` on a missing plan."""
+    line = error_line(run("regions", capture, "--out", work / "never_regions"), "regions")
+    assert "reconstruction.json" in line and str(capture) in line, line
+    assert not (work / "never_regions").exists()
+    line = error_line(run("execute", work / "no_plan", "--arm", "127.0.0.1:9"), "execute")
+    assert "plan.json" in line, line
