@@ -71,6 +71,9 @@ class ReconConfig:
     min_view_cos: float = 0.35  # cos of max angle between view ray and surface normal
     max_reproj_px: float = 8.0  # px, a view's candidate must reproject this close elsewhere
     face_min_detection_confidence: float = 0.5
+    # Face Mesh also on the mirrored image, averaged (cancels its horizontal drift with the
+    # face's image size; see perception/facemesh.py): lm median 2.01 -> 1.88 mm on the bench
+    face_flip_average: bool = True
     refine_landmarks: bool = True  # multi-view reprojection refinement on the surface
     # non-anchor frames also run through Face Mesh for it (20: p95 -0.1..-0.2 mm vs 6 on the
     # 3 bench captures, median about the same; see bench/landmarks.py)

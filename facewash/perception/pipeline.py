@@ -351,7 +351,9 @@ def reconstruct(
     lms: dict[str, np.ndarray | None] = {}
     for name, fr in anchors.items():
         colors[name] = cap.load_color(fr)
-        lms[name] = detect_landmarks_px(colors[name], cfg.face_min_detection_confidence)
+        lms[name] = detect_landmarks_px(
+            colors[name], cfg.face_min_detection_confidence, cfg.face_flip_average
+        )
     front = anchors["front"]
     p_B_head = estimate_head_center(
         cap.load_depth(front), cap.camera, front.X_BE @ X_EC, lms["front"], cfg
@@ -439,7 +441,9 @@ def reconstruct(
             fr = frames[int(i)]
             if fr.anchor is not None or fuser.X_WC[fr.index] is None:
                 continue
-            uv = detect_landmarks_px(cap.load_color(fr), cfg.face_min_detection_confidence)
+            uv = detect_landmarks_px(
+                cap.load_color(fr), cfg.face_min_detection_confidence, cfg.face_flip_average
+            )
             if uv is None:
                 continue
             X_BC = X_BW @ fuser.X_WC[fr.index]
