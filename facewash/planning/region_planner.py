@@ -275,6 +275,8 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     # Try the best-scoring configurations until one keeps 95% of the waypoints (at most 3).
     best = None
     for config in order[:3]:
+        if best is not None and scores.get(config, (W,))[0] <= len(best[1]):
+            continue  # cannot keep more waypoints than the best so far
         res = resolve(config)
         if best is None or len(res[0]) > len(best[1]):
             best = (config, *res)

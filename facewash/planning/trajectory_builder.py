@@ -70,6 +70,7 @@ class _Segment:
     pieces: tuple = ()
     dirty: bool = True
     X: np.ndarray | None = None
+    clear: np.ndarray | None = None
     Q: np.ndarray | None = None
     bad: np.ndarray | None = None
     s: np.ndarray | None = None
@@ -87,6 +88,7 @@ class Trajectory:
     bad: np.ndarray
     stats: dict = field(default_factory=dict)
     knots: np.ndarray | None = None
+    clearance: np.ndarray | None = None  # (N,) m, exact up to clearance + 2 mm, inf beyond
 
 
 class TrajectoryBuilder:
@@ -155,6 +157,7 @@ class TrajectoryBuilder:
             X = np.stack([sg.knots[0], sg.knots[-1]])
             Q = np.stack([qa, qb])
             sg.X, sg.Q, sg.bad = X, Q, np.ones(2, bool)
+            sg.clear = np.full(2, -np.inf)
             sg.s, sg.s_knots = np.array([0.0, 1.0]), np.array([0.0, 1.0])
             sg.dirty = False
             return
@@ -170,7 +173,8 @@ class TrajectoryBuilder:
             u = np.sort(np.concatenate([u, 0.5 * (u[:-1][over] + u[1:][over])]))
         flags = config_flags_batch(Q)
         bad = np.any(flags != np.asarray(self.config), axis=1)
-        bad |= self._clear(Q) < cfg.clearance
+        sg.clear = self._clear(Q)
+        bad |= sg.clear < cfg.clearance
         # The pose knots become FK of the joint ends (identical up to round-off).
         sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = X, Q, bad, u, np.array([0.0, 1.0])
         sg.dirty = False
@@ -181,10 +185,10 @@ class TrajectoryBuilder:
             # better (fewest failing samples).
             self._sample_cartesian(sg)
             if np.any(sg.bad):
-                best = (sg.X, sg.Q, sg.bad, sg.s, sg.s_knots)
+                best = (sg.X, sg.Q, sg.bad, sg.s, sg.s_knots, sg.clear)
                 self._sample_joint_transit(sg)
                 if np.sum(sg.bad) >= np.sum(best[2]):
-                    sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = best
+                    sg.X, sg.Q, sg.bad, sg.s, sg.s_knots, sg.clear = best
                 else:
                     self.stats["joint_space_transits"] = (
                         self.stats.get("joint_space_transits", 0) + 1
@@ -218,6 +222,7 @@ class TrajectoryBuilder:
         clear = self._clear(Q)
         bad |= clear < cfg.clearance
         sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = X, Q, bad, s, spline.s_knots
+        sg.clear = clear
         sg.dirty = False
 
     # ------------------------------------------------------------------ repair
@@ -384,6 +389,7 @@ class TrajectoryBuilder:
         X = np.concatenate([sg.X if i == 0 else sg.X[1:] for i, sg in enumerate(segs)])
         Q = np.concatenate([sg.Q if i == 0 else sg.Q[1:] for i, sg in enumerate(segs)])
         bad = np.concatenate([sg.bad if i == 0 else sg.bad[1:] for i, sg in enumerate(segs)])
+        clear = np.concatenate([sg.clear if i == 0 else sg.clear[1:] for i, sg in enumerate(segs)])
         contact = np.concatenate(
             [np.full(len(sg.X) - (0 if i == 0 else 1), sg.contact) for i, sg in enumerate(segs)]
         )
@@ -401,7 +407,13 @@ class TrajectoryBuilder:
         self.failing_pieces = [sg.pieces for sg in segs if np.any(sg.bad)]
         knots = [k for sg in segs if sg.contact for k in sg.knots]
         return Trajectory(
-            X=X, Q=Q, contact=contact, bad=bad, stats=dict(self.stats), knots=np.array(knots)
+            X=X,
+            Q=Q,
+            contact=contact,
+            bad=bad,
+            stats=dict(self.stats),
+            knots=np.array(knots),
+            clearance=clear,
         )
 
     def finish(
@@ -456,6 +468,8 @@ class TrajectoryBuilder:
             ctx.cloud_normals_B,
             ctx.tree,
             ik_failures=n_fail,
+            clearance=traj.clearance if not np.any(fails) else None,
+            clearance_cutoff=cfg.clearance + 0.002,
         )
         m["cleanable_fraction"] = float(np.mean(clean)) if len(clean) else 0.0
         for k, v in traj.stats.items():

@@ -35,12 +35,16 @@ def region_metrics(
     cloud_normals_B: np.ndarray,
     cloud_tree: cKDTree | None = None,
     ik_failures: int = 0,
+    clearance: np.ndarray | None = None,
+    clearance_cutoff: float | None = None,
 ) -> dict[str, Any]:
     """The figures of one region trajectory (see :func:`verify_region` for the checks).
 
     ``checker`` has ``check_path(Q) -> (N,)`` clearances in m (``HeadSphereChecker`` or
     ``facewash.robot.collision.HeadClearanceChecker``); ``cloud_normals_B`` are outward
-    normals of the cloud used for the alignment error at contact samples.
+    normals of the cloud used for the alignment error at contact samples. ``clearance``: the
+    per-sample clearances (m) already measured with the same checker on exactly these joints
+    (exact up to ``clearance_cutoff``, ``inf`` beyond), so they are not queried twice.
     """
     Q, X, t = plan.Q, plan.X_BT, plan.t
     n = len(Q)
@@ -70,9 +74,13 @@ def region_metrics(
         spd = dp / np.diff(t)
         m["max_tcp_speed"] = float(spd.max())
         m["max_tcp_speed_contact"] = float(spd[seg_contact].max()) if np.any(seg_contact) else 0.0
-    clear = checker.check_path(Q)
+    if clearance is not None and len(clearance) == n:
+        clear = np.asarray(clearance, dtype=float)
+        cutoff = float(clearance_cutoff if clearance_cutoff is not None else np.inf)
+    else:
+        clear = checker.check_path(Q)
+        cutoff = float(getattr(checker, "max_distance", np.inf))
     m["min_clearance"] = float(np.min(clear))
-    cutoff = float(getattr(checker, "max_distance", np.inf))
     if not np.isfinite(m["min_clearance"]):
         # Nothing within the query range: the clearance is at least the cut-off.
         m["min_clearance"] = cutoff
