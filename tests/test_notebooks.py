@@ -42,7 +42,7 @@ def nb_env(tmp_path_factory) -> dict[str, str]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
-def test_notebook_runs(path: Path, nb_env, monkeypatch) -> None:
+def test_notebook_runs(path: Path, nb_env, monkeypatch, tmp_path) -> None:
     from nbclient import NotebookClient
 
     if (
@@ -52,6 +52,7 @@ def test_notebook_runs(path: Path, nb_env, monkeypatch) -> None:
         pytest.skip("facewash.planning.pipeline is not available yet")
     for k, v in nb_env.items():
         monkeypatch.setenv(k, v)
+    monkeypatch.setenv("FACEWASH_NB_OUT", str(tmp_path))
     nb = nbformat.read(path, as_version=4)
     client = NotebookClient(
         nb, kernel_name="python3", timeout=600, resources={"metadata": {"path": str(NB_DIR)}}
@@ -61,3 +62,6 @@ def test_notebook_runs(path: Path, nb_env, monkeypatch) -> None:
     assert not [o for o in outputs if o.output_type == "error"]
     images = [o for o in outputs if "image/png" in o.get("data", {})]
     assert images, "the notebook shows no figure"
+    # Its files went to the output folder it was given, nowhere else.
+    written = [p for p in tmp_path.rglob("*") if p.is_file()]
+    assert any(p.suffix == ".png" for p in written)

@@ -2,7 +2,8 @@
 output folders, so each notebook runs top to bottom in seconds.
 
 The cache folder is ``$FACEWASH_NB_CACHE`` (default ``~/.cache/facewash/notebooks``); the
-capture size ``$FACEWASH_NB_FRAMES`` (default 12 frames).
+capture size ``$FACEWASH_NB_FRAMES`` (default 12 frames); outputs go to new folders under
+``$FACEWASH_NB_OUT`` (default the system temp dir).
 """
 
 from __future__ import annotations
@@ -52,8 +53,12 @@ def cached_capture(n_frames: int | None = None, seed: int = 0) -> Path:
 
 
 def fresh_dir(name: str) -> Path:
-    """A new empty folder for a notebook's outputs (under the system temp dir)."""
-    return Path(tempfile.mkdtemp(prefix=f"facewash_{name}_"))
+    """A new empty folder for a notebook's outputs, under ``$FACEWASH_NB_OUT`` if set, else
+    under the system temp dir."""
+    parent = os.environ.get("FACEWASH_NB_OUT")
+    if parent:
+        Path(parent).mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f"facewash_{name}_", dir=parent or None))
 
 
 def anchor_views(recon: Reconstruction) -> list[PhotoView]:
