@@ -364,6 +364,62 @@ def test_the_plan_is_valid(plan_dir: Path) -> None:
     assert meta["valid"], f"plan not valid: {failures}"
 
 
+@needs_planner
+def test_the_brush_touches_the_true_face_from_outside_along_the_normal(
+    capture: Path, plan_dir: Path
+) -> None:
+    """The planned TCP against the simulator's true head surface: the brush reaches the skin,
+    never digs into it by more than a few mm, presses along the inward normal (tool z = from
+    the brush into the skin, formats.md) and stays on the person's side the region names."""
+    import open3d as o3d
+
+    from facewash.io.capture import load_truth
+    from facewash.robot.transforms import from_quat_wxyz
+
+    truth = load_truth(capture)
+    mesh = o3d.io.read_triangle_mesh(str(truth.mesh_path))
+    mesh.transform(truth.X_BH)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+    for name in PLAN_REGIONS:
+        _, a = read_csv(plan_dir / "trajectories" / f"{name}.csv")
+        p = a[:, 1:4]
+        z_T = np.stack([from_quat_wxyz(q)[:, 2] for q in a[:, 4:8]])
+        hit = scene.compute_closest_points(o3d.core.Tensor(p.astype(np.float32)))
+        c = hit["points"].numpy().astype(float)
+        n = hit["primitive_normals"].numpy().astype(float)  # outward (head mesh winding)
+        signed = np.sum((p - c) * n, axis=1)
+        assert signed.min() > -0.003, f"{name}: TCP {-signed.min() * 1000:.1f} mm inside the skin"
+        contact = np.abs(signed) < 0.003
+        assert contact.mean() > 0.2, f"{name}: only {contact.mean():.0%} of samples on the skin"
+        along = np.sum(z_T[contact] * n[contact], axis=1)
+        assert np.median(along) < -0.95 and along.max() < -0.5, (
+            f"{name}: tool z vs outward normal at contact: median {np.median(along):.2f}, "
+            f"worst {along.max():.2f} (must point into the skin)"
+        )
+        x_H = in_head_frame(truth.X_BH, p[contact])[:, 0]
+        side = {"left": 1.0, "right": -1.0}.get(name.split("_")[0])
+        if side is not None:
+            assert np.mean(side * x_H > 0) > 0.95, f"{name}: contact on the wrong side of the face"
+
+
+@needs_planner
+def test_plan_reconstructs_like_facewash_reconstruct(plan_dir: Path, regions: Path) -> None:
+    """``facewash plan`` runs the same perception and regions as the separate commands."""
+    a = landmark_array(json.loads((plan_dir / "landmarks.json").read_text()))
+    b = landmark_array(json.loads((regions / "landmarks.json").read_text()))
+    both = np.isfinite(a[:, 0]) & np.isfinite(b[:, 0])
+    assert both.sum() > 0.9 * 468
+    assert np.median(np.linalg.norm(a[both] - b[both], axis=1)) < 1e-4
+    ra = json.loads((plan_dir / "regions.json").read_text())
+    rb = json.loads((regions / "regions.json").read_text())
+    pa = {(r["name"], r["side"]): r["points"] for r in ra["cleaning"]}
+    pb = {(r["name"], r["side"]): r["points"] for r in rb["cleaning"]}
+    assert pa.keys() == pb.keys()
+    for k in pa:
+        assert abs(pa[k] - pb[k]) <= 0.02 * pb[k], f"cleaning {k}: {pa[k]} vs {pb[k]} points"
+
+
 # --------------------------------------------------------------------------- execute
 def jog_arm(arm: str, q: np.ndarray, timeout: float = 60.0) -> None:
     """What the operator does before ``execute``: bring the arm to a pose clear of the head
