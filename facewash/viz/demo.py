@@ -115,10 +115,9 @@ def accuracy(plan: PlanData, truth: Truth) -> dict[str, Any]:
 def _cell_config(capture: Capture, truth: Truth | None) -> CellConfig:
     if truth is None:
         return CellConfig()
-    png = truth.mesh_path.with_suffix(".png")
-    return CellConfig(
-        X_BH=truth.X_BH, head_mesh=truth.mesh_path, head_texture=png if png.is_file() else None
-    )
+    # The OBJ names its own material and texture, which Meshcat loads; a head_texture would
+    # only matter for rendering (perception role) and makes Drake warn.
+    return CellConfig(X_BH=truth.X_BH, head_mesh=truth.mesh_path)
 
 
 def build_scene(
