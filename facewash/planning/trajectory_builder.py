@@ -29,7 +29,7 @@ from facewash.planning.normals import estimate_normals
 from facewash.planning.result import RegionPlan
 from facewash.planning.timing import time_parameterize
 from facewash.planning.verify import region_metrics, verify_region
-from facewash.planning.waypoints import cleanable_mask
+from facewash.planning.waypoints import cleanable_mask, keepout_distance
 from facewash.robot.kinematics import config_flags_batch, fk_flange_batch, ik_flange_batch
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER, QD_MAX
 from facewash.robot.transforms import invert
@@ -472,6 +472,12 @@ class TrajectoryBuilder:
             clearance_cutoff=cfg.clearance + 0.002,
         )
         m["cleanable_fraction"] = float(np.mean(clean)) if len(clean) else 0.0
+        # Keep-outs: the brush edge of every contact sample vs. the keep-out polygons.
+        C = X[traj.contact, :3, 3]
+        if inp.keepouts_B and len(C):
+            edge = keepout_distance(C, inp.keepouts_B) - cfg.tool.brush_radius
+            m["min_keepout_distance"] = float(edge.min())
+            m["keepout_violations"] = int(np.sum(edge < cfg.keepout_margin - 0.001))
         for k, v in traj.stats.items():
             m[k] = v
         plan.metrics = m

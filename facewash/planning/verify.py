@@ -136,6 +136,12 @@ def verify_region(m: dict[str, Any], cfg: PlanConfig) -> list[str]:
             f"{m['clearance_violations']} samples with link-to-head clearance "
             f"< {cfg.clearance * 1e3:.0f} mm (min {m['min_clearance'] * 1e3:.1f} mm)"
         )
+    if m.get("keepout_violations"):
+        f.append(
+            f"{m['keepout_violations']} contact samples bring the brush edge within "
+            f"{cfg.keepout_margin * 1e3:.0f} mm of a keep-out zone "
+            f"(closest {m['min_keepout_distance'] * 1e3:.1f} mm)"
+        )
     if m["coverage"] < cfg.coverage_min:
         f.append(f"coverage {m['coverage']:.1%} < {cfg.coverage_min:.0%}")
     return f

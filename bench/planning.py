@@ -1,0 +1,194 @@
+"""Planning benchmark: the published method (baseline) and ours, side by side, per region.
+
+For each head pose a simulated capture is made (or an existing capture is used), reconstructed
+and segmented once; then both methods plan all 9 cleaning regions on the same reconstruction.
+Printed per pose: one row per region and method (validity, samples, configuration flips, IK
+failures, max translation / rotation / joint steps, min clearance, coverage, contact samples
+violating a keep-out zone, normal alignment, trajectory duration, planning time), then
+totals: planning time per method against the capture's acquisition time, and the process's
+peak memory.
+
+    .venv/bin/python bench/planning.py                      # 3 head poses, 36-frame captures
+    .venv/bin/python bench/planning.py --capture CAPTURE    # an existing capture
+    .venv/bin/python bench/planning.py --poses 0.52,0,0.37,0,0 --frames 24
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from facewash.io.capture import load_capture
+from facewash.planning.config import PlanConfig
+from facewash.planning.pipeline import plan_reconstruction
+
+DEFAULT_POSES = [
+    (0.52, 0.0, 0.37, 0.0, 0.0),
+    (0.52, 0.03, 0.38, 15.0, 0.0),
+    (0.50, -0.03, 0.36, -10.0, 8.0),
+]
+
+
+def _row(name, method, rp) -> list[str]:
+    m = rp.metrics
+    f = lambda k, s=1.0, fmt="{:.2f}": fmt.format(m[k] * s) if k in m else "-"  # noqa: E731
+    return [
+        name,
+        method,
+        "yes" if rp.valid else "NO",
+        str(rp.samples),
+        str(m.get("configuration_flips", "-")),
+        str(m.get("ik_failures", "-")),
+        f("max_translation_step", 1e3),
+        f("max_rotation_step", 180 / np.pi),
+        f("max_joint_step", 180 / np.pi),
+        f("min_clearance", 1e3, "{:.1f}"),
+        f("coverage", 100, "{:.1f}"),
+        str(m.get("keepout_violations", 0)),
+        f("normal_alignment_error_mean", 180 / np.pi, "{:.1f}"),
+        f("duration", 1, "{:.0f}"),
+        f"{rp.planning_time:.1f}",
+    ]
+
+
+HEAD = [
+    "region",
+    "method",
+    "valid",
+    "samples",
+    "flips",
+    "IK fail",
+    "dp mm",
+    "dR deg",
+    "dq deg",
+    "clear mm",
+    "cover %",
+    "keep-out",
+    "align deg",
+    "dur s",
+    "plan s",
+]
+
+
+def _table(rows: list[list[str]]) -> str:
+    w = [max(len(str(r[i])) for r in [HEAD] + rows) for i in range(len(HEAD))]
+    lines = ["  ".join(h.rjust(w[i]) for i, h in enumerate(HEAD))]
+    lines += ["  ".join(str(c).rjust(w[i]) for i, c in enumerate(r)) for r in rows]
+    return "\n".join(lines)
+
+
+def bench_capture(cap_dir: Path, regions: list[str] | None, sim_time: float | None) -> dict:
+    from facewash.perception.pipeline import reconstruct
+    from facewash.regions.pipeline import segment
+
+    cap = load_capture(cap_dir)
+    t0 = time.perf_counter()
+    recon = reconstruct(cap)
+    t_recon = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fr = segment(recon)
+    t_reg = time.perf_counter() - t0
+    X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
+    ts = [f.t for f in cap.frames]
+    acq = float(max(ts) - min(ts))
+    out = {"acquisition_s": acq, "simulate_s": sim_time, "reconstruct_s": t_recon}
+    out["regions_s"] = t_reg
+    rows = []
+    results = {}
+    for method in ("paper", "ours"):
+        t0 = time.perf_counter()
+        res = plan_reconstruction(recon, fr, PlanConfig(), method, regions, cap, X_EC)
+        results[method] = res
+        out[f"plan_{method}_s"] = time.perf_counter() - t0
+        out[f"valid_{method}"] = sum(rp.valid for rp in res.regions.values())
+    for name in results["ours"].regions:
+        for method in ("paper", "ours"):
+            rows.append(_row(name, method, results[method].regions[name]))
+    out["table"] = _table(rows)
+    out["n_regions"] = len(results["ours"].regions)
+    out["failures"] = {
+        m: {n: rp.failures for n, rp in results[m].regions.items() if rp.failures} for m in results
+    }
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--capture", type=Path, default=None, help="use this capture")
+    ap.add_argument("--poses", type=str, nargs="*", default=None, help="x,y,z,yaw_deg,pitch_deg")
+    ap.add_argument("--frames", type=int, default=36)
+    ap.add_argument("--regions", type=str, default=None)
+    ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = ap.parse_args()
+    regions = args.regions.split(",") if args.regions else None
+    runs = []
+    if args.capture is not None:
+        runs.append(("capture " + str(args.capture), bench_capture(args.capture, regions, None)))
+    else:
+        from facewash.models.cell_config import head_pose
+        from facewash.sim.simulate import SimConfig, simulate_capture
+
+        poses = (
+            [tuple(float(v) for v in p.split(",")) for p in args.poses]
+            if args.poses
+            else DEFAULT_POSES
+        )
+        tmp = Path(tempfile.mkdtemp(prefix="facewash_bench_planning_"))
+        for i, (x, y, z, yaw, pitch) in enumerate(poses):
+            X_BH = head_pose(x, y, z, np.radians(yaw), np.radians(pitch))
+            t0 = time.perf_counter()
+            cap = simulate_capture(
+                tmp / f"cap{i}",
+                SimConfig(seed=i, n_frames=args.frames, X_BH=X_BH),
+                progress=False,
+            )
+            t_sim = time.perf_counter() - t0
+            label = (
+                f"head at ({x:.2f}, {y:.2f}, {z:.2f}) m, yaw {yaw:.0f} deg, pitch {pitch:.0f} deg"
+            )
+            runs.append((label, bench_capture(cap, regions, t_sim)))
+    summary = []
+    for label, r in runs:
+        print(f"\n=== {label}")
+        print(r["table"])
+        for m in ("paper", "ours"):
+            for n, f in r["failures"][m].items():
+                print(f"  {m:5s} {n}: {'; '.join(f)}")
+        print(
+            f"valid regions: paper {r['valid_paper']}/{r['n_regions']}, "
+            f"ours {r['valid_ours']}/{r['n_regions']}"
+        )
+        summary.append(
+            [
+                label,
+                f"{r['acquisition_s']:.1f}",
+                "-" if r["simulate_s"] is None else f"{r['simulate_s']:.1f}",
+                f"{r['reconstruct_s']:.1f}",
+                f"{r['plan_paper_s']:.1f}",
+                f"{r['plan_ours_s']:.1f}",
+                f"{r['valid_paper']}/{r['n_regions']}",
+                f"{r['valid_ours']}/{r['n_regions']}",
+            ]
+        )
+    head = ["capture", "acq s", "sim s", "recon s", "plan paper s", "plan ours s"]
+    head += ["valid paper", "valid ours"]
+    w = [max(len(str(x[i])) for x in [head] + summary) for i in range(len(head))]
+    print("\n=== totals (baseline = the published method, same reconstruction)")
+    print("  ".join(h.rjust(w[i]) for i, h in enumerate(head)))
+    for s in summary:
+        print("  ".join(str(c).rjust(w[i]) for i, c in enumerate(s)))
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(f"peak memory (max RSS of this process): {peak:.0f} MB (target < 3072 MB)")
+    if args.json:
+        args.json.write_text(json.dumps({lbl: {k: v for k, v in r.items()} for lbl, r in runs}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
