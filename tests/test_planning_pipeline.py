@@ -102,6 +102,8 @@ def test_ours_is_executable_by_construction(planned, name):
     assert np.all(np.diff(t) > 0)
     assert rp.metrics["coverage"] >= cfg.coverage_min
     assert rp.metrics["ik_failures"] == 0 and rp.metrics["configuration_flips"] == 0
+    # The brush edge keeps its margin from the eyes, nostrils and mouth at every contact sample.
+    assert rp.metrics.get("keepout_violations", 0) == 0
     # Starts and ends off the skin: the first and last samples are the stand-offs.
     assert not rp.contact[0] and not rp.contact[-1] and rp.contact.any()
 
