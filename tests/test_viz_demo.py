@@ -189,6 +189,7 @@ def test_build_report_from_plan_dirs(capture_dir, plan_dirs, tmp_path) -> None:
     assert "/drake/face_cloud" in objs and "/drake/landmarks/all" in objs
     assert any(o.startswith("/drake/tool_poses/forehead") for o in objs)
     assert any(o.startswith("/drake/tool_poses_paper/forehead") for o in objs)
+    assert "figures/forehead_poses_paper.png" in p.imgs
     with pytest.raises(FileExistsError):
         build_report(out, capture_dir, plan_dirs, config=cfg, progress=False)
 

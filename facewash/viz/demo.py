@@ -443,6 +443,17 @@ def build_report(
             Figure(_rel(f2, out), f"{n}: joints vs time"),
             Figure(_rel(f3, out), f"{n}: per-step translation, rotation and joint changes"),
         ]
+        if n == detail[0] and other is not None:  # the method's figure beside ours, once
+            m1 = methods[1]
+            Xo, lo = pre_interpolation_poses(plans[m1].region_meta().get(n, {}), other)
+            f4 = plot_pose_sequence(
+                other.X_BT,
+                figs / f"{n}_poses_{m1}.png",
+                X_before=Xo,
+                labels=(lo, "interpolated poses"),
+                title=f"{n}: tool poses ({m1})",
+            )
+            sub.figures.insert(1, Figure(_rel(f4, out), f"{n}: the same for method '{m1}'"))
         region_subs.append(sub)
     plans_sec = Section(
         "Motion plans",
