@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from matplotlib.path import Path as MplPath
+from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
 __all__ = [
@@ -239,13 +240,16 @@ def _fill_gaps(P, W, pieces, keepouts, cloud_B, r, margin, fr, proj, step, spaci
     if len(W):
         d, _ = cKDTree(W).query(Pc)
         covered = d <= 0.95 * r
-    treeP = cKDTree(Pc)
-    near_A = treeP.query_ball_point(A, 0.95 * r)
+    # Incidence matrix: candidate centre a covers cleanable point p (within 0.95 r).
+    near_A = cKDTree(Pc).query_ball_point(A, 0.95 * r)
+    rows = np.repeat(np.arange(len(A)), [len(nb) for nb in near_A])
+    cols = np.concatenate([np.asarray(nb, dtype=int) for nb in near_A]) if len(rows) else rows
+    M = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(A), len(Pc)))
     extra: list[np.ndarray] = []
     for _ in range(80):
         if np.mean(covered) >= 0.995:
             break
-        gain = np.array([np.sum(~covered[nb]) if len(nb) else 0 for nb in near_A])
+        gain = M @ (~covered).astype(float)
         k = int(np.argmax(gain))
         if gain[k] < 2:
             break
@@ -328,13 +332,30 @@ def allowed_centres(
 ) -> np.ndarray:
     """Cloud points (voxel-thinned, {B}) where a brush centre keeps ``need`` (m) from every
     keep-out polygon: the brush centres that are allowed at all."""
+    for entry in _ALLOWED_CACHE:
+        c_ref, k_ref, n_ref, v_ref, out = entry
+        if (
+            c_ref is cloud_B
+            and n_ref == need
+            and v_ref == voxel
+            and len(k_ref) == len(keepouts_B)
+            and all(a is b for a, b in zip(k_ref, keepouts_B, strict=True))
+        ):
+            return out
     P = np.asarray(cloud_B, dtype=float)
     key = np.floor(P / voxel).astype(np.int64)
     _, first = np.unique(key, axis=0, return_index=True)
     C = P[np.sort(first)]
-    if not keepouts_B:
-        return C
-    return C[keepout_distance(C, keepouts_B) >= need]
+    if keepouts_B:
+        C = C[keepout_distance(C, keepouts_B) >= need]
+    _ALLOWED_CACHE.insert(0, (cloud_B, list(keepouts_B), need, voxel, C))
+    del _ALLOWED_CACHE[4:]
+    return C
+
+
+# Recent allowed-centre sets, keyed by the identity of the cloud and keep-out arrays (the same
+# reconstruction is queried once per region and again by the metrics).
+_ALLOWED_CACHE: list = []
 
 
 def landmark_path(
