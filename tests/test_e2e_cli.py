@@ -478,6 +478,58 @@ def test_execute_dry_run_then_move_one_region(plan_dir: Path, arm_sim: str, work
 
 
 @needs_planner
+def test_ctrl_c_during_execute_stops_the_arm(plan_dir: Path, arm_sim: str, work: Path) -> None:
+    """The operator's emergency flow through the console script: SIGINT while a region
+    streams -> set_arm_stop is sent, exit code 130, and the arm stays where it stopped."""
+    import time
+
+    from facewash.hardware.client import RM65Client
+    from facewash.hardware.session_log import read_log
+
+    plan = work / "plan_ctrl_c"
+    shutil.copytree(plan_dir, plan)
+    region = PLAN_REGIONS[0]
+    _, a = read_csv(plan / "trajectories" / f"{region}.csv")
+    jog_arm(arm_sim, a[0, 8:])
+    proc = subprocess.Popen(
+        [str(FACEWASH), "execute", str(plan), "--arm", arm_sim, "--regions", region, "--move"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        streamed = 0
+        while streamed < 200:  # ~2 s of movej_canfd frames
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "execute never started streaming"
+            logs = list(plan.glob("session_*.jsonl"))
+            if logs:
+                streamed = logs[0].read_text(encoding="utf-8").count('"movej_canfd"')
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, (proc.returncode, out[-2000:], err[-2000:])
+    assert "interrupted" in err, err[-2000:]
+    assert "Traceback" not in err, err[-3000:]
+    (log,) = list(plan.glob("session_*.jsonl"))
+    tx = [e["msg"].get("command") for e in read_log(log) if e["dir"] == "tx"]
+    last_frame = max(i for i, c in enumerate(tx) if c == "movej_canfd")
+    assert "set_arm_stop" in tx[last_frame:], "no set_arm_stop after the last streamed frame"
+    host, port = arm_sim.split(":")
+    with RM65Client(host, int(port)) as c:
+        q1 = c.get_current_arm_state().q
+        time.sleep(0.5)
+        q2 = c.get_current_arm_state().q
+    assert np.abs(q2 - q1).max() < 1e-4, "the arm kept moving after Ctrl-C"
+    assert np.abs(q2 - a[-1, 8:]).max() > 1e-3, "the region ran to its end despite Ctrl-C"
+
+
+@needs_planner
 def test_execute_after_acquisition_approaches_without_crossing_the_head(
     capture: Path, plan_dir: Path, arm_sim: str, work: Path
 ) -> None:
