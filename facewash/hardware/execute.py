@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -35,6 +36,7 @@ from facewash.hardware.protocol import (
 )
 from facewash.hardware.session_log import SessionLog, new_log_path
 from facewash.hardware.udp_push import RealtimePushReceiver
+from facewash.models.cell_config import CellConfig
 from facewash.robot import rm65
 from facewash.robot.tool import ToolConfig
 
@@ -195,7 +197,7 @@ def resample_joints(t: np.ndarray, q: np.ndarray, period: float) -> np.ndarray:
 
 
 def transfer_clearances(
-    checker, transfers: list[tuple[np.ndarray, np.ndarray]], step: float = 0.02
+    checker: Any, transfers: list[tuple[np.ndarray, np.ndarray]], step: float = 0.02
 ) -> list[float]:
     """Minimum link-to-head clearance (m; ``inf`` beyond the checker's range) along each
     joint-interpolated move ``(q_from, q_to)`` (rad), sampled every ``step`` rad (max joint).
@@ -226,15 +228,17 @@ def _plan_tool(plan) -> ToolConfig:
 
 
 def transfer_checker(
-    plan, cell_config=None, max_distance: float = 0.2, transfer_voxel: float = 0.01
-):
+    plan: Any,
+    cell_config: CellConfig | None = None,
+    max_distance: float = 0.2,
+    transfer_voxel: float = 0.01,
+) -> tuple[Any, str]:
     """A clearance checker for the movej transfers and where its head comes from, or
     ``(None, reason)``. In order: ``cell_config`` (its head, :class:`HeadClearanceChecker`);
     the plan's fused face cloud ``face.ply`` as the planner's union of spheres
     (:class:`facewash.planning.head_model.HeadSphereChecker`, ``head_model`` voxel/radius, at
     least ``transfer_voxel`` m);
     plan.json ``T_base_head`` (the CellConfig head ellipsoid there)."""
-    from facewash.models.cell_config import CellConfig
     from facewash.robot.collision import HeadClearanceChecker
     from facewash.robot.transforms import is_rigid
 
@@ -501,7 +505,7 @@ def execute_plan(
     move: bool = False,
     config: ExecuteConfig | None = None,
     log_dir: Path | None = None,
-    cell_config=None,
+    cell_config: CellConfig | None = None,
 ) -> ExecutionReport:
     """Execute (or dry-run) the cleaning regions of a plan directory on the arm at host:port.
 

@@ -105,7 +105,9 @@ def read_landmarks(path: str | Path) -> tuple[np.ndarray, list[str | None]]:
     return out, view
 
 
-def write_cloud(path: str | Path, points: np.ndarray, normals: np.ndarray, colors: np.ndarray):
+def write_cloud(
+    path: str | Path, points: np.ndarray, normals: np.ndarray, colors: np.ndarray
+) -> Path:
     """Write a binary PLY with points (N,3) m, normals (N,3) and colours (N,3) in [0, 1]."""
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
     pc.normals = o3d.utility.Vector3dVector(np.asarray(normals, float))

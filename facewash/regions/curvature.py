@@ -37,7 +37,9 @@ class CurvatureError(ValueError):
     """Too few or degenerate points for the curvature features."""
 
 
-def pca_frame(points: np.ndarray, normals: np.ndarray | None = None):
+def pca_frame(
+    points: np.ndarray, normals: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """PCA of points (N, 3): returns (centroid (3,), R (3, 3) with columns x, y, z = the local
     frame in the points' frame, z the smallest-variance axis, eigenvalues ascending (3,)).
 

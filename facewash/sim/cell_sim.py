@@ -34,7 +34,7 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, OutputPort
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, InputPort, OutputPort
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
@@ -204,13 +204,13 @@ def build_trajectory_diagram(
     return diagram, sc
 
 
-def color_from_port(port: OutputPort, context) -> np.ndarray:
+def color_from_port(port: OutputPort, context: Context) -> np.ndarray:
     """RGB (H,W,3) uint8 copy of an ``ImageRgba8U`` output port value."""
     img = port.Eval(context)
     return np.array(img.data[:, :, :3], dtype=np.uint8, copy=True)
 
 
-def depth_from_port(port: OutputPort, context) -> np.ndarray:
+def depth_from_port(port: OutputPort, context: Context) -> np.ndarray:
     """Depth (H,W) float32 metres of an ``ImageDepth32F`` port; NaN where there is no data."""
     d = np.array(port.Eval(context).data[:, :, 0], dtype=np.float32, copy=True)
     d[~np.isfinite(d) | (d <= 0)] = np.nan

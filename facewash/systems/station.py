@@ -20,8 +20,10 @@ Manipulation-station style: the same exported ports whether the arm is simulated
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
-from pydrake.systems.framework import Diagram, DiagramBuilder
+import numpy as np
+from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, OutputPort
 
 from facewash.io.capture import CameraIntrinsics, d435_color_640x480
 from facewash.models.cell import Cell
@@ -51,7 +53,7 @@ class Station:
     camera: object | None = None
 
 
-def sim_arm_factory(builder: DiagramBuilder, cell: Cell):
+def sim_arm_factory(builder: DiagramBuilder, cell: Cell) -> tuple[SimArm, InputPort, OutputPort]:
     """Arm hook for :func:`facewash.sim.cell_sim.add_sim_cell` (and ``simulate_capture``):
     adds a :class:`SimArm`; returns (system, q_commanded input, q_measured output)."""
     arm = builder.AddSystem(SimArm())
@@ -85,11 +87,11 @@ def build_station(
     cell_config: CellConfig | None = None,
     intrinsics: CameraIntrinsics | None = None,
     camera: SimCameraConfig | None = None,
-    client=None,
+    client: Any = None,
     period: float = 0.01,
-    X_ET=None,
+    X_ET: np.ndarray | None = None,
     state_poll: float | None = None,
-    hw_camera=None,
+    hw_camera: Any = None,
 ) -> Station:
     """Build the station diagram for ``scenario`` ("sim" or "hardware").
 
