@@ -644,3 +644,18 @@ def test_wrong_folders_are_one_line_errors(capture: Path, work: Path) -> None:
     assert not (work / "never_regions").exists()
     line = error_line(run("execute", work / "no_plan", "--arm", "127.0.0.1:9"), "execute")
     assert "plan.json" in line, line
+
+
+@pytest.mark.parametrize("command", ["demo", "reconstruct", "plan"])
+def test_writers_refuse_a_non_empty_output_folder(command: str, capture: Path, work: Path) -> None:
+    """README: an existing non-empty output folder is refused, never overwritten."""
+    if command == "plan" and not HAVE_PLANNER:
+        pytest.skip("facewash.planning.pipeline does not exist yet (planning stage)")
+    out = work / f"users_folder_{command}"
+    out.mkdir()
+    (out / "notes.txt").write_text("the user's own file\n")
+    args = ["--out", out] if command == "demo" else [capture, "--out", out]
+    line = error_line(run(command, *args), command)
+    assert str(out) in line, line
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    assert (out / "notes.txt").read_text() == "the user's own file\n"
