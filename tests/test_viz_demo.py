@@ -208,11 +208,8 @@ def run_demo_once(basetemp: Path) -> tuple[Path, str]:
     """Run the real demo (ours and paper, forehead only) once per pytest session; the browser
     test reuses the same run. Returns the output folder and what it printed."""
     import contextlib
-    import importlib.util
     import io
 
-    if importlib.util.find_spec("facewash.planning.pipeline") is None:
-        pytest.skip("facewash.planning.pipeline is not available yet")
     from facewash.viz.demo import DemoConfig, run_demo
 
     root = basetemp / "viz_demo_run"
