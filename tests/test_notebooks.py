@@ -3,7 +3,6 @@ python3 kernel) on the shared cached simulated capture."""
 
 from __future__ import annotations
 
-import importlib.util
 import os
 from pathlib import Path
 
@@ -45,11 +44,6 @@ def nb_env(tmp_path_factory) -> dict[str, str]:
 def test_notebook_runs(path: Path, nb_env, monkeypatch, tmp_path) -> None:
     from nbclient import NotebookClient
 
-    if (
-        path.name.startswith("03")
-        and importlib.util.find_spec("facewash.planning.pipeline") is None
-    ):
-        pytest.skip("facewash.planning.pipeline is not available yet")
     for k, v in nb_env.items():
         monkeypatch.setenv(k, v)
     monkeypatch.setenv("FACEWASH_NB_OUT", str(tmp_path))
