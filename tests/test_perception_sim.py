@@ -49,10 +49,11 @@ def test_cli_writes_the_reconstruction(recon_dir, capsys):
 def test_accuracy_against_truth(sim_capture, recon_dir):
     recon = load_reconstruction(recon_dir)
     ev = evaluate(recon, load_truth(sim_capture))
-    # measured on this capture: landmarks median ~1.7 mm, p95 ~4.9 mm; cloud RMS ~0.45 mm
-    assert ev["landmarks"]["n"] >= 400
-    assert ev["landmarks"]["median"] < 0.0025
-    assert ev["landmarks"]["p95"] < 0.007
+    # measured on this capture: landmarks median 1.63 mm, p95 4.37 mm, 437 located (mirror-
+    # averaged Face Mesh; 1.73 / 4.29 / 435 without); cloud RMS ~0.45 mm
+    assert ev["landmarks"]["n"] >= 420
+    assert ev["landmarks"]["median"] < 0.0021
+    assert ev["landmarks"]["p95"] < 0.006
     assert ev["cloud"]["rms"] < 0.0008
     for a in ("left", "front", "right"):
         assert ev["anchor_pose_error"][a]["at_face"] < 0.0025
