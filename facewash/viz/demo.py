@@ -521,7 +521,14 @@ def build_report(
     summary["execute_ready"] = {r[0]: r[1] == "yes" for r in exec_rows}
 
     # Summary.
-    rows = [[k, v] for k, v in (timings or {}).items()]
+    rows: list[list[object]] = []
+    for k, v in (timings or {}).items():
+        rows.append([k, v])
+        for m in methods:  # under "plan (m)": the planner's own stage times (plan.json)
+            if k == f"plan ({m})":
+                for a, b in (plans[m].meta.get("timings") or {}).items():
+                    if isinstance(b, int | float) and a != "total":
+                        rows.append([f"  of which {a}", float(b)])
     summ = Section(
         "Summary",
         paragraphs=[
