@@ -388,6 +388,9 @@ class TrajectoryBuilder:
                 break
         X = np.concatenate([sg.X if i == 0 else sg.X[1:] for i, sg in enumerate(segs)])
         Q = np.concatenate([sg.Q if i == 0 else sg.Q[1:] for i, sg in enumerate(segs)])
+        # Segments were solved separately: keep J6 on one turn across their junctions (the
+        # same poses, so the clearances stay valid).
+        Q = unwrap_j6(Q)
         bad = np.concatenate([sg.bad if i == 0 else sg.bad[1:] for i, sg in enumerate(segs)])
         clear = np.concatenate([sg.clear if i == 0 else sg.clear[1:] for i, sg in enumerate(segs)])
         contact = np.concatenate(
