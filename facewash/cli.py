@@ -240,7 +240,9 @@ def main(argv: list[str] | None = None) -> int:
     except CliError as e:
         print(f"facewash {args.command}: error: {e}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, ValueError) as e:
+    except (OSError, ValueError) as e:
+        # Bad input (missing/invalid files, a non-empty output folder, an unreachable arm):
+        # one clear line naming the file or field, no traceback, nothing overwritten.
         print(f"facewash {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
