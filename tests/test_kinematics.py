@@ -15,7 +15,8 @@ from facewash.robot.rm65 import D6, Q_LOWER, Q_UPPER
 from facewash.robot.tool import ToolConfig
 from facewash.robot.transforms import from_rpy_zyx, make_pose, quat_wxyz, rpy_zyx
 
-URDF_6F = Path("/work/shared/reference/rm65/RM65-6F.urdf")
+# The vendor URDF, verbatim (tests/data/PROVENANCE.md), so the test needs no outside files.
+URDF_6F = Path(__file__).parent / "data" / "RM65-6F.urdf"
 if not URDF_6F.exists():  # a packaged copy, if the shared reference is not mounted
     URDF_6F = Path(__file__).resolve().parents[1] / "facewash" / "models" / "RM65-6F.urdf"
 
@@ -38,7 +39,7 @@ def _random_q(rng: np.random.Generator, n: int) -> np.ndarray:
 # ------------------------------------------------------------------ FK vs vendor data
 
 
-# /work/shared/reference/realman_rm65.md section 1.7, RM65-6F rows: q (deg), p (m), rpy (rad).
+# shared/reference/realman_rm65.md section 1.7, RM65-6F rows: q (deg), p (m), rpy (rad).
 VECTORS_6F = [
     ([0, 0, 0, 0, 0, 0], [0.0, 0.0, 0.879], [0.0, 0.0, math.pi]),
     ([10, 20, -30, 40, 50, 60], [-0.114778, -0.106489, 0.814645], [0.6189, 0.4457, -1.1279]),
