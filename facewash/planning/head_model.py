@@ -44,7 +44,7 @@ from facewash.models.cell_config import CellConfig
 from facewash.robot.tool import ToolConfig
 from facewash.robot.transforms import make_pose
 
-__all__ = ["voxel_centres", "HeadSphereChecker"]
+__all__ = ["voxel_centres", "HeadSphereChecker", "HeadCloudChecker"]
 
 _PARKED_HEAD = make_pose(p=[0.0, 0.0, -20.0])  # the cell's stand-in head, out of the way
 
@@ -203,3 +203,7 @@ class HeadSphereChecker:
                 if p.distance < out[i]:
                     out[i] = p.distance
         return out
+
+
+HeadCloudChecker = HeadSphereChecker
+"""Alias: the checker is not sphere-only (default representation: convex patches)."""
