@@ -18,6 +18,7 @@ average (``detect_landmarks_px(flip_average=True)``, the default) in the same ru
 
     .venv/bin/python bench/landmarks.py            # the 3 bench/perception.py captures
     .venv/bin/python bench/landmarks.py --quick    # 1 capture, fewer frames
+    .venv/bin/python bench/landmarks.py --heldout  # + a capture with an unused seed/pose
 
 Captures are shared with bench/perception.py (--work, default /tmp/facewash_bench_perception).
 """
@@ -33,7 +34,7 @@ import numpy as np
 MODES = {"direct": False, "mirror-avg": True}
 
 
-def _captures(quick: bool):
+def _captures(quick: bool, heldout: bool = False):
     from facewash.models.cell_config import head_pose
 
     caps = [
@@ -41,13 +42,16 @@ def _captures(quick: bool):
         ("yaw+12/s1", head_pose(yaw=np.radians(12.0)), 1),
         ("moved+pitch/s2", head_pose(x=0.50, y=0.03, z=0.38, pitch=np.radians(6.0)), 2),
     ]
-    return caps[:1] if quick else caps
+    caps = caps[:1] if quick else caps
+    if heldout:  # a seed and head pose bench/perception.py does not use
+        caps.append(("heldout yaw-8/s11", head_pose(yaw=np.radians(-8.0)), 11))
+    return caps
 
 
 def _simulate(work: Path, name: str, X_BH: np.ndarray, seed: int, n: int) -> Path:
     from facewash.sim.simulate import SimConfig, simulate_capture
 
-    out = work / f"{name.replace('/', '_')}_{n}"
+    out = work / f"{name.replace('/', '_').replace(' ', '_')}_{n}"
     if (out / "truth.json").is_file():
         return out
     if out.exists():
@@ -148,6 +152,7 @@ def capture_tables(cap_dir: Path, name: str, step: int) -> tuple[list[str], list
     T = truth.landmarks_B
     scene, mesh, V = _true_mesh_scene(truth)
     rows2, rows3 = [], []
+    errs: dict[str, np.ndarray] = {}
     for mode, flip in MODES.items():
         # 2D residuals and the detector floor, with the true poses
         R, P, C = [], [], []
@@ -191,11 +196,17 @@ def capture_tables(cap_dir: Path, name: str, step: int) -> tuple[list[str], list
         )
         X_fix = np.asarray(icp.transformation)
         e_fix = np.linalg.norm(transform_points(X_fix, recon.landmarks_B) - T, axis=1)
+        errs[mode] = ev["landmark_errors"]
         rows3.append(
             f"  {name:16s} {mode:10s} {_mm(ev['landmark_errors'])} | {_mm(e_fix)} | "
             f"{_mm(np.linalg.norm(p_best - T, axis=1))} | {_mm(np.linalg.norm(p_med - T, axis=1))}"
             f" | {ev['cloud']['rms'] * 1e3:5.2f}"
         )
+    # the same landmarks in both modes (one may locate a few more, harder ones)
+    both = np.logical_and.reduce([np.isfinite(e) for e in errs.values()])
+    rows3.append(
+        f"  {name:16s} {'common':10s} " + "  ".join(f"{m} {_mm(e[both])}" for m, e in errs.items())
+    )
     return rows2, rows3
 
 
@@ -204,13 +215,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="one capture, every 4th frame")
     ap.add_argument("--frames", type=int, default=45, help="frames per capture (default 45)")
     ap.add_argument("--step", type=int, default=None, help="use every n-th frame for 2D/floor")
+    ap.add_argument("--heldout", action="store_true", help="add a held-out capture (seed 11)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/facewash_bench_perception"))
     args = ap.parse_args(argv)
     step = args.step or (4 if args.quick else 2)
     args.work.mkdir(parents=True, exist_ok=True)
     photo_table()
     rows2, rows3 = [], []
-    for name, X_BH, seed in _captures(args.quick):
+    for name, X_BH, seed in _captures(args.quick, args.heldout):
         print(f"capture {name} ...", flush=True)
         cap = _simulate(args.work, name, X_BH, seed, args.frames)
         r2, r3 = capture_tables(cap, name, step)
@@ -231,7 +243,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         "  reconstruct: ReconConfig() in {B}; - placement err: after the rigid fit of the fused "
         "cloud to the true surface;\n  floor: detections on the true mesh from the true poses "
-        "(best-facing view / median of views with cos >= 0.85)."
+        "(best-facing view / median of views with cos >= 0.85);\n  common: reconstruct errors "
+        "of both modes on the landmarks both located."
     )
     return 0
 
