@@ -36,6 +36,7 @@ import pytest
 FACEWASH = Path(sys.executable).with_name("facewash")
 FRAMES = 20
 SEED = 11
+PAPER_REGIONS = ("nasal",)
 PLAN_REGIONS = ("right_infraorbital",)  # planned + executed here; a full plan takes > 2 min
 CSV_HEADER = "t,x,y,z,qw,qx,qy,qz,j1,j2,j3,j4,j5,j6"
 ANATOMICAL = {("forehead", None), ("nasal", None), ("labial", None), ("mental", None)} | {
@@ -173,18 +174,27 @@ def regions(recon: Path) -> Path:
     return recon
 
 
-@pytest.fixture(scope="module")
-def plan_dir(capture: Path, work: Path) -> Path:
+def _plan(capture: Path, out: Path, method: str, regions: tuple[str, ...]) -> Path:
     if not HAVE_PLANNER:
         pytest.skip("facewash.planning.pipeline does not exist yet (planning stage)")
-    out = work / "plan"
-    proc = run("plan", capture, "--out", out, "--regions", ",".join(PLAN_REGIONS))
+    proc = run("plan", capture, "--out", out, "--method", method, "--regions", ",".join(regions))
     # 0: valid plan; 1: plan written but invalid (test_the_plan_is_valid reports why).
     assert proc.returncode in (0, 1), f"plan exited {proc.returncode}:\n{proc.stderr[-3000:]}"
     assert "plan written to" in proc.stdout, proc.stdout[-2000:]
     meta = json.loads((out / "plan.json").read_text())
     assert (proc.returncode == 0) == (meta["valid"] is True), "exit code disagrees with valid"
     return out
+
+
+@pytest.fixture(scope="module")
+def plan_dir(capture: Path, work: Path) -> Path:
+    return _plan(capture, work / "plan", "ours", PLAN_REGIONS)
+
+
+@pytest.fixture(scope="module")
+def paper_plan_dir(capture: Path, work: Path) -> Path:
+    """The published method (``--method paper``) on one small region: same file format."""
+    return _plan(capture, work / "plan_paper", "paper", PAPER_REGIONS)
 
 
 @pytest.fixture(scope="module")
@@ -310,14 +320,23 @@ def test_regions_on_the_reconstruction(capture: Path, regions: Path) -> None:
 
 # --------------------------------------------------------------------------- plan
 @needs_planner
-def test_plan_directory_follows_the_format(capture: Path, plan_dir: Path) -> None:
+@pytest.mark.parametrize(
+    ("fixture", "method", "names"),
+    [("plan_dir", "ours", PLAN_REGIONS), ("paper_plan_dir", "paper", PAPER_REGIONS)],
+)
+def test_plan_directory_follows_the_format(
+    capture: Path, fixture: str, method: str, names: tuple[str, ...], request: pytest.FixtureRequest
+) -> None:
     from facewash.robot.kinematics import config_flags_batch, fk_tool
     from facewash.robot.transforms import from_quat_wxyz
+
+    plan_dir = request.getfixturevalue(fixture)
 
     for rel in ("plan.json", "face.ply", "landmarks.json", "regions.json"):
         assert (plan_dir / rel).is_file(), f"plan dir lacks {rel}"
     meta = json.loads((plan_dir / "plan.json").read_text())
     assert meta["format"] == "facewash.plan/1"
+    assert meta.get("method", method) == method
     assert isinstance(meta.get("version"), str) and meta["version"]
     assert isinstance(meta.get("parameters"), dict) and meta["parameters"]
     assert isinstance(meta["valid"], bool)
@@ -327,8 +346,11 @@ def test_plan_directory_follows_the_format(capture: Path, plan_dir: Path) -> Non
     assert digest in json.dumps(meta), "plan.json does not carry capture.json's SHA-256"
 
     # Every listed file is there with its hash (execute relies on it).
-    for rel, h in meta.get("files", {}).items():
+    assert isinstance(meta.get("files"), dict), "plan.json has no files (path -> SHA-256)"
+    for rel, h in meta["files"].items():
         assert sha256(plan_dir / rel) == h, f"plan.json files[{rel!r}] hash differs"
+    for p in sorted((plan_dir / "trajectories").glob("*.csv")):
+        assert f"trajectories/{p.name}" in meta["files"], f"{p.name} not hashed in plan.json"
 
     lm = json.loads((plan_dir / "landmarks.json").read_text())
     assert lm["format"] == "facewash.landmarks/1" and len(lm["points"]) == 468
@@ -344,10 +366,10 @@ def test_plan_directory_follows_the_format(capture: Path, plan_dir: Path) -> Non
     regions_meta = meta["regions"]
     if isinstance(regions_meta, list):
         regions_meta = {r["name"]: r for r in regions_meta}
-    assert set(regions_meta) == set(PLAN_REGIONS)
+    assert set(regions_meta) == set(names)
     assert meta["valid"] == all(r["valid"] for r in regions_meta.values())
     csvs = sorted(p.stem for p in (plan_dir / "trajectories").glob("*.csv"))
-    assert csvs == sorted(PLAN_REGIONS)
+    assert csvs == sorted(names)
 
     for name, m in regions_meta.items():
         for k in PLAN_METRICS:
