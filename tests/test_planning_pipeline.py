@@ -274,3 +274,12 @@ def test_planner_system_plans_from_its_input_ports():
     rp = res.regions["nasal"]
     assert rp.samples > 10 and rp.metrics["configuration_flips"] == 0
     assert d.get_output_port(0).Eval(ctx) is res  # cached, not re-planned
+
+
+def test_unknown_region_is_refused_before_any_work_and_creates_nothing(capture, tmp_path):
+    from facewash.planning.config import PlanningError
+
+    out = tmp_path / "plan"
+    with pytest.raises(PlanningError, match="bogus"):
+        plan(capture, out, regions=["forehead", "bogus"], progress=False)
+    assert not out.exists()

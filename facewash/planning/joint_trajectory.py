@@ -20,7 +20,9 @@ ALL_CONFIGS: tuple[tuple[int, int, int], ...] = tuple(
 )
 
 
-def unwrap_j6(Q: np.ndarray, q_lower=Q_LOWER, q_upper=Q_UPPER) -> np.ndarray:
+def unwrap_j6(
+    Q: np.ndarray, q_lower: np.ndarray = Q_LOWER, q_upper: np.ndarray = Q_UPPER
+) -> np.ndarray:
     """Shift J6 by multiples of 2 pi so consecutive rows differ by at most pi where the limits
     allow it (rows with NaN are skipped). Returns a copy."""
     Q = np.array(Q, dtype=float)
@@ -58,7 +60,9 @@ def ik_path(
     return unwrap_j6(Q)
 
 
-def sample_failures(Q: np.ndarray, config: tuple[int, int, int], max_joint_step: float):
+def sample_failures(
+    Q: np.ndarray, config: tuple[int, int, int], max_joint_step: float
+) -> np.ndarray:
     """Boolean mask (N,) of samples that fail: no IK, wrong configuration, or a joint step to
     a neighbour above ``max_joint_step`` (rad; both ends of such a step are marked)."""
     Q = np.asarray(Q, dtype=float)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +31,10 @@ from facewash.planning.region_planner import PlanContext, RegionInput, plan_regi
 from facewash.planning.result import PlanResult, RegionPlan
 from facewash.robot.kinematics import config_flags
 
+if TYPE_CHECKING:
+    from facewash.perception.types import Reconstruction
+    from facewash.regions.types import FaceRegions
+
 __all__ = ["region_inputs", "plan_reconstruction", "plan", "plan_from_cli", "summary_table"]
 
 
@@ -45,7 +49,9 @@ def _anchor_for(view: str | None, anchors: dict) -> str:
     return next(iter(anchors))
 
 
-def region_inputs(recon, regions, capture: Capture | None = None) -> dict[str, RegionInput]:
+def region_inputs(
+    recon: Reconstruction, regions: FaceRegions, capture: Capture | None = None
+) -> dict[str, RegionInput]:
     """One :class:`RegionInput` per cleaning region of ``regions`` (``FaceRegions``) on
     ``recon`` (``Reconstruction``): points, keep-out polygons, the anchor view's attitude as the
     initial attitude, its optical axis for normal orientation, the anchor pose's configuration
@@ -79,15 +85,15 @@ def region_inputs(recon, regions, capture: Capture | None = None) -> dict[str, R
 
 
 def plan_reconstruction(
-    recon,
-    regions,
+    recon: Reconstruction,
+    regions: FaceRegions,
     config: PlanConfig | None = None,
     method: str = "ours",
     names: list[str] | None = None,
     capture: Capture | None = None,
     X_EC: np.ndarray | None = None,
     progress: bool = False,
-    checker=None,
+    checker: Any = None,
 ) -> PlanResult:
     """Plan the cleaning regions ``names`` (default all) of a reconstruction (in memory)."""
     cfg = config or PlanConfig()
@@ -169,8 +175,8 @@ def _region_json(rp: RegionPlan) -> dict[str, Any]:
 def write_plan_dir(
     out: Path,
     result: PlanResult,
-    recon,
-    regions,
+    recon: Reconstruction,
+    regions: FaceRegions,
     cfg: PlanConfig,
     capture_json: Path | None,
     timings: dict[str, float],
@@ -249,7 +255,23 @@ def plan(
     cfg = config or PlanConfig()
     if method not in METHODS:
         raise PlanningError(f"method {method!r}: expected one of {', '.join(METHODS)}")
-    out = ensure_empty_dir(Path(out_dir), "plan", overwrite)  # refuse before any work
+    out = Path(out_dir)
+    # Refuse before any work, and create nothing until there is something to write.
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out}: plan path exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise FileExistsError(
+            f"{out}: plan folder is not empty; choose a new folder (nothing was overwritten)"
+        )
+    if regions is not None:
+        from facewash.regions.definitions import CLEANING_MEMBERS
+
+        unknown = [n for n in regions if n not in CLEANING_MEMBERS]
+        if unknown:
+            raise PlanningError(
+                f"--regions: unknown cleaning region(s) {', '.join(unknown)}; "
+                f"known: {', '.join(CLEANING_MEMBERS)}"
+            )
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     cap = capture_dir if isinstance(capture_dir, Capture) else load_capture(capture_dir)
@@ -266,6 +288,7 @@ def plan(
     timings["plan"] = time.perf_counter() - t2
     timings["total"] = time.perf_counter() - t0
     result.info["timings"] = timings
+    out = ensure_empty_dir(out, "plan", overwrite)
     write_plan_dir(out, result, recon, fr, cfg, cap.json_path, timings)
     result.out_dir = out
     return result

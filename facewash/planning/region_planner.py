@@ -112,7 +112,11 @@ def _poses(R: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def ik_nodes(
-    X_BT: np.ndarray, X_ET: np.ndarray, config, q_seed=None, limit_margin: float = 0.0
+    X_BT: np.ndarray,
+    X_ET: np.ndarray,
+    config: tuple[int, int, int],
+    q_seed: np.ndarray | None = None,
+    limit_margin: float = 0.0,
 ) -> np.ndarray:
     """IK (K,6) of tool poses (K,4,4) in ``config``; NaN rows where unreachable, outside the
     limits shrunk by ``limit_margin`` (rad) or landing on another configuration."""

@@ -40,8 +40,8 @@ __all__ = ["Trajectory", "TrajectoryBuilder", "ik_in_config"]
 def ik_in_config(
     X_BT: np.ndarray,
     X_ET: np.ndarray,
-    config,
-    q_seed=None,
+    config: tuple[int, int, int],
+    q_seed: np.ndarray | None = None,
     limit_margin: float = 0.0,
     singularity_margin: float = 0.0,
 ) -> np.ndarray:

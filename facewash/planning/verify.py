@@ -28,7 +28,7 @@ _TOL = 1e-9
 def region_metrics(
     plan: RegionPlan,
     cfg: PlanConfig,
-    checker,
+    checker: Any,
     region_points_B: np.ndarray,
     cleanable: np.ndarray,
     cloud_B: np.ndarray,

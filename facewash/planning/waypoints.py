@@ -359,7 +359,10 @@ _ALLOWED_CACHE: list = []
 
 
 def landmark_path(
-    landmarks_B: np.ndarray, region_points_B: np.ndarray, row_spacing: float = 0.012, near=0.004
+    landmarks_B: np.ndarray,
+    region_points_B: np.ndarray,
+    row_spacing: float = 0.012,
+    near: float = 0.004,
 ) -> np.ndarray:
     """The method's waypoints: the region's 3D landmarks (those within ``near`` m of a region
     point; NaN rows skipped), ordered in zigzag rows of ``row_spacing`` (m) in the region's PCA
