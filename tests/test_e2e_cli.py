@@ -6,10 +6,16 @@ One small simulated capture (20 frames) is shared by the whole module:
                                         same folder is refused and changes nothing
     facewash reconstruct CAP --out R -> face.ply + landmarks.json near the truth (base frame)
     facewash regions R               -> regions.json + regions/NAME.ply, anatomically placed
-    facewash plan CAP --out P        -> the plan directory of shared/spec/formats.md
+    facewash plan CAP --out P        -> the plan directory of shared/spec/formats.md (ours and
+                                        --method paper), FK-consistent, brush on the true skin
     facewash arm-sim --port 0        -> the RM65 simulator on 127.0.0.1 (real socket)
-    facewash execute P --arm ...     -> dry run, --move on one region, refusal when tampered
-    bad input                        -> exit code 2, one error line naming file/field
+    facewash execute P --arm ...     -> dry run, --move on one region, Ctrl-C stops the arm,
+                                        refusal when a trajectory was tampered with
+    bad input                        -> exit code 2, one error line naming file/field, the
+                                        user's files untouched
+
+Runtime ~2-2.5 min on the shared 2-core machine, dominated by streaming one region in real
+time (~50 s). A full 9-region plan (~100 s) is left to the demo test.
 
 Everything runs as a subprocess of the installed console script (no in-process shortcuts),
 with the output checked against the public file formats and against ground truth.
