@@ -31,6 +31,13 @@ class ReconConfig:
 
     registration: str = "model"
     anchoring: str = "handeye"
+    # hand-eye re-estimation (anchoring="handeye", see perception/handeye.py): a-priori accuracy
+    # of the capture's reported X_EC (prior sigma), RMS error of a registered camera pose, and
+    # how many statistically independent frames the (path-correlated) ICP poses amount to
+    handeye_prior_m: float = 0.002  # m
+    handeye_prior_rad: float = math.radians(0.5)  # rad
+    handeye_sigma_frame: float = 0.0005  # m
+    handeye_independent_frames: float = 1.0
     # cropping
     depth_min: float = 0.12  # m
     depth_max: float = 1.0  # m
@@ -102,6 +109,9 @@ class ReconConfig:
             "voxel_size",
             "landmark_radius_px",
             "front_surface_depth",
+            "handeye_prior_m",
+            "handeye_prior_rad",
+            "handeye_sigma_frame",
         ):
             if not getattr(self, name) > 0:
                 raise ReconConfigError(f"ReconConfig.{name} must be positive")
@@ -109,5 +119,7 @@ class ReconConfig:
             raise ReconConfigError(
                 "ReconConfig.pixel_stride/icp_max_iterations/bin_px must be >= 1"
             )
+        if not self.handeye_independent_frames >= 1:
+            raise ReconConfigError("ReconConfig.handeye_independent_frames must be >= 1")
         if not 0 <= self.min_fitness <= 1:
             raise ReconConfigError("ReconConfig.min_fitness must be in [0, 1]")

@@ -390,7 +390,13 @@ def reconstruct(
     if cfg.registration != "arm":
         if cfg.anchoring == "handeye" and len(valid) >= 3:
             he = solve_robot_world_hand_eye(
-                [frames[i].X_BE for i in valid], [fuser.X_WC[i] for i in valid], X_EC, np.eye(4)
+                [frames[i].X_BE for i in valid],
+                [fuser.X_WC[i] for i in valid],
+                X_EC,
+                np.eye(4),
+                sigma_frame=cfg.handeye_sigma_frame,
+                sigma_prior=(cfg.handeye_prior_m, cfg.handeye_prior_rad),
+                n_independent=cfg.handeye_independent_frames,
             )
             if he.ok:
                 X_BW, X_EC_est = he.X_BW, he.X_EC
@@ -398,6 +404,10 @@ def reconstruct(
                 "ok": he.ok,
                 "rms_translation": he.rms_translation,
                 "rms_rotation": he.rms_rotation,
+                "std_translation": he.std_translation.tolist(),
+                "std_rotation": he.std_rotation.tolist(),
+                "correction_translation": he.correction_translation,
+                "correction_rotation": he.correction_rotation,
             }
         elif cfg.anchoring == "front":
             i = front.index
