@@ -737,3 +737,29 @@ def test_writers_refuse_a_non_empty_output_folder(command: str, capture: Path, w
     assert str(out) in line, line
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
     assert (out / "notes.txt").read_text() == "the user's own file\n"
+
+
+def test_readme_command_lines_match_the_cli() -> None:
+    """Every ``facewash`` line of the README's "Command line" block names a real sub-command
+    and only options that sub-command accepts, and every sub-command is documented there."""
+    import argparse
+
+    from facewash.cli import build_parser
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    block = readme.split("## Command line", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
+    lines = [ln.split("#")[0].split() for ln in block.splitlines() if ln.startswith("facewash ")]
+    sub = next(
+        a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)
+    ).choices
+    documented = set()
+    for words in lines:
+        cmd = words[1]
+        assert cmd in sub, f"README documents unknown sub-command {cmd!r}"
+        documented.add(cmd)
+        accepted = {o for a in sub[cmd]._actions for o in a.option_strings}
+        for w in words[2:]:
+            opt = w.strip("[]").split("=")[0]
+            if opt.startswith("--"):
+                assert opt in accepted, f"README: facewash {cmd} {opt} is not an option"
+    assert documented == set(sub), f"sub-commands missing from README: {set(sub) - documented}"
