@@ -36,12 +36,17 @@ __all__ = [
     "CaptureWriter",
     "write_truth",
     "ensure_empty_dir",
+    "OutputExistsError",
 ]
 
 
 class CaptureError(ValueError):
     """A capture (or truth file) is missing, malformed or inconsistent. The message names the
     file and the field."""
+
+
+class OutputExistsError(FileExistsError, ValueError):
+    """An output folder already holds files; nothing was written or overwritten."""
 
 
 @dataclass(frozen=True)
@@ -327,9 +332,9 @@ def ensure_empty_dir(path: Path, what: str = "output", overwrite: bool = False) 
     """
     path = Path(path)
     if path.exists() and not path.is_dir():
-        raise FileExistsError(f"{path}: {what} path exists and is not a folder")
+        raise OutputExistsError(f"{path}: {what} path exists and is not a folder")
     if path.is_dir() and any(path.iterdir()) and not overwrite:
-        raise FileExistsError(
+        raise OutputExistsError(
             f"{path}: {what} folder is not empty; choose a new folder (nothing was overwritten)"
         )
     path.mkdir(parents=True, exist_ok=True)
