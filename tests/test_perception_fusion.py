@@ -90,7 +90,8 @@ def test_handeye_recovers_known_transform():
     X_EC0 = X_EC @ make_pose(
         Rotation.from_rotvec([0.004, 0.003, -0.002]).as_matrix(), [0.0015, -0.001, 0.001]
     )
-    he = solve_robot_world_hand_eye(X_BE, X_WC, X_EC0, np.eye(4))
+    # exact, independent data (the default n_independent=1 models path-correlated ICP drift)
+    he = solve_robot_world_hand_eye(X_BE, X_WC, X_EC0, np.eye(4), n_independent=len(X_BE))
     assert he.ok
     D = invert(X_EC) @ he.X_EC
     # exact data: only the weak prior on X_EC0 biases the answer (< 0.1 mm, 0.01 deg)
