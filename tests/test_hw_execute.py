@@ -128,7 +128,9 @@ def test_invalid_or_modified_plans_are_refused(tmp_path: Path) -> None:
     # a trajectory edited after planning
     p = write_joint_plan(tmp_path / "b", {"nasal": (t, q)}, X_ET)
     f = p / "trajectories/nasal.csv"
-    f.write_text(f.read_text().replace("0.050000", "0.050001", 1))
+    lines = f.read_text().splitlines(keepends=True)
+    lines[2] = "0.0500001" + lines[2][lines[2].index(",") :]  # sample 2's time, 0.1 us later
+    f.write_text("".join(lines))
     with pytest.raises(PlanRefused, match="changed since planning"):
         execute_plan(p, "127.0.0.1", port)
     # joints beyond a limit (hashes consistent)
@@ -336,6 +338,41 @@ def test_region_marked_invalid_is_refused(tmp_path: Path) -> None:
     (p / "plan.json").write_text(json.dumps(meta))
     with pytest.raises(PlanRefused, match="region 'nasal' is marked valid=false"):
         execute_plan(p, "127.0.0.1", 9)
+
+
+def test_valid_regions_of_a_partly_invalid_plan_run_when_selected(tmp_path: Path) -> None:
+    """Top-level valid=false (one region failed): the whole plan is refused, the valid regions
+    run when named, a named invalid region is refused by name, and every file is still
+    hash-checked."""
+    t, q = joint_path(duration=0.4, amp=0.1)
+    p = write_joint_plan(
+        tmp_path / "plan", {"forehead": (t, q), "nasal": (t, q)}, X_ET, valid=False
+    )
+    meta = json.loads((p / "plan.json").read_text())
+    meta["regions"]["nasal"]["valid"] = False
+    (p / "plan.json").write_text(json.dumps(meta))
+    with pytest.raises(PlanRefused, match="did not pass validation.*--regions"):
+        execute_plan(p, "127.0.0.1", 9)
+    with pytest.raises(PlanRefused, match="region 'nasal' is marked valid=false"):
+        execute_plan(p, "127.0.0.1", 9, regions=["forehead", "nasal"])
+    # a region with no valid flag of its own is not taken as valid in an invalid plan
+    meta["regions"]["forehead"].pop("valid")
+    (p / "plan.json").write_text(json.dumps(meta))
+    with pytest.raises(PlanRefused, match="region 'forehead' is not marked valid=true"):
+        execute_plan(p, "127.0.0.1", 9, regions=["forehead"])
+    meta["regions"]["forehead"]["valid"] = True
+    (p / "plan.json").write_text(json.dumps(meta))
+    with sim() as server:
+        r = execute_plan(p, *server.address, regions=["forehead"], move=True, config=FAST)
+        q_end = server.q
+    assert r.ok, r.message
+    assert [g.name for g in r.regions] == ["forehead"] and r.regions[0].executed
+    assert np.max(np.abs(q_end - q[-1])) < FAST.settle_tol
+    # the unselected region's file is still covered by the hash check
+    f = p / "trajectories/nasal.csv"
+    f.write_text(f.read_text() + "\n")
+    with pytest.raises(PlanRefused, match="nasal.csv: changed since planning"):
+        execute_plan(p, "127.0.0.1", 9, regions=["forehead"])
 
 
 def test_a_stop_that_fails_is_reported_not_hidden(plan_dir: Path) -> None:

@@ -1,7 +1,10 @@
 """Reading and checking a plan directory before it goes near the arm.
 
-Format: ``shared/spec/formats.md`` ("Plan directory"). Checked here: ``plan.json`` parses, has
-``format`` facewash.plan/1 and ``valid: true``; every file listed in ``files`` (relative path
+Format: ``shared/spec/formats.md`` ("Plan directory"); the CSV reader/writer and the SHA-256
+are :mod:`facewash.io.plan_io`'s, only the safety checks live here. Checked here: ``plan.json``
+parses, has ``format`` facewash.plan/1 and ``valid: true`` (with an explicit list of regions:
+each selected region's ``valid: true`` instead, so the valid regions of a partly failed plan can
+run); every file listed in ``files`` (relative path
 -> SHA-256) is unchanged, and every trajectory to run is listed; ``tool.T_flange_tool`` is a
 rigid 4x4; each ``trajectories/NAME.csv`` has the documented header, increasing times, finite
 values, joints inside the limits, joint speeds within the arm's limits and within the
@@ -11,14 +14,14 @@ plan's tool. Units: s, m, rad; poses in {B}.
 
 from __future__ import annotations
 
-import csv
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 import numpy as np
 
+from facewash.io import plan_io
+from facewash.io.plan_io import CSV_HEADER, sha256_file
 from facewash.robot import rm65
 from facewash.robot.kinematics import fk_flange_batch
 from facewash.robot.transforms import from_quat_wxyz, is_rigid
@@ -34,8 +37,6 @@ __all__ = [
     "check_trajectory",
     "write_joint_plan",
 ]
-
-CSV_HEADER = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "j1", "j2", "j3", "j4", "j5", "j6")
 
 
 class PlanRefused(ValueError):
@@ -72,36 +73,29 @@ class LoadedPlan:
     trajectories: dict[str, RegionTrajectory]
 
 
-def sha256_file(path: Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def read_trajectory_csv(path: Path, name: str | None = None) -> RegionTrajectory:
-    """Parse ``trajectories/NAME.csv`` (header ``t,x,y,z,qw,qx,qy,qz,j1..j6``)."""
+    """Parse ``trajectories/NAME.csv`` (header ``t,x,y,z,qw,qx,qy,qz,j1..j6``) with
+    :func:`facewash.io.plan_io.read_trajectory_csv`; raise :class:`PlanRefused` naming the file
+    on an unreadable file, a wrong header or column count, a non-numeric or non-finite value or
+    fewer than 2 samples. Units: s, m, rad; poses in {B}."""
     path = Path(path)
     try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.reader(f))
+        t, pose, q = plan_io.read_trajectory_csv(path)
     except OSError as e:
         raise PlanRefused(f"{path}: cannot read trajectory: {e}") from e
-    if not rows or tuple(c.strip() for c in rows[0]) != CSV_HEADER:
-        raise PlanRefused(f"{path}: header must be {','.join(CSV_HEADER)}")
-    body = [r for r in rows[1:] if r]
-    if len(body) < 2:
+    except plan_io.PlanWriteError as e:  # the header
+        raise PlanRefused(str(e)) from e
+    except (ValueError, IndexError) as e:  # non-numeric, ragged rows, no data rows
         raise PlanRefused(
-            f"{path}: needs at least 2 samples (approach and retreat), got {len(body)}"
+            f"{path}: expected {len(CSV_HEADER)} numeric columns per data row ({e})"
+        ) from e
+    if pose.shape[1] != 7 or q.shape[1] != 6:
+        raise PlanRefused(
+            f"{path}: expected {len(CSV_HEADER)} columns, got {1 + pose.shape[1] + q.shape[1]}"
         )
-    try:
-        a = np.array([[float(v) for v in r] for r in body])
-    except ValueError as e:
-        raise PlanRefused(f"{path}: non-numeric value: {e}") from e
-    if a.shape[1] != len(CSV_HEADER):
-        raise PlanRefused(f"{path}: expected {len(CSV_HEADER)} columns, got {a.shape[1]}")
+    if len(t) < 2:
+        raise PlanRefused(f"{path}: needs at least 2 samples (approach and retreat), got {len(t)}")
+    a = np.column_stack([t, pose, q])
     if not np.all(np.isfinite(a)):
         r = int(np.nonzero(~np.all(np.isfinite(a), axis=1))[0][0])
         raise PlanRefused(f"{path}: non-finite value in data row {r + 1}")
@@ -192,8 +186,11 @@ def load_plan(
         raise PlanRefused(f"{pj}: top level must be an object")
     if meta.get("format") != "facewash.plan/1":
         raise PlanRefused(f"{pj}: format {meta.get('format')!r}, expected 'facewash.plan/1'")
-    if meta.get("valid") is not True:
-        raise PlanRefused(f"{pj}: the plan did not pass validation (valid={meta.get('valid')!r})")
+    if regions is None and meta.get("valid") is not True:
+        raise PlanRefused(
+            f"{pj}: the plan did not pass validation (valid={meta.get('valid')!r}); "
+            "name the valid regions to run with --regions"
+        )
 
     # tool
     tool = meta.get("tool")
@@ -242,8 +239,14 @@ def load_plan(
         rel = f"trajectories/{n}.csv"
         if require_hashes and rel not in files:
             raise PlanRefused(f"{root / rel}: not listed in plan.json files; cannot verify")
-        if rmeta.get(n, {}).get("valid") is False:
+        r_valid = rmeta.get(n, {}).get("valid")
+        if r_valid is False:
             raise PlanRefused(f"{pj}: region {n!r} is marked valid=false")
+        if meta.get("valid") is not True and r_valid is not True:
+            raise PlanRefused(
+                f"{pj}: the plan did not pass validation and region {n!r} is not marked "
+                f"valid=true (valid={r_valid!r})"
+            )
         tr = read_trajectory_csv(root / rel, n)
         check_trajectory(tr, X_ET, fk_tol_p, fk_tol_r)
         out[n] = tr
@@ -266,7 +269,6 @@ def write_joint_plan(
     ``out_dir`` unless ``overwrite``. Returns ``out_dir``.
     """
     from facewash import __version__
-    from facewash.robot.transforms import quat_wxyz
 
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()) and not overwrite:
@@ -279,16 +281,7 @@ def write_joint_plan(
         q = np.asarray(q, dtype=float)
         X_BT = fk_flange_batch(q) @ np.asarray(X_ET, dtype=float)
         rel = f"trajectories/{name}.csv"
-        with open(out / rel, "w", newline="", encoding="utf-8") as f:
-            w = csv.writer(f)
-            w.writerow(CSV_HEADER)
-            for k in range(len(t)):
-                w.writerow(
-                    [f"{t[k]:.6f}"]
-                    + [f"{v:.9f}" for v in X_BT[k, :3, 3]]
-                    + [f"{v:.9f}" for v in quat_wxyz(X_BT[k, :3, :3])]
-                    + [f"{v:.9f}" for v in q[k]]
-                )
+        plan_io.write_trajectory_csv(out / rel, t, X_BT, q)
         files[rel] = sha256_file(out / rel)
         regions[name] = {
             "samples": int(len(t)),
