@@ -531,13 +531,19 @@ def reconstruct_from_cli(args: Any) -> int:
     """``facewash reconstruct CAPTURE --out DIR [--registration model|chain|arm]``."""
     from facewash.io.capture import ensure_empty_dir
     from facewash.io.recon_io import ReconIOError, save_reconstruction
+    from facewash.io.recording import expand_recording, is_recording_capture
 
     out = Path(args.out)
-    cap = load_capture(args.capture)  # validate the input before touching the output
+    recording = is_recording_capture(args.capture)
+    if not recording:
+        cap = load_capture(args.capture)  # validate the input before touching the output
     try:
         ensure_empty_dir(out, "reconstruction", overwrite=getattr(args, "overwrite", False))
     except FileExistsError as e:
         raise ReconIOError(str(e)) from None
+    if recording:  # the format's extension: expand the recording into OUT/capture first
+        print(f"expanding the RealSense recording of {args.capture} into {out / 'capture'}")
+        cap = load_capture(expand_recording(args.capture, out / "capture"))
     cfg = ReconConfig(registration=getattr(args, "registration", "model"))
     recon = reconstruct(cap, cfg, progress=True)
     save_reconstruction(recon, out, overwrite=True)
@@ -546,9 +552,11 @@ def reconstruct_from_cli(args: Any) -> int:
         f"cloud: {len(recon.points_B)} points; landmarks located: "
         f"{recon.info['landmarks_located']}/468; written to {out}"
     )
-    if (cap.root / "truth.json").is_file():
+    truth_root = Path(args.capture)
+    truth_root = truth_root.parent if truth_root.name == "capture.json" else truth_root
+    if (truth_root / "truth.json").is_file():
         from facewash.io.capture import load_truth
         from facewash.perception.evaluate import evaluate, format_evaluation
 
-        print(format_evaluation(evaluate(recon, load_truth(cap.root))))
+        print(format_evaluation(evaluate(recon, load_truth(truth_root))))
     return 0

@@ -12,7 +12,6 @@ index), so a playback can be matched to ``capture.json``. Works offline (no came
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -147,36 +146,11 @@ def write_bag(
 
 def read_bag(path: str | Path) -> list[tuple[str, int, float, np.ndarray]]:
     """All frames of a recording, not in real time: [(stream "color"|"depth", frame number,
-    timestamp ms, image), ...] in playback order (a test/debug helper)."""
-    import pyrealsense2 as rs
+    timestamp ms, image), ...] in playback order (``facewash.io.recording.read_recording``)."""
+    from facewash.io.capture import CaptureError
+    from facewash.io.recording import read_recording
 
-    path = Path(path)
-    if not path.is_file():
-        raise RecordingError(f"{path}: no such recording")
-    ctx = rs.context()
-    dev = ctx.load_device(str(path))
-    playback = dev.as_playback()
-    playback.set_real_time(False)
-    out: list[tuple[str, int, float, np.ndarray]] = []
-    q = rs.frame_queue(1024, keep_frames=True)
-    sensors = dev.query_sensors()
-    for s in sensors:
-        s.open(s.get_stream_profiles())
-        s.start(q)
     try:
-        # Read until the playback has stopped and the queue is drained (a loaded machine may
-        # stall the playback thread for a while, so a short wait alone is not the end).
-        deadline = time.monotonic() + 120.0
-        while time.monotonic() < deadline:
-            ok, f = q.try_wait_for_frame(200)
-            if ok:
-                kind = "depth" if f.profile.stream_type() == rs.stream.depth else "color"
-                img = np.asanyarray(f.get_data()).copy()
-                out.append((kind, int(f.frame_number), float(f.timestamp), img))
-            elif playback.current_status() == rs.playback_status.stopped:
-                break
-    finally:
-        for s in sensors:
-            s.stop()
-            s.close()
-    return out
+        return read_recording(path)
+    except CaptureError as e:
+        raise RecordingError(str(e)) from None
