@@ -16,7 +16,16 @@ from facewash.io.plan_io import (
     write_plan_json,
     write_trajectory_csv,
 )
-from facewash.planning.attitude import align_z, bisect_weight, ladder_dp, rot_z, slerp
+from facewash.planning.attitude import (
+    align_z,
+    angle_between,
+    bisect_weight,
+    clamp_tilt,
+    ladder_dp,
+    rot_z,
+    slerp,
+    tilt_cone,
+)
 from facewash.planning.config import PlanConfig, PlanningError
 from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
 from facewash.planning.normals import estimate_normals
@@ -46,6 +55,29 @@ def test_bisection_finds_the_feasibility_boundary_to_eps():
         assert w is not None and w <= w_true + 1e-12 and w_true - w <= 0.01
     assert bisect_weight(lambda w: True) == 1.0
     assert bisect_weight(lambda w: False) is None
+
+
+def test_clamp_tilt_and_tilt_cone_put_the_brush_axis_at_the_asked_tilt():
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        R0 = Rotation.random(random_state=rng).as_matrix()
+        z = rng.normal(size=3)
+        z /= np.linalg.norm(z)
+        tilt0 = float(angle_between(R0[:, 2], z)[0])
+        Rc = clamp_tilt(R0, z, np.radians(30.0))
+        got = float(angle_between(Rc[:, 2], z)[0])
+        assert got == pytest.approx(min(tilt0, np.radians(30.0)), abs=1e-6)
+        # Clamping only turns towards the ideal: the ideal attitude stays the same.
+        assert np.allclose(align_z(Rc, z), align_z(R0, z), atol=1e-6)
+        cone = tilt_cone(R0, z, np.radians(25.0), 8)
+        assert cone.shape == (8, 3, 3)
+        assert np.allclose(angle_between(cone[:, :, 2], z), np.radians(25.0), atol=1e-9)
+        for R in cone:
+            assert np.allclose(R.T @ R, np.eye(3), atol=1e-9)
+        # Eight distinct directions around the normal; the first leans towards R0's z.
+        assert len({tuple(np.round(R[:, 2], 6)) for R in cone}) == 8
+        lean = [float(R[:, 2] @ R0[:, 2]) for R in cone]
+        assert int(np.argmax(lean)) == 0
 
 
 def test_slerp_endpoints_and_midpoint():

@@ -6,6 +6,10 @@ the skin, so the ideal attitude has ``z_T = -n`` for the outward surface normal 
 * :func:`align_z` turns a reference attitude by the smallest rotation that puts its z on a target.
 * :func:`bisect_weight` finds the largest Slerp weight w in [0, 1] between the initial (w = 0)
   and the ideal (w = 1) attitude that passes a feasibility test, to a tolerance ``eps``.
+* :func:`clamp_tilt` moves an initial attitude towards the ideal one until its z axis is within
+  a maximum tilt of the ideal z; :func:`tilt_cone` lists attitudes whose z axis is tilted by a
+  given angle from the ideal z (all directions), the initial attitudes tried when the anchor
+  view's attitude cannot reach a waypoint.
 * :func:`ladder_dp` chooses one sample of the free z rotation per waypoint by dynamic
   programming over the ladder graph (layers = waypoints, rungs = z samples) for the smallest
   joint motion.
@@ -18,7 +22,16 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-__all__ = ["rot_z", "align_z", "slerp", "bisect_weight", "ladder_dp", "angle_between"]
+__all__ = [
+    "rot_z",
+    "align_z",
+    "slerp",
+    "bisect_weight",
+    "ladder_dp",
+    "angle_between",
+    "clamp_tilt",
+    "tilt_cone",
+]
 
 
 def rot_z(psi: float) -> np.ndarray:
@@ -59,6 +72,41 @@ def slerp(R0: np.ndarray, R1: np.ndarray, w: float) -> np.ndarray:
         return R1.copy()
     s = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([R0, R1])))
     return s([w]).as_matrix()[0]
+
+
+def clamp_tilt(R0: np.ndarray, z_ideal: np.ndarray, max_tilt: float) -> np.ndarray:
+    """``R0`` turned towards ``align_z(R0, z_ideal)`` (Slerp) just far enough that the angle
+    between its z axis and ``z_ideal`` ({B}, unit) is at most ``max_tilt`` (rad).
+
+    Slerp between ``R0`` and ``align_z(R0, z)`` turns about one fixed axis, so the z tilt
+    shrinks linearly with the weight: ``tilt(w) = (1 - w) * tilt(0)``."""
+    tilt = float(angle_between(R0[:, 2], np.asarray(z_ideal, dtype=float))[0])
+    if tilt <= max_tilt:
+        return np.asarray(R0, dtype=float).copy()
+    return slerp(R0, align_z(R0, z_ideal), 1.0 - max_tilt / tilt)
+
+
+def tilt_cone(R_ref: np.ndarray, z_ideal: np.ndarray, tilt: float, n_dirs: int) -> np.ndarray:
+    """(n_dirs,3,3) attitudes whose z axis makes the angle ``tilt`` (rad) with ``z_ideal``
+    ({B}, unit), at ``n_dirs`` equally spaced directions around it; each is reached from
+    ``align_z(R_ref, z_ideal)`` by the rotation about an axis perpendicular to ``z_ideal``.
+    The first direction tilts towards ``R_ref``'s own z axis (the anchor view's)."""
+    z = np.asarray(z_ideal, dtype=float)
+    z = z / np.linalg.norm(z)
+    R1 = align_z(R_ref, z)
+    # Reference tilt direction: towards R_ref's z (projected), else R1's x axis.
+    d = R_ref[:, 2] - (R_ref[:, 2] @ z) * z
+    if np.linalg.norm(d) < 1e-9:
+        d = R1[:, 0]
+    d = d / np.linalg.norm(d)
+    e = np.cross(z, d)
+    out = np.empty((n_dirs, 3, 3))
+    for k in range(n_dirs):
+        a = 2.0 * np.pi * k / n_dirs
+        t = np.cos(a) * d + np.sin(a) * e  # tilt direction (unit, perpendicular to z)
+        axis = np.cross(z, t)  # turning z about this axis by +tilt moves it towards t
+        out[k] = Rotation.from_rotvec(tilt * axis).as_matrix() @ R1
+    return out
 
 
 def bisect_weight(feasible: Callable[[float], bool], eps: float = 0.01) -> float | None:

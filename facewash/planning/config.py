@@ -44,6 +44,13 @@ class PlanConfig:
         bisect_eps [0.01]: tolerance on the Slerp weight between the initial (anchor view) and
             the ideal (normal-aligned) attitude.
         z_samples [24]: samples of the free rotation about the brush axis (ours only).
+        max_tilt [40 deg]: largest angle (ours) between the brush axis and the inward normal at
+            a waypoint; the soft round brush still contacts the skin when tilted this far. The
+            initial attitude of the bisection is first turned towards the ideal until it is
+            within this tilt; when no initial (anchor view) attitude reaches a waypoint, tilted
+            attitudes on cones of ``tilt_steps`` [8] angles up to ``max_tilt`` around the
+            normal, ``tilt_dirs`` [12] directions each, are tried (smallest tilt first) as the
+            initial attitude, then bisected towards the ideal as usual.
         singularity_margin [10 deg]: waypoint rungs keep |q5| and |q3| at least this far from
             0 (wrist / elbow singularities) so interpolation between them stays well-conditioned.
         limit_margin [3 deg]: waypoint rungs stay this far inside the joint limits, so samples
@@ -90,6 +97,9 @@ class PlanConfig:
     normal_smoothing: float = 0.003
     bisect_eps: float = 0.01
     z_samples: int = 24
+    max_tilt: float = math.radians(40.0)
+    tilt_steps: int = 8
+    tilt_dirs: int = 12
     singularity_margin: float = math.radians(10.0)
     limit_margin: float = math.radians(3.0)
     dp_max_jump: float = math.radians(10.0)
@@ -144,6 +154,12 @@ class PlanConfig:
             raise PlanningError(f"PlanConfig.coverage_min={self.coverage_min} not in (0, 1]")
         if self.normal_k < 3:
             raise PlanningError(f"PlanConfig.normal_k={self.normal_k} must be >= 3")
+        if not (0.0 < self.max_tilt < math.pi / 2):
+            raise PlanningError(f"PlanConfig.max_tilt={self.max_tilt} rad not in (0, pi/2)")
+        if self.tilt_steps < 1 or self.tilt_dirs < 1:
+            raise PlanningError(
+                f"PlanConfig.tilt_steps={self.tilt_steps}, tilt_dirs={self.tilt_dirs}: >= 1"
+            )
         if self.z_samples < 1:
             raise PlanningError(f"PlanConfig.z_samples={self.z_samples} must be >= 1")
         if self.head_model not in ("patches", "spheres"):

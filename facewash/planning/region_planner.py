@@ -31,7 +31,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from facewash.planning.attitude import align_z, bisect_weight, ladder_dp, rot_z, slerp
+from facewash.planning.attitude import (
+    align_z,
+    angle_between,
+    bisect_weight,
+    clamp_tilt,
+    ladder_dp,
+    rot_z,
+    slerp,
+    tilt_cone,
+)
 from facewash.planning.config import PlanConfig
 from facewash.planning.joint_trajectory import ALL_CONFIGS
 from facewash.planning.normals import estimate_normals
@@ -192,8 +201,8 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         Ri = slerp(R0[i], R_ideal[i], w) if w < 1.0 else R_ideal[i]
         return _poses(np.einsum("ij,kjl->kil", Ri, Rz), Pc[i])
 
-    def node_q_in(i: int, w: float, config) -> np.ndarray:
-        Q = ik_nodes(rungs(i, w), X_ET, config, limit_margin=cfg.limit_margin)
+    def node_q_in(i: int, w: float, config, X: np.ndarray | None = None) -> np.ndarray:
+        Q = ik_nodes(rungs(i, w) if X is None else X, X_ET, config, limit_margin=cfg.limit_margin)
         sing = (np.abs(Q[:, 4]) < cfg.singularity_margin) | (
             np.abs(Q[:, 2]) < cfg.singularity_margin
         )
@@ -234,21 +243,61 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         Qn = np.full((W, K, 6), np.nan)
         R0[:] = R_init
         R_ideal[:] = np.stack([align_z(R_init, -n) for n in N])
+        tilted = np.zeros(W, bool)  # initial attitude from the tilt cone, not an anchor view
+
+        def bisect_from(i: int, R_start: np.ndarray) -> float | None:
+            # Initial attitude R_start (within max_tilt), ideal = R_start turned onto -n.
+            R0[i] = R_start
+            R_ideal[i] = align_z(R_start, -N[i])
+            return bisect_weight(
+                lambda w: bool(np.any(np.isfinite(node_q(i, w)[:, 0]))), cfg.bisect_eps
+            )
+
+        def cone_start(i: int, need_clear: bool) -> bool:
+            """Tilted initial attitudes around the normal (smallest tilt first) when no anchor
+            view's attitude reaches waypoint i (or, with ``need_clear``, none of its rungs is
+            clear of the head): the direction with the most feasible (clear) rungs, then the
+            bisection towards the ideal. Sets weights[i], Qn[i]; False if none."""
+            tilts = np.linspace(cfg.max_tilt / cfg.tilt_steps, cfg.max_tilt, cfg.tilt_steps)
+            for tilt in tilts:
+                Rc = tilt_cone(R_init, -N[i], float(tilt), cfg.tilt_dirs)
+                R = np.einsum("dij,kjl->dkil", Rc, Rz).reshape(-1, 3, 3)
+                Qc = node_q_in(i, 0.0, config, _poses(R, Pc[i])).reshape(len(Rc), K, 6)
+                ok = np.isfinite(Qc[:, :, 0])
+                if need_clear:
+                    for d in np.flatnonzero(np.any(ok, axis=1)):
+                        ks = np.flatnonzero(ok[d])
+                        c = ctx.checker.check_path(Qc[d, ks], cfg.clearance + 0.002)
+                        ok[d, ks[c < cfg.clearance + 0.001]] = False
+                if not np.any(ok):
+                    continue
+                d = int(np.argmax(np.sum(ok, axis=1)))
+                w = bisect_from(i, Rc[d])
+                if w is None:  # cannot happen (w = 0 is feasible), kept for safety
+                    continue
+                if need_clear and w > 0.0:
+                    w = 0.0  # the clear rungs were found at the cone attitude itself
+                weights[i] = w
+                Qn[i] = node_q(i, w)
+                if need_clear:
+                    Qn[i][~ok[d]] = np.nan
+                tilted[i] = True
+                return True
+            return False
+
         for i in range(W):
             for R_alt in [R_init, *inp.R_alternatives]:
-                R0[i] = R_alt
-                R_ideal[i] = align_z(R_alt, -N[i])
-                w = bisect_weight(
-                    lambda w, i=i: bool(np.any(np.isfinite(node_q(i, w)[:, 0]))),
-                    cfg.bisect_eps,
-                )
+                w = bisect_from(i, clamp_tilt(R_alt, -N[i], cfg.max_tilt))
                 if w is not None:
                     weights[i] = w
                     Qn[i] = node_q(i, w)
                     break
+            else:
+                cone_start(i, need_clear=False)
         # Ladder DP; clearance is checked lazily on the chosen rungs: a colliding rung is
         # removed and the DP re-run; a waypoint left without rungs retries at lower alignment.
         checked = np.zeros((W, K), bool)
+        cone_tried = np.zeros(W, bool)
         for _ in range(8 * W + 10):
             kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), 1))
             if len(kept) == 0:
@@ -269,12 +318,18 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
                         weights[i] = max(0.0, weights[i] - 0.25)
                         Qn[i] = node_q(i, weights[i])
                         checked[i] = False
+                    elif not np.any(np.isfinite(Qn[i, :, 0])) and not cone_tried[i]:
+                        # Every rung collides even at the initial attitude: tilted attitudes
+                        # whose rungs keep the clearance (checked here, once per waypoint).
+                        cone_tried[i] = True
+                        if cone_start(i, need_clear=True):
+                            checked[i] = np.isfinite(Qn[i, :, 0])
         kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), axis=1))
         if len(kept) == 0:
-            return kept, np.zeros(0, int), weights, Qn, R0.copy(), R_ideal.copy()
+            return kept, np.zeros(0, int), weights, Qn, R0.copy(), R_ideal.copy(), tilted
         choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
         good = choice >= 0
-        return kept[good], choice[good], weights, Qn, R0.copy(), R_ideal.copy()
+        return kept[good], choice[good], weights, Qn, R0.copy(), R_ideal.copy(), tilted
 
     # Try the best-scoring configurations until one keeps 95% of the waypoints (at most 3).
     best = None
@@ -286,7 +341,7 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
             best = (config, *res)
         if len(res[0]) >= 0.95 * W:
             break
-    config, kept, choice, weights, Qn, R0_, Ri_ = best
+    config, kept, choice, weights, Qn, R0_, Ri_, tilted = best
     if len(kept) == 0:
         return _failed(
             inp, "ours", f"unreachable: none of {W} waypoints has a collision-free IK", t0
@@ -328,6 +383,12 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     m["waypoints_dropped"] = int(W - len(kept))
     m["waypoints_dropped_keepout"] = int(cp.dropped_keepout)
     m["waypoint_alignment_weight_min"] = float(np.nanmin(weights[kept]))
+    # Planned brush tilt from the inward normal at the kept waypoints (the knots as built may
+    # differ after repair; the samples' figure is normal_alignment_error_*).
+    tilt = angle_between(X_knot[:, :3, 2], -N[kept])
+    m["waypoint_tilt_mean"] = float(np.mean(tilt)) if len(tilt) else 0.0
+    m["waypoint_tilt_max"] = float(np.max(tilt)) if len(tilt) else 0.0
+    m["waypoints_tilt_cone"] = int(np.sum(tilted[kept]))
     m["pieces"] = int(len(np.unique(pieces)))
     m["pieces_dropped"] = [int(p) for p in pieces_dropped]
     plan.planning_time = time.perf_counter() - t0
