@@ -432,3 +432,116 @@ def test_udp_push_dying_mid_stream_stops_the_arm(plan_dir: Path) -> None:
     assert not r.ok and "ReplyTimeout" in r.message and "push" in r.message
     assert r.stop_sent and stops and not moving
     check_log_complete(r, server)
+
+
+def test_tracking_window_follows_the_actual_send_times() -> None:
+    from facewash.hardware.execute import tracking_window
+
+    period, n = 0.01, 100
+    t_sent = np.arange(n) * period
+    # steady stream: frames sent within tracking_lag before the request (and >= lag_frames)
+    lo, hi = tracking_window(t_sent, 50, 51, t_req=0.495, lag=0.05, lag_frames=0)
+    assert (lo, hi) == (44, 51)  # frame 44 (sent at 0.44 s) is the last sent <= 0.445 s
+    lo, hi = tracking_window(t_sent, 50, 51, t_req=0.495, lag=0.05, lag_frames=10)
+    assert (lo, hi) == (39, 51)
+    # this host's stream stalled 238 ms after frame 29: the arm holds frame 29, which stays in
+    # the window for any request during or just after the gap
+    stalled = np.where(np.arange(n) < 30, t_sent, t_sent + 0.238)
+    for t_req in (0.30, 0.40, 0.52, 0.56):
+        k0 = int(np.sum(stalled <= t_req))
+        lo, hi = tracking_window(stalled, k0, k0, t_req, lag=0.05, lag_frames=0)
+        assert lo <= 29 < hi, (t_req, lo, hi)
+    # long after the gap the window has moved on (the arm must have caught up)
+    k0 = int(np.sum(stalled <= 0.80))
+    lo, _ = tracking_window(stalled, k0, k0, 0.80, lag=0.05, lag_frames=0)
+    assert lo > 29 and stalled[lo] <= 0.75 < stalled[lo + 1]
+
+
+def test_a_real_deviation_is_still_a_tracking_error(plan_dir: Path) -> None:
+    # joint 1 follows the stream 0.1 rad off after 0.3 s of motion (slipped joint)
+    with sim([parse_fault("offset=0.1@0.3")]) as server:
+        t, q = joint_path(duration=1.5)
+        p = write_joint_plan(plan_dir.parent / "slow", {"forehead": (t, q)}, X_ET)
+        r = execute_plan(p, *server.address, move=True, config=FAST)
+        moving = server.moving
+    assert not r.ok and "TrackingError" in r.message, r.message
+    assert "from the closest of the commanded frames" in r.message
+    assert r.stop_sent and not moving
+
+
+def _run_path_with_a_stall(plan_dir: Path, stall: float, limit: float):
+    """Stream a fast region through ArmSession with this host's sender stalled ``stall`` s
+    after frame 30 (a real sleep in the sending thread)."""
+    from facewash.hardware.execute import ArmSession, RegionReport
+    from facewash.hardware.session_log import SessionLog, new_log_path
+
+    t, q = joint_path(duration=0.6, amp=0.3)  # peak ~1.6 rad/s: 0.9 deg a frame
+    cfg = ExecuteConfig(completion_margin=1.0, reply_timeout=1.0, stream_stall_limit=limit)
+    rep = RegionReport("forehead", len(t), 0.6, 0, 0.0, 0.0)
+
+    def hook(k: int, t_k: float, q_k: np.ndarray) -> None:
+        if k == 30:
+            time.sleep(stall)
+
+    with sim() as server:
+        log = SessionLog(new_log_path(plan_dir, "session"))
+        sess = ArmSession(*server.address, cfg, log)
+        try:
+            sess.run_joint_path("forehead", t, q, rep, hook=hook)
+            err = None
+        except Exception as e:  # noqa: BLE001 - the test inspects it
+            err = e
+            sess.stop()
+        finally:
+            sess.close()
+            log.close()
+        n_sent = len(server.commands("movej_canfd"))
+    return err, rep, n_sent
+
+
+def test_a_stall_of_our_own_stream_is_its_own_fault_not_a_tracking_error(plan_dir: Path) -> None:
+    from facewash.hardware.execute import StreamStalled
+
+    # beyond the limit: a clear "stream stalled" fault, right after the gap
+    err, rep, n_sent = _run_path_with_a_stall(plan_dir, stall=0.3, limit=0.2)
+    assert isinstance(err, StreamStalled), err
+    assert "stream stalled" in str(err) and "before frame 31" in str(err)
+    assert n_sent == 32  # frames 0..31: nothing sent after the stall was detected
+    # within the limit: the arm held still during the gap; the region completes
+    err, rep, n_sent = _run_path_with_a_stall(plan_dir, stall=0.3, limit=1.0)
+    assert err is None, err
+    assert rep.executed and n_sent == rep.q_commanded.shape[0]
+    assert rep.max_tracking_error < FAST.tracking_tol
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"period": 0.5}, "period"),
+        ({"period": 0.0}, "period"),
+        ({"period": float("nan")}, "period"),
+        ({"period": 0.02, "follow": True}, "period"),
+        ({"tracking_lag": -1.0}, "tracking_lag"),
+        ({"stream_stall_limit": 0.01}, "stream_stall_limit"),
+        ({"state_poll": 0.0}, "state_poll"),
+        ({"reply_timeout": 0.0}, "reply_timeout"),
+        ({"q_safe": (0.0, 0.0, 0.0, 0.0, 3.0, 0.0)}, "q_safe"),
+        ({"udp_push_port": 70000}, "udp_push_port"),
+    ],
+)
+def test_bad_execute_config_is_a_bad_input_error(kw: dict, field: str) -> None:
+    from facewash.hardware.execute import ExecuteConfigError
+
+    with pytest.raises(ExecuteConfigError, match=f"ExecuteConfig.{field}="):
+        ExecuteConfig(**kw)
+    assert issubclass(ExecuteConfigError, ValueError)
+
+
+def test_cli_bad_period_exits_2_before_connecting(plan_dir: Path, capsys) -> None:
+    from facewash.cli import main
+
+    # port 9: nothing listens, so a connection attempt would be a session failure (exit 1)
+    assert main(["execute", str(plan_dir), "--arm", "127.0.0.1:9", "--period", "0.5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ExecuteConfig.period=0.5" in err[0], err
+    assert not list(plan_dir.glob("session_*.jsonl"))

@@ -72,7 +72,7 @@ ERR_COLLISION = 0x100D
 ERR_NO_TOOL = 0x100F
 ERR_DISABLED = 0x1010
 
-_FAULT_KINDS = ("drop", "delay", "latency", "error", "estop", "hang")
+_FAULT_KINDS = ("drop", "delay", "latency", "error", "estop", "hang", "offset")
 
 
 # --------------------------------------------------------------------------- faults
@@ -86,7 +86,9 @@ class Fault:
     the connection goes on: a slow-answering but working controller),
     ``"error"`` (answer ``command`` with a failure carrying ``code``), ``"estop"`` (after
     ``after_motion_s`` s of motion stop the arm and latch ``code``; fires once), ``"hang"`` (no
-    completion message for planned motions, or only for ``command``).
+    completion message for planned motions, or only for ``command``), ``"offset"`` (after
+    ``after_motion_s`` s of motion joint 1 follows pass-through frames ``offset_rad`` off the
+    commanded angle: a slipped or mis-calibrated joint, a real tracking deviation).
     """
 
     kind: str
@@ -95,6 +97,7 @@ class Fault:
     command: str | None = None
     code: int = ERR_COLLISION
     after_motion_s: float = 0.0
+    offset_rad: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in _FAULT_KINDS:
@@ -114,7 +117,8 @@ def _parse_code(text: str, spec: str) -> int:
 
 def parse_fault(spec: str) -> Fault:
     """Parse a CLI fault: ``drop=N``, ``delay=T[@cmd]``, ``latency=T[@cmd]``,
-    ``error=cmd:CODE``, ``estop=T[:CODE]``, ``hang[=cmd]`` (T in s, CODE decimal or 0x hex)."""
+    ``error=cmd:CODE``, ``estop=T[:CODE]``, ``hang[=cmd]``, ``offset=RAD[@T]`` (T in s, CODE
+    decimal or 0x hex, RAD in rad)."""
     kind, _, arg = str(spec).partition("=")
     kind = kind.strip()
     try:
@@ -137,6 +141,9 @@ def parse_fault(spec: str) -> Fault:
             )
         if kind == "hang":
             return Fault("hang", command=arg or None)
+        if kind == "offset":
+            rad, _, t = arg.partition("@")
+            return Fault("offset", offset_rad=float(rad), after_motion_s=float(t or 0.0))
     except ValueError as e:
         raise ValueError(f"--fault {spec!r}: {e}") from e
     raise ValueError(f"--fault {spec!r}: unknown kind {kind!r} (one of {', '.join(_FAULT_KINDS)})")
@@ -272,6 +279,7 @@ class ArmSimServer:
         self._paused = False
         self._planned: _Planned | None = None
         self._canfd_target: np.ndarray | None = None
+        self._joint_bias = np.zeros(6)  # the "offset" fault: pass-through following error (rad)
         self._canfd_last: np.ndarray | None = None
         self._canfd_rx = -1e9  # monotonic time of the last accepted canfd frame
         self._tools: dict[str, np.ndarray] = {"Arm_Tip": np.eye(4)}
@@ -514,7 +522,7 @@ class ArmSimServer:
                         }
                     )
         elif self._canfd_target is not None:
-            d = self._canfd_target - self._q
+            d = self._canfd_target + self._joint_bias - self._q
             lim = rm65.QD_MAX * h
             if np.any(np.abs(d) > 1e-12):
                 self._q = self._q + np.clip(d, -lim, lim)
@@ -525,6 +533,10 @@ class ArmSimServer:
             self._motion_time += h
             self._hist_t.append(now)
             self._hist_q.append(self._q.copy())
+            of = self._fault("offset")
+            if of is not None and self._motion_time >= of.after_motion_s:
+                self._faults.remove(of)
+                self._joint_bias = np.array([of.offset_rad, 0.0, 0.0, 0.0, 0.0, 0.0])
             es = self._fault("estop")
             if es is not None and self._motion_time >= es.after_motion_s:
                 self._faults.remove(es)

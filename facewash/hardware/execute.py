@@ -45,6 +45,9 @@ __all__ = [
     "RegionReport",
     "ExecutionReport",
     "TrackingError",
+    "StreamStalled",
+    "ExecuteConfigError",
+    "tracking_window",
     "ArmNotReady",
     "ArmSession",
     "TransferBlocked",
@@ -58,6 +61,15 @@ __all__ = [
 
 class TrackingError(RM65Error):
     """Measured joints deviate from the commanded ones beyond the bound."""
+
+
+class StreamStalled(RM65Error):
+    """This host's own ``movej_canfd`` stream left a gap between two frames longer than
+    ``ExecuteConfig.stream_stall_limit`` (the arm held still meanwhile); not a tracking error."""
+
+
+class ExecuteConfigError(ValueError):
+    """An :class:`ExecuteConfig` field is out of range (the message names the field)."""
 
 
 class ArmNotReady(RM65Error):
@@ -76,8 +88,13 @@ class ExecuteConfig:
     ``period``: movej_canfd frame period (<= 0.01 s high-follow, <= 0.02 s low-follow);
     ``approach_speed`` / ``retreat_speed``: movej speed ratio (%) to the first sample / safe
     pose; ``tracking_tol``: max |measured - commanded| per joint while streaming (rad; compared
-    with the closest of the last ``tracking_lag_frames`` frames, the arm lags by a frame or
-    two); ``settle_tol`` / ``settle_timeout``: arrival at the end of a stream; ``state_poll``:
+    with the closest frame the arm could be at, :func:`tracking_window`: every frame sent from
+    the last one sent at least ``tracking_lag`` s before the state request (time-based, from
+    the actual send times) or ``tracking_lag_frames`` frames before it, whichever is older, up
+    to the last frame sent before the reply); ``stream_stall_limit`` (s): a gap between two
+    consecutive frames sent longer than this stops the arm with :class:`StreamStalled`
+    ("stream stalled N ms"); ``settle_tol`` / ``settle_timeout``: arrival at the end of a
+    stream; ``state_poll``:
     period of ``get_current_arm_state`` polls while moving (s; >= 0.02 for 2nd-gen Ethernet);
     ``reply_timeout``: bound on every reply; ``completion_margin``: added to the estimated movej
     time to bound the wait for ``current_trajectory_state``; ``q_safe``: optional joint pose to
@@ -93,6 +110,8 @@ class ExecuteConfig:
     retreat_speed: float = 10.0
     tracking_tol: float = 0.05
     tracking_lag_frames: int = 5
+    tracking_lag: float = 0.05
+    stream_stall_limit: float = 0.5
     settle_tol: float = 0.003
     settle_timeout: float = 2.0
     state_poll: float = 0.02
@@ -111,12 +130,60 @@ class ExecuteConfig:
     transfer_check_step: float = 0.02
 
     def __post_init__(self) -> None:
-        if not (0 < self.tracking_tol < 0.5):
-            raise ValueError(f"ExecuteConfig.tracking_tol={self.tracking_tol} rad: (0, 0.5)")
-        if not (1 <= self.approach_speed <= 50 and 1 <= self.retreat_speed <= 50):
-            raise ValueError("ExecuteConfig approach/retreat speed: 1..50 % (low speed only)")
-        if self.q_safe is not None and len(self.q_safe) != 6:
-            raise ValueError("ExecuteConfig.q_safe: 6 joint angles (rad)")
+        def bad(name: str, rule: str) -> ExecuteConfigError:
+            return ExecuteConfigError(f"ExecuteConfig.{name}={getattr(self, name)!r}: {rule}")
+
+        def num(name: str) -> float:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
+                raise bad(name, "must be a finite number")
+            return float(v)
+
+        period = num("period")
+        if not (0.002 <= period <= 0.02):
+            raise bad("period", "movej_canfd period 0.002..0.02 s (<= 0.01 s with follow)")
+        if self.follow and period > 0.01 + 1e-12:
+            raise bad("period", "high-follow (follow=True) needs a period <= 0.01 s")
+        if not (0 < num("tracking_tol") < 0.5):
+            raise bad("tracking_tol", "(0, 0.5) rad")
+        for name in ("approach_speed", "retreat_speed"):
+            if not (1 <= num(name) <= 50):
+                raise bad(name, "1..50 % (low speed only)")
+        if not isinstance(self.tracking_lag_frames, int) or self.tracking_lag_frames < 0:
+            raise bad("tracking_lag_frames", "an integer >= 0")
+        if not (0 <= num("tracking_lag") <= 1.0):
+            raise bad("tracking_lag", "0..1 s")
+        if not (num("stream_stall_limit") > 2 * period):
+            raise bad("stream_stall_limit", f"> 2 periods ({2 * period:.3f} s)")
+        if not (0 < num("settle_tol") < 0.1):
+            raise bad("settle_tol", "(0, 0.1) rad")
+        for name in ("settle_timeout", "reply_timeout", "completion_margin"):
+            if not (num(name) > 0):
+                raise bad(name, "> 0 s")
+        if not (0.005 <= num("state_poll") <= 1.0):
+            raise bad("state_poll", "0.005..1 s")
+        if not (num("transfer_clearance") >= 0):
+            raise bad("transfer_clearance", ">= 0 m")
+        if not (num("tool_payload_kg") >= 0):
+            raise bad("tool_payload_kg", ">= 0 kg")
+        if not (0 < num("transfer_check_step") <= 0.2):
+            raise bad("transfer_check_step", "(0, 0.2] rad")
+        if not (0.001 <= num("udp_push_cycle") <= 1.0):
+            raise bad("udp_push_cycle", "0.001..1 s")
+        if not (num("udp_push_max_age") > 0):
+            raise bad("udp_push_max_age", "> 0 s")
+        if self.udp_push_port is not None and not (
+            isinstance(self.udp_push_port, int) and 0 <= self.udp_push_port < 65536
+        ):
+            raise bad("udp_push_port", "0..65535 (0 = any free port) or None")
+        if self.q_safe is not None:
+            q = np.asarray(self.q_safe, dtype=float)
+            if q.shape != (6,) or not np.all(np.isfinite(q)):
+                raise bad("q_safe", "6 finite joint angles (rad)")
+            if np.any(q < rm65.Q_LOWER) or np.any(q > rm65.Q_UPPER):
+                raise bad("q_safe", "outside the RM65 joint limits")
+        if not isinstance(self.tool_name, str) or not self.tool_name:
+            raise bad("tool_name", "a non-empty name")
 
 
 @dataclass
@@ -274,6 +341,31 @@ def _movej_time(dq: np.ndarray, v: float) -> float:
     return float(np.max(1.5 * np.abs(dq) / (v / 100.0 * rm65.QD_MAX)))
 
 
+def tracking_window(
+    t_sent: np.ndarray,
+    k0: int,
+    k1: int,
+    t_req: float,
+    lag: float,
+    lag_frames: int,
+) -> tuple[int, int]:
+    """Frames ``[lo, hi)`` a measured state could correspond to (time-based lag).
+
+    ``t_sent`` (monotonic s): when each frame was actually sent; ``k0`` / ``k1``: frames sent
+    before the state request / before its reply; ``t_req`` (monotonic s): the request time;
+    ``lag`` (s): how long the arm may take to apply a frame; ``lag_frames``: at least this many
+    frames before ``k0`` are allowed too. ``lo`` is the most recent frame sent at or before
+    ``t_req - lag`` (the newest frame the arm must have applied; older ones it has passed), or
+    ``k0 - 1 - lag_frames`` when that is older; ``hi = k1``. After a stall of the host's own
+    stream the arm holds the last frame sent before the gap, which stays inside the window
+    however long the gap was."""
+    k0 = max(0, min(int(k0), len(t_sent)))
+    i = int(np.searchsorted(np.asarray(t_sent[:k0]), t_req - lag, side="right")) - 1
+    lo = max(0, min(i, k0 - 1 - int(lag_frames)))
+    hi = max(lo + 1, int(k1))
+    return lo, hi
+
+
 class _TrackingMonitor:
     """Polls the arm's state every ``state_poll`` s in its own thread while a stream runs, so
     the stream never waits for a reply. Each measured ``q`` is compared with the frames sent
@@ -285,6 +377,7 @@ class _TrackingMonitor:
     def __init__(self, sess: ArmSession, name: str, qs: np.ndarray) -> None:
         self.sess, self.name, self.qs = sess, name, qs
         self.frames_sent = [0]
+        self.t_sent = np.full(len(qs), np.inf)  # monotonic send time of each frame (s)
         self.t_meas: list[float] = []
         self.q_meas: list[np.ndarray] = []
         self.max_err = 0.0
@@ -315,15 +408,17 @@ class _TrackingMonitor:
                 self.t_meas.append(0.5 * (t_req + time.monotonic()))  # mid round trip
                 self.q_meas.append(st.q)
                 if k1 > 0:
-                    lo = max(0, k0 - 1 - cfg.tracking_lag_frames)
-                    recent = self.qs[lo:k1]
+                    lo, hi = tracking_window(
+                        self.t_sent, k0, k1, t_req, cfg.tracking_lag, cfg.tracking_lag_frames
+                    )
+                    recent = self.qs[lo:hi]
                     err = float(np.min(np.max(np.abs(recent - st.q), axis=1)))
                     self.max_err = max(self.max_err, err)
                     if err > cfg.tracking_tol:
                         raise TrackingError(
                             f"{self.name}: frame {k1 - 1}: measured joints {np.rad2deg(err):.2f}"
-                            f" deg from the commanded ones (bound "
-                            f"{np.rad2deg(cfg.tracking_tol):.2f} deg)"
+                            f" deg from the closest of the commanded frames {lo}..{hi - 1} "
+                            f"(bound {np.rad2deg(cfg.tracking_tol):.2f} deg)"
                         )
                 self._stop.wait(cfg.state_poll)
         except BaseException as e:  # noqa: BLE001 - handed to the streaming thread
@@ -433,10 +528,20 @@ class ArmSession:
         self.client.begin_canfd(self.state().q)
         mon = _TrackingMonitor(self, name, qs)
         self.last_monitor = mon  # its (t_meas, q_meas) history stays readable afterwards
-        frames_sent = mon.frames_sent
+        frames_sent, t_sent = mon.frames_sent, mon.t_sent
 
         def on_frame(k: int, q_k: np.ndarray) -> None:
+            now = time.monotonic()
+            t_sent[k] = now
             frames_sent[0] = k + 1
+            if k > 0 and now - t_sent[k - 1] > cfg.stream_stall_limit:
+                gap = now - t_sent[k - 1]
+                self.log.note("stream_stall", region=name, frame=k, gap=gap)
+                raise StreamStalled(
+                    f"{name}: stream stalled {gap * 1000:.0f} ms before frame {k} (limit "
+                    f"{cfg.stream_stall_limit * 1000:.0f} ms; this host could not keep the "
+                    f"{cfg.period * 1000:.0f} ms movej_canfd period)"
+                )
             mon.raise_if_failed()
             if hook is not None:
                 hook(k, t[0] + k * cfg.period, q_k)
