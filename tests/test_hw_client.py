@@ -161,22 +161,43 @@ def test_sim_movej_movel_tool_frame_and_completion() -> None:
         ]
         X_rep = cl.get_current_arm_state().X_pose
         assert np.linalg.norm(X_rep[:3, 3] - (X_BE @ X_ET)[:3, 3]) < 2e-5  # 0.001 deg wire
-        # movel: the TCP moves 3 cm along -z_B in a straight line
+        # movel: the TCP moves 3 cm along -z_B in a straight line. Sampled deterministically:
+        # the move is paused at once, then stepped (continue, wait until the simulator has
+        # integrated at least one more motion step, pause, read the reported pose) until the
+        # completion message, so the samples do not depend on how busy the machine is.
         X_goal = X_rep.copy()
         X_goal[2, 3] -= 0.03
-        cl.movel(X_goal, v=50)
+        cl.movel(X_goal, v=5)  # ~0.36 s of motion at speed factor 10: >= 7 physics steps
+        cl.set_arm_pause()
         pts = []
-        while True:
-            try:
-                cl.wait_trajectory(timeout=0.01)
+        done = False
+        while not done:
+            n_steps = len(sim.history()[0])
+            cl.set_arm_continue()
+            while len(sim.history()[0]) == n_steps and not done:
+                try:  # waits on the completion message (a short move may end right here)
+                    cl.wait_trajectory(timeout=0.001)
+                    done = True
+                except ReplyTimeout:
+                    pass
+            if done:
                 break
+            cl.set_arm_pause()
+            pts.append(cl.get_current_arm_state().X_pose[:3, 3])
+            try:
+                cl.wait_trajectory(timeout=0.0)
+                done = True
             except ReplyTimeout:
-                pts.append(cl.get_current_arm_state().X_pose[:3, 3])
+                pass
         X_end = cl.get_current_arm_state().X_pose
         assert np.linalg.norm(X_end[:3, 3] - X_goal[:3, 3]) < 1e-5
         assert rotation_angle(X_end[:3, :3].T @ X_rep[:3, :3]) < 2e-3
         pts = np.array(pts)
-        assert len(pts) >= 3
+        # at least 3 samples of the paused arm strictly mid-move, none beyond start or goal
+        z = pts[:, 2]
+        assert np.all((z <= X_rep[2, 3] + 1e-6) & (z >= X_goal[2, 3] - 1e-6))
+        assert np.sum((z < X_rep[2, 3] - 1e-6) & (z > X_goal[2, 3] + 1e-6)) >= 3
+        assert np.all(np.diff(z) <= 1e-6)  # monotone along the line
         off_line = np.linalg.norm(pts[:, :2] - X_rep[:2, 3], axis=1)
         assert np.max(off_line) < 1e-4
 
