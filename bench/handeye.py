@@ -13,7 +13,7 @@ is equivariant to it). Reported per capture and on average: fused-cloud RMS dist
 true surface, landmark error median / p95, hand-eye error vs truth.json
 ``T_flange_camera_true`` (translation mm, rotation deg).
 
-    .venv/bin/python bench/handeye.py             # 8 captures x 45 frames
+    .venv/bin/python bench/handeye.py             # 10 captures x 45 frames
     .venv/bin/python bench/handeye.py --quick     # the 2 held-out captures
 Captures are cached in --work (default /tmp/facewash_handeye_caps).
 """
@@ -34,6 +34,8 @@ CAPTURES = [  # name, seed, head yaw (deg)
     ("yaw+10_s9", 9, 10.0),
     ("yaw-4_s13", 13, -4.0),
     ("moved+pitch_s2", 2, None),
+    ("yaw+3_s21", 21, 3.0),  # added after the defaults were fixed (fresh seeds)
+    ("yaw-7_s17", 17, -7.0),
 ]
 
 
