@@ -24,7 +24,7 @@ from facewash.hardware.client import parse_host_port
 from facewash.hardware.execute import ArmSession, ExecuteConfig, RegionReport, resample_joints
 from facewash.hardware.protocol import RM65Error
 from facewash.hardware.session_log import SessionLog, new_log_path
-from facewash.io.capture import CameraIntrinsics, CaptureWriter, ensure_empty_dir
+from facewash.io.capture import CaptureWriter, ensure_empty_dir
 from facewash.models.cell_config import CellConfig, head_pose
 from facewash.robot import rm65
 from facewash.robot.kinematics import fk_flange
@@ -63,47 +63,27 @@ class RealSenseSource:
     ``.bag`` file (pyrealsense2). ``intrinsics`` are read from the stream (colour camera)."""
 
     def __init__(self, camera: str | Path, width: int = 640, height: int = 480, fps: int = 30):
-        import pyrealsense2 as rs
+        from facewash.io.realsense import RealSenseOpenError, start_realsense
 
-        self._rs = rs
         self.name = str(camera)
-        cfg = rs.config()
         self.is_file = self.name != "realsense"
-        if self.is_file:
-            path = Path(camera)
-            if not path.is_file():
-                raise FileNotFoundError(f"--camera {path}: recording not found")
-            cfg.enable_device_from_file(str(path), repeat_playback=False)
-        else:
-            cfg.enable_stream(rs.stream.color, width, height, rs.format.rgb8, fps)
-            cfg.enable_stream(rs.stream.depth, width, height, rs.format.z16, fps)
-        self._pipe = rs.pipeline()
+        if self.is_file and not Path(camera).is_file():
+            raise FileNotFoundError(f"--camera {camera}: recording not found")
         try:
-            profile = self._pipe.start(cfg)
-        except RuntimeError as e:
-            raise CameraError(
-                f"--camera {self.name}: cannot start the RealSense pipeline: {e}"
-            ) from e
-        if self.is_file:
-            profile.get_device().as_playback().set_real_time(True)
+            st = start_realsense(
+                Path(camera) if self.is_file else None,
+                width,
+                height,
+                fps,
+                realtime=True,
+                name=f"--camera {self.name}",
+            )
+        except RealSenseOpenError as e:
+            raise CameraError(str(e)) from None
+        rs = self._rs = st.rs
+        self._pipe = st.pipe
         self._align = rs.align(rs.stream.color)
-        vp = profile.get_stream(rs.stream.color).as_video_stream_profile()
-        intr = vp.get_intrinsics()
-        try:
-            scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
-        except RuntimeError:
-            scale = 0.001
-        coeffs = tuple(float(c) for c in list(intr.coeffs)[:5])
-        self.intrinsics = CameraIntrinsics(
-            width=int(intr.width),
-            height=int(intr.height),
-            fx=float(intr.fx),
-            fy=float(intr.fy),
-            cx=float(intr.ppx),
-            cy=float(intr.ppy),
-            depth_scale=scale,
-            distortion=coeffs + (0.0,) * (5 - len(coeffs)),
-        )
+        self.intrinsics = st.intrinsics
 
     def poll(self) -> bool:
         """Fetch the newest frameset if one arrived (cheap; no alignment). True if new."""

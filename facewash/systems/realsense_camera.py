@@ -24,8 +24,6 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from facewash.io.capture import CameraIntrinsics
-
 __all__ = ["RealSenseError", "RealSenseFrame", "RealSenseCamera"]
 
 
@@ -61,51 +59,22 @@ class RealSenseCamera(LeafSystem):
         timeout: float = 5.0,
     ) -> None:
         super().__init__()
-        import pyrealsense2 as rs
+        from facewash.io.realsense import RealSenseOpenError, start_realsense
 
-        self._rs = rs
         self._source = str(source)
         self._timeout_ms = int(timeout * 1000)
-        cfg = rs.config()
-        self._playback = None
-        if self._source != "live":
-            path = Path(source)
-            if not path.is_file():
-                raise RealSenseError(f"{path}: no such RealSense recording")
-            cfg.enable_device_from_file(str(path), repeat_playback=False)
-        else:
-            cfg.enable_stream(rs.stream.depth, width, height, rs.format.z16, fps)
-            cfg.enable_stream(rs.stream.color, width, height, rs.format.rgb8, fps)
-        self._pipe = rs.pipeline()
         try:
-            profile = self._pipe.start(cfg)
-        except RuntimeError as e:
-            raise RealSenseError(
-                f"{self._source}: cannot start the RealSense pipeline ({e})"
-            ) from None
-        dev = profile.get_device()
-        if self._source != "live":
-            self._playback = dev.as_playback()
-            self._playback.set_real_time(bool(realtime))
-        try:
-            self._depth_scale = float(dev.first_depth_sensor().get_depth_scale())
-            cprof = profile.get_stream(rs.stream.color).as_video_stream_profile()
-        except RuntimeError as e:
-            self._pipe.stop()
-            raise RealSenseError(
-                f"{self._source}: needs a depth and a colour stream ({e})"
-            ) from None
+            st = start_realsense(
+                None if self._source == "live" else Path(source), width, height, fps, realtime
+            )
+        except RealSenseOpenError as e:
+            raise RealSenseError(str(e)) from None
+        rs = self._rs = st.rs
+        self._pipe, profile, self._playback = st.pipe, st.profile, st.playback
+        self.intrinsics = st.intrinsics
+        self._depth_scale = st.intrinsics.depth_scale
+        cprof = profile.get_stream(rs.stream.color).as_video_stream_profile()
         ci = cprof.get_intrinsics()
-        self.intrinsics = CameraIntrinsics(
-            int(ci.width),
-            int(ci.height),
-            float(ci.fx),
-            float(ci.fy),
-            float(ci.ppx),
-            float(ci.ppy),
-            self._depth_scale,
-            tuple(float(c) for c in ci.coeffs),
-        )
         if align is None:  # align unless depth is already in the colour frame
             dprof = profile.get_stream(rs.stream.depth).as_video_stream_profile()
             di = dprof.get_intrinsics()
