@@ -16,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from facewash.robot.transforms import is_rigid
+from facewash.robot.transforms import check_pose, is_rigid
 
 CAPTURE_FORMAT = "facewash.capture/1"
 TRUTH_FORMAT = "facewash.truth/1"
@@ -162,18 +162,7 @@ class Capture:
 
 
 def _pose(value: Any, where: str, tol: float = 1e-4) -> np.ndarray:
-    try:
-        X = np.array(value, dtype=float)
-    except (TypeError, ValueError) as e:
-        raise CaptureError(f"{where}: not a 4x4 numeric matrix ({e})") from None
-    if X.shape != (4, 4):
-        raise CaptureError(f"{where}: must be a 4x4 matrix, got shape {X.shape}")
-    if not is_rigid(X, tol=tol):
-        raise CaptureError(
-            f"{where}: not a rigid transform (rotation must be orthonormal with det +1, "
-            "last row 0 0 0 1)"
-        )
-    return X
+    return check_pose(value, where, tol, CaptureError)
 
 
 def _number(d: dict[str, Any], key: str, where: str, positive: bool = False) -> float:

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from facewash.robot.rm65 import A2, D1, D4, D6, MDH, Q_LOWER, Q_UPPER
+from facewash.robot.transforms import check_pose
 
 __all__ = [
     "FLAG_ZERO_TOL",
@@ -289,23 +290,7 @@ class IkSolution:
 
 def _check_pose(X: np.ndarray, name: str, tol: float = 1e-6) -> np.ndarray:
     """Return ``X`` as a float (4,4) array or raise :class:`MalformedPoseError` naming it."""
-    try:
-        X = np.asarray(X, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise MalformedPoseError(f"{name}: not a numeric 4x4 array ({exc})") from None
-    if X.shape != (4, 4):
-        raise MalformedPoseError(f"{name}: expected a 4x4 pose, got shape {X.shape}")
-    if not np.all(np.isfinite(X)):
-        raise MalformedPoseError(f"{name}: pose has non-finite entries")
-    R = X[:3, :3]
-    err = np.abs(R.T @ R - np.eye(3)).max()
-    if err > tol or abs(np.linalg.det(R) - 1.0) > tol:
-        raise MalformedPoseError(
-            f"{name}: rotation block is not a proper rotation (|R^T R - I| = {err:.2e})"
-        )
-    if np.abs(X[3] - (0.0, 0.0, 0.0, 1.0)).max() > tol:
-        raise MalformedPoseError(f"{name}: last row is {X[3].tolist()}, expected [0, 0, 0, 1]")
-    return X
+    return check_pose(X, name, tol, MalformedPoseError)
 
 
 def _check_limits(q_lower: np.ndarray, q_upper: np.ndarray) -> tuple[list[float], list[float]]:

@@ -13,6 +13,7 @@ __all__ = [
     "make_pose",
     "invert",
     "is_rigid",
+    "check_pose",
     "rotation_angle",
     "pose_distance",
     "quat_wxyz",
@@ -54,6 +55,36 @@ def is_rigid(X: np.ndarray, tol: float = 1e-6) -> bool:
         and abs(np.linalg.det(R) - 1.0) < tol
         and np.allclose(X[3], [0, 0, 0, 1], atol=tol)
     )
+
+
+def check_pose(
+    X: object, name: str, tol: float = 1e-6, error: type[ValueError] = ValueError
+) -> np.ndarray:
+    """``X`` as a float (4, 4) rigid transform, or raise ``error`` (a ValueError subclass) whose
+    message names ``name`` (a file/field/frame) and the precise reason: not numeric, wrong
+    shape, non-finite entries, rotation block not orthonormal with det +1, last row not
+    0 0 0 1 (each within ``tol``). The one 4x4 pose validation of io and robot."""
+    try:
+        A = np.asarray(X, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise error(f"{name}: not a numeric 4x4 matrix ({exc})") from None
+    if A.shape != (4, 4):
+        raise error(f"{name}: must be a 4x4 matrix, got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise error(f"{name}: pose has non-finite entries")
+    R = A[:3, :3]
+    err = float(np.abs(R.T @ R - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if err > tol or abs(det - 1.0) > tol:
+        raise error(
+            f"{name}: not a rigid transform: rotation block is not a proper rotation "
+            f"(|R^T R - I| = {err:.2e}, det = {det:.6f}; orthonormal with det +1 required)"
+        )
+    if np.abs(A[3] - (0.0, 0.0, 0.0, 1.0)).max() > tol:
+        raise error(
+            f"{name}: not a rigid transform: last row is {A[3].tolist()}, expected [0, 0, 0, 1]"
+        )
+    return A
 
 
 def rotation_angle(R_AB: np.ndarray) -> float:
