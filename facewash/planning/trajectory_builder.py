@@ -11,9 +11,11 @@ Samples that fail (no IK within limits, another configuration, a joint step abov
 after local refinement, or a link/camera/housing clearance below the bound) are repaired in
 their contact segment: a new knot is planned at the middle of the failing knot interval (surface
 point, normal, free z rotation closest in joints to the interval's mean, attitude bisection
-towards the initial attitude if needed); when the interval is already short or no such knot is
-feasible, the worse of its two knots is dropped. Repeat until every sample passes (or the
-iteration budget is spent: then the plan is reported invalid, never silently "fixed").
+towards the initial attitude if needed, the initial attitude clamped to ``max_tilt`` from the
+normal or taken from the tilt cone when the anchor's cannot reach the knot); when the
+interval is already short or no such knot is feasible, the worse of its two knots is dropped.
+Repeat until every sample passes (or the iteration budget is spent: then the plan is reported
+invalid, never silently "fixed").
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from facewash.planning.attitude import align_z, bisect_weight, rot_z, slerp
+from facewash.planning.attitude import align_z, bisect_weight, clamp_tilt, rot_z, slerp, tilt_cone
 from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
 from facewash.planning.joint_trajectory import unwrap_j6
 from facewash.planning.normals import estimate_normals
@@ -248,10 +250,26 @@ class TrajectoryBuilder:
         n = n[0]
         pc = p - cfg.press_depth * n
         q_ref = 0.5 * (qa + qb)
-        R_ideal = align_z(self.R_init, -n)
+        # Initial attitude: the anchor view's, turned to within max_tilt of the normal; if even
+        # that cannot reach the knot, the smallest tilt cone (as for the waypoints) that can.
+        R_start = clamp_tilt(self.R_init, -n, cfg.max_tilt)
+
+        def reach(R: np.ndarray) -> bool:
+            X = np.broadcast_to(np.eye(4), (len(self.Rz), 4, 4)).copy()
+            X[:, :3, :3] = np.einsum("ij,kjl->kil", R, self.Rz)
+            X[:, :3, 3] = pc
+            return bool(np.any(np.isfinite(self._ik(X, q_ref, margins=True)[:, 0])))
+
+        if not reach(R_start):
+            tilts = np.linspace(cfg.max_tilt / cfg.tilt_steps, cfg.max_tilt, cfg.tilt_steps)
+            cands = (R for t in tilts for R in tilt_cone(self.R_init, -n, float(t), cfg.tilt_dirs))
+            R_start = next((R for R in cands if reach(R)), None)
+            if R_start is None:
+                return None
+        R_ideal = align_z(R_start, -n)
 
         def rungs(w: float):
-            Rw = slerp(self.R_init, R_ideal, w)
+            Rw = slerp(R_start, R_ideal, w)
             R = np.einsum("ij,kjl->kil", Rw, self.Rz)
             X = np.broadcast_to(np.eye(4), (len(R), 4, 4)).copy()
             X[:, :3, :3] = R
