@@ -11,10 +11,16 @@ Modules (one concept each):
   tool frames, completion via ``current_trajectory_state``.
 - ``arm_sim``: :class:`ArmSimServer`, a protocol-level controller simulator on 127.0.0.1 with
   fault injection (:class:`Fault`, CLI ``--fault``); ``facewash arm-sim``.
-- ``plan_file``: plan-directory checks before anything moves (valid flag, SHA-256 of every
-  file, limits, speeds, FK of the joints = pose columns); ``write_joint_plan`` for bring-up.
+- ``plan_file``: plan-directory checks before anything moves (valid flag - the whole plan's,
+  or with ``--regions`` each selected region's -, SHA-256 of every file, limits, speeds, FK of
+  the joints = pose columns); CSV reading/writing and hashing are ``facewash.io.plan_io``'s;
+  ``write_joint_plan`` for bring-up.
 - ``execute``: :func:`execute_plan` (dry run by default) and :class:`ArmSession`;
-  ``facewash execute PLAN --arm HOST:PORT [--regions a,b] [--move]``.
+  ``facewash execute PLAN --arm HOST:PORT [--regions a,b] [--move]``. Tracking is checked
+  against the frames the arm could be at given their actual send times
+  (:func:`~facewash.hardware.execute.tracking_window`); a gap in our own stream beyond
+  ``ExecuteConfig.stream_stall_limit`` is a ``StreamStalled`` fault; a bad ``ExecuteConfig``
+  is an ``ExecuteConfigError`` (ValueError) before connecting.
 - ``acquire``: the real surround acquisition into a capture folder; ``facewash acquire``.
 - ``session_log``: JSON-lines log of every message sent and received (never overwritten).
 - ``state_poller``: background ``get_current_arm_state`` at a fixed period (RM65Driver).
@@ -27,4 +33,5 @@ Try it without an arm::
     facewash execute PLAN --arm 127.0.0.1:8080             # dry run: checks, no motion
     facewash execute PLAN --arm 127.0.0.1:8080 --move      # runs every region
     facewash arm-sim --port 8081 --fault estop=1.0 --fault delay=0.2@get_current_arm_state
+    facewash arm-sim --port 8082 --fault offset=0.1@0.5    # joint 1 follows 0.1 rad off
 """
