@@ -124,7 +124,7 @@ def _add_arm_sim(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         help="fault injection (repeatable): drop=N, delay=T[@command], latency=T[@command], "
-        "error=command:CODE, estop=T[:CODE], hang[=command]",
+        "error=command:CODE, estop=T[:CODE], hang[=command], offset=RAD[@T]",
     )
     p.add_argument(
         "--speed-factor", type=float, default=1.0, help="planned moves run this much faster"

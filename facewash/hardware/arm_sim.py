@@ -19,7 +19,9 @@ Fault injection (:class:`Fault`, CLI ``--fault``): ``drop=N`` close the connecti
 (N+1)-th message arrives; ``delay=T[@command]`` answer after T s, stalling the connection;
 ``latency=T[@command]`` answer T s later without stalling; ``error=command:code``
 answer that command with a failure and the code; ``estop=T[:code]`` after T s of motion stop
-the arm and report the code (default 0x100D); ``hang[=command]`` never send the completion.
+the arm and report the code (default 0x100D); ``hang[=command]`` never send the completion;
+``offset=RAD[@T]`` after T s of motion joint 1 follows movej_canfd frames RAD off (a tracking
+deviation with no error code).
 """
 
 from __future__ import annotations
