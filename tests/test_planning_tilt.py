@@ -1,9 +1,9 @@
 """Tilted brush attitudes for the lateral regions (ours): waypoints that no anchor view's
-attitude reaches along the normal get a tilted initial attitude (within ``max_tilt``) and the
-bisection towards the ideal, instead of being dropped; the guarantees stay.
+attitude reaches at all get a tilted initial attitude (within ``max_tilt`` of the normal) and
+the bisection towards the ideal, instead of being dropped; the guarantees stay.
 
 On a synthetic reconstruction (canonical face, head turned 15 deg) the left lateral region is
-planned with the default ``max_tilt`` and with a 1 deg cone (~ normal-aligned only)."""
+planned with the default ``max_tilt`` and with a 1 deg cone (~ no cone: anchor bisection only)."""
 
 from __future__ import annotations
 
@@ -55,7 +55,9 @@ def test_tilted_plans_keep_the_guarantees(lateral_plans, key):
     cfg, rp = lateral_plans[key]
     m = rp.metrics
     assert rp.samples > 10
-    assert m["waypoint_tilt_max"] <= cfg.max_tilt + 1e-6
+    assert 0.0 <= m["waypoint_tilt_mean"] <= m["waypoint_tilt_max"] < np.pi / 2
+    if key == "tilt":
+        assert m["waypoints_tilt_cone"] > 0  # the cone is what kept the extra waypoints
     assert m["configuration_flips"] == 0 and m["samples_off_config"] == 0
     assert m["ik_failures"] == 0 and m["joint_limit_violations"] == 0
     assert m["max_joint_step"] <= cfg.max_joint_step + 1e-7

@@ -44,13 +44,13 @@ class PlanConfig:
         bisect_eps [0.01]: tolerance on the Slerp weight between the initial (anchor view) and
             the ideal (normal-aligned) attitude.
         z_samples [24]: samples of the free rotation about the brush axis (ours only).
-        max_tilt [40 deg]: largest angle (ours) between the brush axis and the inward normal at
-            a waypoint; the soft round brush still contacts the skin when tilted this far. The
-            initial attitude of the bisection is first turned towards the ideal until it is
-            within this tilt; when no initial (anchor view) attitude reaches a waypoint, tilted
-            attitudes on cones of ``tilt_steps`` [8] angles up to ``max_tilt`` around the
-            normal, ``tilt_dirs`` [12] directions each, are tried (smallest tilt first) as the
-            initial attitude, then bisected towards the ideal as usual.
+        max_tilt [40 deg]: when no anchor view's attitude reaches a waypoint (or a repair
+            knot) at all, tilted attitudes on cones of ``tilt_steps`` [8] angles up to
+            ``max_tilt`` between the brush axis and the inward normal, ``tilt_dirs`` [12]
+            directions each, are tried (smallest tilt first) as the initial attitude, then
+            bisected towards the ideal as usual (the soft round brush still contacts the skin
+            tilted this far). Waypoints an anchor attitude reaches keep the plain bisection
+            from it (its tilt is not capped: see ``waypoint_tilt_max`` in the metrics).
         singularity_margin [10 deg]: waypoint rungs keep |q5| and |q3| at least this far from
             0 (wrist / elbow singularities) so interpolation between them stays well-conditioned.
         limit_margin [3 deg]: waypoint rungs stay this far inside the joint limits, so samples

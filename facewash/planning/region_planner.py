@@ -35,7 +35,6 @@ from facewash.planning.attitude import (
     align_z,
     angle_between,
     bisect_weight,
-    clamp_tilt,
     ladder_dp,
     rot_z,
     slerp,
@@ -287,7 +286,7 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
 
         for i in range(W):
             for R_alt in [R_init, *inp.R_alternatives]:
-                w = bisect_from(i, clamp_tilt(R_alt, -N[i], cfg.max_tilt))
+                w = bisect_from(i, R_alt)
                 if w is not None:
                     weights[i] = w
                     Qn[i] = node_q(i, w)

@@ -11,8 +11,8 @@ Samples that fail (no IK within limits, another configuration, a joint step abov
 after local refinement, or a link/camera/housing clearance below the bound) are repaired in
 their contact segment: a new knot is planned at the middle of the failing knot interval (surface
 point, normal, free z rotation closest in joints to the interval's mean, attitude bisection
-towards the initial attitude if needed, the initial attitude clamped to ``max_tilt`` from the
-normal or taken from the tilt cone when the anchor's cannot reach the knot); when the
+towards the initial attitude if needed, the initial attitude taken from the tilt cone when the
+anchor view's cannot reach the knot); when the
 interval is already short or no such knot is feasible, the worse of its two knots is dropped.
 Repeat until every sample passes (or the iteration budget is spent: then the plan is reported
 invalid, never silently "fixed").
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from facewash.planning.attitude import align_z, bisect_weight, clamp_tilt, rot_z, slerp, tilt_cone
+from facewash.planning.attitude import align_z, bisect_weight, rot_z, slerp, tilt_cone
 from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
 from facewash.planning.joint_trajectory import unwrap_j6
 from facewash.planning.normals import estimate_normals
@@ -250,9 +250,9 @@ class TrajectoryBuilder:
         n = n[0]
         pc = p - cfg.press_depth * n
         q_ref = 0.5 * (qa + qb)
-        # Initial attitude: the anchor view's, turned to within max_tilt of the normal; if even
-        # that cannot reach the knot, the smallest tilt cone (as for the waypoints) that can.
-        R_start = clamp_tilt(self.R_init, -n, cfg.max_tilt)
+        # Initial attitude: the anchor view's; if it cannot reach the knot, the smallest tilt
+        # cone (as for the waypoints) that can.
+        R_start = self.R_init
 
         def reach(R: np.ndarray) -> bool:
             X = np.broadcast_to(np.eye(4), (len(self.Rz), 4, 4)).copy()
