@@ -466,6 +466,7 @@ def test_a_real_deviation_is_still_a_tracking_error(plan_dir: Path) -> None:
         moving = server.moving
     assert not r.ok and "TrackingError" in r.message, r.message
     assert "from the closest of the commanded frames" in r.message
+    assert "longest send gap" in r.message and "state round trip" in r.message  # diagnosis
     assert r.stop_sent and not moving
 
 

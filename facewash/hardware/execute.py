@@ -405,7 +405,8 @@ class _TrackingMonitor:
                 t_req = time.monotonic()
                 st = self.sess.measured_state()
                 k1 = self.frames_sent[0]
-                self.t_meas.append(0.5 * (t_req + time.monotonic()))  # mid round trip
+                t_rep = time.monotonic()
+                self.t_meas.append(0.5 * (t_req + t_rep))  # mid round trip
                 self.q_meas.append(st.q)
                 if k1 > 0:
                     lo, hi = tracking_window(
@@ -415,10 +416,14 @@ class _TrackingMonitor:
                     err = float(np.min(np.max(np.abs(recent - st.q), axis=1)))
                     self.max_err = max(self.max_err, err)
                     if err > cfg.tracking_tol:
+                        gaps = np.diff(self.t_sent[:k1])
+                        gap = float(np.max(gaps)) if len(gaps) else 0.0
                         raise TrackingError(
                             f"{self.name}: frame {k1 - 1}: measured joints {np.rad2deg(err):.2f}"
                             f" deg from the closest of the commanded frames {lo}..{hi - 1} "
-                            f"(bound {np.rad2deg(cfg.tracking_tol):.2f} deg)"
+                            f"(bound {np.rad2deg(cfg.tracking_tol):.2f} deg; state round trip "
+                            f"{(t_rep - t_req) * 1000:.0f} ms, longest send gap "
+                            f"{gap * 1000:.0f} ms)"
                         )
                 self._stop.wait(cfg.state_poll)
         except BaseException as e:  # noqa: BLE001 - handed to the streaming thread
