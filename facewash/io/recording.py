@@ -51,9 +51,13 @@ def read_recording(
     out: list[tuple[str, int, float, np.ndarray]] = []
     q = rs.frame_queue(1024, keep_frames=True)
     sensors = dev.query_sensors()
+    # Hold the playback until every sensor is started: otherwise the first frames of a sensor
+    # started later are played before anyone listens, and are lost.
+    playback.pause()
     for s in sensors:
         s.open(s.get_stream_profiles())
         s.start(q)
+    playback.resume()
     try:
         # Drain until playback has stopped: a loaded machine may stall the playback thread, so
         # an empty queue alone does not mean the end.
