@@ -69,6 +69,20 @@ class CameraIntrinsics:
         """The 3x3 camera matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
+    @classmethod
+    def from_json(cls, cam: dict[str, Any]) -> CameraIntrinsics:
+        """From the ``camera`` object of the formats (KeyError/TypeError/ValueError if bad)."""
+        return cls(
+            int(cam["width"]),
+            int(cam["height"]),
+            float(cam["fx"]),
+            float(cam["fy"]),
+            float(cam["cx"]),
+            float(cam["cy"]),
+            float(cam.get("depth_scale", 0.001)),
+            tuple(float(v) for v in cam.get("distortion", [0.0] * 5)),
+        )
+
     def to_json(self) -> dict[str, Any]:
         return {
             "width": self.width,

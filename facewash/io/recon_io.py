@@ -187,16 +187,7 @@ def load_reconstruction(recon_dir: str | Path) -> Reconstruction:
         try:
             X_BC = np.array(a["T_base_camera"], float)
             cam = a["camera"]
-            intr = CameraIntrinsics(
-                int(cam["width"]),
-                int(cam["height"]),
-                float(cam["fx"]),
-                float(cam["fy"]),
-                float(cam["cx"]),
-                float(cam["cy"]),
-                float(cam.get("depth_scale", 0.001)),
-                tuple(float(v) for v in cam.get("distortion", [0] * 5)),
-            )
+            intr = CameraIntrinsics.from_json(cam)
         except (KeyError, TypeError, ValueError) as e:
             raise ReconIOError(f"{where}: missing or malformed field ({e})") from None
         if not is_rigid(X_BC, tol=1e-5):

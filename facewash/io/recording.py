@@ -21,12 +21,10 @@ from facewash.io.capture import (
     CameraIntrinsics,
     CaptureError,
     CaptureWriter,
-    Truth,
     load_capture,
-    load_truth,
 )
 
-__all__ = ["read_recording", "is_recording_capture", "expand_recording", "truth_of"]
+__all__ = ["read_recording", "is_recording_capture", "expand_recording"]
 
 
 def read_recording(
@@ -139,25 +137,9 @@ def expand_recording(capture: str | Path, out_dir: str | Path) -> Path:
     return out
 
 
-def truth_of(capture: str | Path) -> Truth | None:
-    """The ground truth next to a capture (recording-backed or not), or None."""
-    root = Path(capture)
-    root = root.parent if root.name == "capture.json" else root
-    return load_truth(root) if (root / "truth.json").is_file() else None
-
-
 def _intrinsics(cam: dict, jpath: Path) -> CameraIntrinsics:
     try:
-        return CameraIntrinsics(
-            int(cam["width"]),
-            int(cam["height"]),
-            float(cam["fx"]),
-            float(cam["fy"]),
-            float(cam["cx"]),
-            float(cam["cy"]),
-            float(cam.get("depth_scale", 0.001)),
-            tuple(float(v) for v in cam.get("distortion", [0, 0, 0, 0, 0])),
-        )
+        return CameraIntrinsics.from_json(cam)
     except (KeyError, TypeError, ValueError) as e:
         raise CaptureError(f"{jpath}: camera: missing or malformed field ({e})") from None
 
