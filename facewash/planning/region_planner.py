@@ -360,17 +360,23 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     # flown in this configuration) are left out and the rest rebuilt: coverage may drop (and
     # is then reported), but nothing unexecutable is kept.
     pieces_dropped = []
+    fail_count: dict[int, int] = {}
     for _ in range(6):
         builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B)
         traj = builder.build(X_knot, q_knot, pieces, N[kept], P[kept])
         if not builder.failing_pieces or len(np.unique(pieces)) <= 1:
             break
         size = {int(p): int(np.sum(pieces == p)) for p in np.unique(pieces)}
+        for group in builder.failing_pieces:
+            for p in set(group):
+                fail_count[p] = fail_count.get(p, 0) + 1
         drop = set()
         for group in builder.failing_pieces:
             g = [p for p in group if p in size]
             if g:
-                drop.add(min(g, key=lambda p: size[p]))
+                # The piece that keeps failing (e.g. the far end of every hop into it), else
+                # the smaller one.
+                drop.add(min(g, key=lambda p: (-fail_count[p], size[p])))
         if len(drop) >= len(size):
             break
         keep = ~np.isin(pieces, list(drop))
