@@ -35,6 +35,7 @@ from facewash.planning.attitude import (
     align_z,
     angle_between,
     bisect_weight,
+    clamp_tilt,
     ladder_dp,
     rot_z,
     slerp,
@@ -153,7 +154,28 @@ def _failed(inp: RegionInput, method: str, reason: str, t0: float) -> RegionPlan
 
 
 def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
-    """Plan, repair, time and verify one region with our method (see the module docstring)."""
+    """Plan, repair, time and verify one region with our method (see the module docstring).
+
+    If the plan is invalid, the region is planned once more with every anchor attitude first
+    turned to within ``max_tilt`` of the normal (a different, often more reachable start of
+    the bisection), and the better plan (valid first, then coverage) is returned; both went
+    through the same verification. ``metrics['tilt_clamped']`` says which one it is."""
+    t0 = time.perf_counter()
+    rp = _plan_region_ours(inp, ctx, clamp=False)
+    if rp.valid or rp.samples < 2:
+        return rp
+    rp2 = _plan_region_ours(inp, ctx, clamp=True)
+
+    def rank(p: RegionPlan) -> tuple:
+        return (bool(p.valid), p.samples >= 2, float(p.metrics.get("coverage", 0.0)))
+
+    best = rp2 if rank(rp2) > rank(rp) else rp
+    best.planning_time = time.perf_counter() - t0
+    best.metrics["planning_time"] = best.planning_time
+    return best
+
+
+def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> RegionPlan:
     t0 = time.perf_counter()
     cfg = ctx.cfg
     X_ET = cfg.tool.X_ET()
@@ -286,7 +308,7 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
 
         for i in range(W):
             for R_alt in [R_init, *inp.R_alternatives]:
-                w = bisect_from(i, R_alt)
+                w = bisect_from(i, clamp_tilt(R_alt, -N[i], cfg.max_tilt) if clamp else R_alt)
                 if w is not None:
                     weights[i] = w
                     Qn[i] = node_q(i, w)
@@ -394,6 +416,7 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     m["waypoint_tilt_mean"] = float(np.mean(tilt)) if len(tilt) else 0.0
     m["waypoint_tilt_max"] = float(np.max(tilt)) if len(tilt) else 0.0
     m["waypoints_tilt_cone"] = int(np.sum(tilted[kept]))
+    m["tilt_clamped"] = bool(clamp)
     m["pieces"] = int(len(np.unique(pieces)))
     m["pieces_dropped"] = [int(p) for p in pieces_dropped]
     plan.planning_time = time.perf_counter() - t0
