@@ -50,7 +50,9 @@ class PlanConfig:
             directions each, are tried (smallest tilt first) as the initial attitude, then
             bisected towards the ideal as usual (the soft round brush still contacts the skin
             tilted this far). Waypoints an anchor attitude reaches keep the plain bisection
-            from it (its tilt is not capped: see ``waypoint_tilt_max`` in the metrics).
+            from it (its tilt is not capped: see ``waypoint_tilt_max`` in the metrics); a
+            region whose plan is invalid is re-planned with those anchor attitudes first turned
+            to within ``max_tilt`` of the normal, and the better plan is kept.
         singularity_margin [10 deg]: waypoint rungs keep |q5| and |q3| at least this far from
             0 (wrist / elbow singularities) so interpolation between them stays well-conditioned.
         limit_margin [3 deg]: waypoint rungs stay this far inside the joint limits, so samples

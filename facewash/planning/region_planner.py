@@ -13,7 +13,10 @@ Frames: everything in the arm base {B}; tool {T} z into the skin; m, rad, s.
    rungs; a rung is feasible when the IK has a solution within the limits (minus
    ``limit_margin``), away from the wrist / elbow singularities (``singularity_margin``), in
    the region's configuration. If no rung of the ideal attitude is feasible, the Slerp weight
-   towards the ideal is bisected (largest weight with a feasible rung). Dynamic programming
+   towards the ideal is bisected (largest weight with a feasible rung). Where no anchor
+   attitude reaches a waypoint at all (or every rung of it collides), tilted attitudes on
+   cones around the normal (up to ``max_tilt``, smallest tilt first) become the initial
+   attitude of the bisection instead of dropping the waypoint. Dynamic programming
    over the ladder picks the rungs with the least joint motion; rungs it picks are checked for
    link clearance (Drake) and a colliding one is removed and the DP re-run. The configuration
    is the one with the most reachable waypoints and the cheapest ladder (up to three are
