@@ -65,7 +65,9 @@ class DemoConfig:
     animation would exceed ``max_animation_frames`` frames (keeps scene.html small).
     """
 
-    n_frames: int = 24
+    # 36 frames: measured 9/9 regions valid on the default head, 77 s in all; 24 frames left
+    # labial_mental at 93% coverage (below the 95% bound).
+    n_frames: int = 36
     methods: tuple[str, ...] = ("ours", "paper")
     animation_rate: float = 10.0
     detail_regions: tuple[str, ...] | None = None
