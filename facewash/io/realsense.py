@@ -10,6 +10,7 @@ lazily, so importing this module needs no camera library.
 
 from __future__ import annotations
 
+import datetime
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -76,6 +77,12 @@ def start_realsense(
         if recording is not None:
             playback = dev.as_playback()
             playback.set_real_time(bool(realtime))
+            if not realtime:
+                # pipe.start() already began playing in real time; frames played before the
+                # switch can be lost, so rewind to the first frame.
+                playback.pause()
+                playback.seek(datetime.timedelta(0))
+                playback.resume()
         depth_scale = float(dev.first_depth_sensor().get_depth_scale())
         ci = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
     except RuntimeError as e:
