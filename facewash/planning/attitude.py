@@ -13,6 +13,11 @@ the skin, so the ideal attitude has ``z_T = -n`` for the outward surface normal 
 * :func:`ladder_dp` chooses one sample of the free z rotation per waypoint by dynamic
   programming over the ladder graph (layers = waypoints, rungs = z samples) for the smallest
   joint motion.
+
+Speed: the rotation conversions call scipy's compiled rotation kernels directly (the same
+kernels ``scipy.spatial.transform.Rotation`` runs, without its per-call array-API overhead),
+so the results are the ones ``Rotation`` / ``Slerp`` give, at a fraction of the cost;
+:func:`slerp_batch` interpolates many pairs in one call.
 """
 
 from __future__ import annotations
@@ -22,10 +27,18 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+try:  # scipy's compiled rotation kernels (what Rotation runs for numpy input)
+    from scipy.spatial.transform import _rotation_cy as _cy
+
+    _cy.as_matrix(_cy.from_rotvec(np.zeros((1, 3)), degrees=False))
+except Exception:  # pragma: no cover - other scipy layouts: the public API, same results
+    _cy = None
+
 __all__ = [
     "rot_z",
     "align_z",
     "slerp",
+    "slerp_batch",
     "bisect_weight",
     "ladder_dp",
     "angle_between",
@@ -47,6 +60,36 @@ def angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0))
 
 
+def _rotvec_matrices(rv: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N,3,3) of rotation vectors (N,3) (rad), as ``Rotation.from_rotvec``."""
+    if _cy is None:
+        return Rotation.from_rotvec(rv).as_matrix()
+    return np.asarray(_cy.as_matrix(_cy.from_rotvec(rv, degrees=False)))
+
+
+def _slerp_rows(R0: np.ndarray, R1: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Slerp of rotation pairs (N,3,3), (N,3,3) at weights (N,) in (0, 1), row by row the same
+    operations as ``Slerp([0, 1], [R0, R1])([w])``: quaternions of both ends, the relative
+    rotation vector, scaled by w, composed onto R0 and renormalised."""
+    if _cy is None:
+        return np.stack(
+            [
+                Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([a, b])))([x]).as_matrix()[0]
+                for a, b, x in zip(R0, R1, w, strict=True)
+            ]
+        )
+    # Rotation matrices from our own products are orthonormal to round-off, for which the
+    # validated and the unvalidated conversions agree (the validation projects onto SO(3)).
+    q0 = _cy.from_matrix(R0, assume_valid=True)
+    q1 = _cy.from_matrix(R1, assume_valid=True)
+    rel = _cy.from_quat(_cy.compose_quat(_cy.inv(q0), q1), normalize=True, copy=False)
+    # Slerp's weight on the [0, 1] interval: (w - 0) / (1 - 0).
+    alpha = (np.asarray(w, dtype=float) - 0.0) / 1.0
+    qr = _cy.from_rotvec(np.asarray(_cy.as_rotvec(rel, degrees=False)) * alpha[:, None])
+    out = _cy.from_quat(_cy.compose_quat(q0, qr), normalize=True, copy=False)
+    return np.asarray(_cy.as_matrix(out))
+
+
 def align_z(R_ref: np.ndarray, z_target: np.ndarray) -> np.ndarray:
     """``R`` with ``R[:, 2] = z_target`` (unit, {B}) reached from ``R_ref`` by the smallest
     rotation (about ``z_ref x z_target``)."""
@@ -60,8 +103,8 @@ def align_z(R_ref: np.ndarray, z_target: np.ndarray) -> np.ndarray:
         if c > 0:
             return R_ref.copy()
         # Opposite: turn pi about the reference x axis.
-        return Rotation.from_rotvec(np.pi * R_ref[:, 0]).as_matrix() @ R_ref
-    return Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix() @ R_ref
+        return _rotvec_matrices((np.pi * R_ref[:, 0])[None])[0] @ R_ref
+    return _rotvec_matrices((axis / s * np.arctan2(s, c))[None])[0] @ R_ref
 
 
 def slerp(R0: np.ndarray, R1: np.ndarray, w: float) -> np.ndarray:
@@ -70,8 +113,24 @@ def slerp(R0: np.ndarray, R1: np.ndarray, w: float) -> np.ndarray:
         return R0.copy()
     if w >= 1.0:
         return R1.copy()
-    s = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([R0, R1])))
-    return s([w]).as_matrix()[0]
+    return _slerp_rows(np.asarray(R0, dtype=float)[None], np.asarray(R1, dtype=float)[None], [w])[0]
+
+
+def slerp_batch(R0: np.ndarray, R1: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """:func:`slerp` of many pairs at once: rotations (N,3,3) and (N,3,3), weights (N,) ->
+    (N,3,3); row i equals ``slerp(R0[i], R1[i], w[i])`` (R0 where w <= 0, R1 where w >= 1)."""
+    R0 = np.asarray(R0, dtype=float)
+    R1 = np.asarray(R1, dtype=float)
+    w = np.asarray(w, dtype=float)
+    if R0.ndim != 3 or R0.shape[1:] != (3, 3) or R1.shape != R0.shape or w.shape != R0.shape[:1]:
+        raise ValueError(
+            f"slerp_batch: expected (N,3,3), (N,3,3), (N,), got {R0.shape}, {R1.shape}, {w.shape}"
+        )
+    out = np.where((w <= 0.0)[:, None, None], R0, R1)
+    mid = np.flatnonzero((w > 0.0) & (w < 1.0))
+    if len(mid):
+        out[mid] = _slerp_rows(R0[mid], R1[mid], w[mid])
+    return out
 
 
 def clamp_tilt(R0: np.ndarray, z_ideal: np.ndarray, max_tilt: float) -> np.ndarray:
@@ -100,13 +159,10 @@ def tilt_cone(R_ref: np.ndarray, z_ideal: np.ndarray, tilt: float, n_dirs: int) 
         d = R1[:, 0]
     d = d / np.linalg.norm(d)
     e = np.cross(z, d)
-    out = np.empty((n_dirs, 3, 3))
-    for k in range(n_dirs):
-        a = 2.0 * np.pi * k / n_dirs
-        t = np.cos(a) * d + np.sin(a) * e  # tilt direction (unit, perpendicular to z)
-        axis = np.cross(z, t)  # turning z about this axis by +tilt moves it towards t
-        out[k] = Rotation.from_rotvec(tilt * axis).as_matrix() @ R1
-    return out
+    a = 2.0 * np.pi * np.arange(n_dirs) / n_dirs
+    t = np.cos(a)[:, None] * d + np.sin(a)[:, None] * e  # tilt directions (unit, perp. to z)
+    axis = np.cross(z, t)  # turning z about these axes by +tilt moves it towards t
+    return _rotvec_matrices(tilt * axis) @ R1
 
 
 def bisect_weight(feasible: Callable[[float], bool], eps: float = 0.01) -> float | None:
@@ -145,13 +201,19 @@ def ladder_dp(
     ``max_jump`` are forbidden unless a layer has no other way through (then the smallest jump
     is taken). ``start_q`` (6,) adds the motion from it to the first layer. Returns the chosen
     rung per layer (W,) int (-1 for a layer with no feasible rung) and the total cost.
+
+    Layers without a feasible rung are skipped (the chain continues from the last reachable
+    one). The edge costs of all layer pairs are computed in one batch; only the recursion over
+    the layers is sequential.
     """
-    W, K, _ = Q.shape
-    feas = np.all(np.isfinite(Q), axis=2)
+    Q = np.asarray(Q, dtype=float)
+    W, K, J = Q.shape
     INF = np.inf
-    cost = np.full(K, INF)
     if W == 0:
         return np.zeros(0, int), 0.0
+    feas = np.all(np.isfinite(Q), axis=2)
+    infeas = ~feas
+    any_feas = np.any(feas, axis=1).tolist()
     if start_q is not None:
         d0 = np.max(np.abs(Q[0] - start_q), axis=1)
         cost = np.where(feas[0], np.nan_to_num(d0, nan=INF), INF)
@@ -159,45 +221,61 @@ def ladder_dp(
         cost = np.where(feas[0], 0.0, INF)
     back = np.full((W, K), -1, dtype=int)
     dpsi = np.abs(np.angle(np.exp(1j * (psi[:, None] - psi[None, :]))))
-    last_ok = 0 if np.any(feas[0]) else -1
+    # Edges (prev, i): each reachable layer after the first and the reachable layer before it.
+    pairs = []
+    prev = 0 if any_feas[0] else -1
     for i in range(1, W):
-        if not np.any(feas[i]):
-            back[i] = -1
+        if any_feas[i]:
+            if prev >= 0:
+                pairs.append((prev, i))
+            prev = i
+    pair_of = {i: n for n, (_, i) in enumerate(pairs)}
+    if pairs:
+        dq = _max_abs_change(Q, np.array(pairs))  # (P, K_prev, K), NaN where a rung is out
+        np.nan_to_num(dq, copy=False, nan=INF)
+        edge = dq + rot_weight * dpsi
+        masked = np.where(dq <= max_jump, edge, INF)
+    cols = np.arange(K)
+    last_ok = 0 if any_feas[0] else -1
+    cost_finite = bool(np.isfinite(cost).any())
+    for i in range(1, W):
+        if not any_feas[i]:
             continue  # skip an unreachable layer: keep the previous costs
-        prev = i - 1
-        while prev >= 0 and not np.any(feas[prev]):
-            prev -= 1
-        if prev < 0 or not np.any(np.isfinite(cost)):
+        n = pair_of.get(i)
+        if n is None or not cost_finite:
             cost = np.where(feas[i], 0.0, INF)
+            cost_finite = True
             last_ok = i
             continue
-        dq = np.max(np.abs(Q[prev][:, None, :] - Q[i][None, :, :]), axis=2)  # (K_prev, K)
-        dq = np.nan_to_num(dq, nan=INF)
-        edge = dq + rot_weight * dpsi
-        allowed = dq <= max_jump
-        total = cost[:, None] + np.where(allowed, edge, INF)
-        if not np.any(np.isfinite(total)):
-            total = cost[:, None] + edge + 10.0  # forced jump, heavily penalised
-        best_prev = np.argmin(total, axis=0)
-        new = total[best_prev, np.arange(K)]
-        new = np.where(feas[i], new, INF)
-        back[i] = np.where(feas[i], best_prev, -1)
+        # Costs are finite or +inf (never NaN): a finite total exists iff a column minimum is.
+        total = cost[:, None] + masked[n]
+        best_prev = total.argmin(axis=0)
+        new = total[best_prev, cols]
+        if not np.isfinite(new).any():
+            total = cost[:, None] + edge[n] + 10.0  # forced jump, heavily penalised
+            best_prev = total.argmin(axis=0)
+            new = total[best_prev, cols]
+        out = infeas[i]
+        new[out] = INF
+        best_prev[out] = -1
+        back[i] = best_prev
         cost = new
+        cost_finite = bool(np.isfinite(new).any())
         last_ok = i
     choice = np.full(W, -1, dtype=int)
-    if last_ok < 0 or not np.any(np.isfinite(cost)):
+    if last_ok < 0 or not cost_finite:
         return choice, INF
     k = int(np.argmin(cost))
     total_cost = float(cost[k])
     i = last_ok
     while i >= 0:
-        if not np.any(feas[i]):
+        if not any_feas[i]:
             i -= 1
             continue
         choice[i] = k
         kp = back[i, k]
         i -= 1
-        while i >= 0 and not np.any(feas[i]):
+        while i >= 0 and not any_feas[i]:
             i -= 1
         if i < 0:
             break
@@ -206,3 +284,24 @@ def ladder_dp(
             kp = int(np.flatnonzero(feas[i])[0])
         k = int(kp)
     return choice, total_cost
+
+
+def _max_abs_change(Q: np.ndarray, pairs: np.ndarray, block: int = 256) -> np.ndarray:
+    """(P, K, K) max over joints of |Q[a, k] - Q[b, l]| for layer pairs (a, b) = pairs[p] of
+    ``Q`` (W,K,J); NaN where either rung has a NaN. One joint at a time on whole blocks (exact:
+    subtraction, abs and max round the same way in any order)."""
+    Qt = np.ascontiguousarray(np.moveaxis(Q, 2, 0))  # (J, W, K)
+    P, K, J = len(pairs), Q.shape[1], Q.shape[2]
+    out = np.empty((P, K, K))
+    for s in range(0, P, block):
+        ab = pairs[s : s + block]
+        A, B = Qt[:, ab[:, 0], :, None], Qt[:, ab[:, 1], None, :]
+        dq = out[s : s + block]
+        np.subtract(A[0], B[0], out=dq)
+        np.abs(dq, out=dq)
+        tmp = np.empty_like(dq)
+        for j in range(1, J):
+            np.subtract(A[j], B[j], out=tmp)
+            np.abs(tmp, out=tmp)
+            np.maximum(dq, tmp, out=dq)
+    return out
