@@ -743,6 +743,23 @@ def _wrap_np(a: np.ndarray) -> np.ndarray:
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
+def _batch_limits(q_lower: np.ndarray, q_upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Limits as float (6,) arrays (same checks and messages as :func:`_check_limits`)."""
+    if q_lower is Q_LOWER and q_upper is Q_UPPER:
+        return _Q_LOWER_F, _Q_UPPER_F
+    lo = np.asarray(q_lower, dtype=float)
+    hi = np.asarray(q_upper, dtype=float)
+    if lo.shape != (6,) or hi.shape != (6,) or not (lo <= hi).all():
+        _check_limits(q_lower, q_upper)  # raises with the precise reason
+    return lo, hi
+
+
+_Q_LOWER_F = np.asarray(Q_LOWER, dtype=float)
+_Q_UPPER_F = np.asarray(Q_UPPER, dtype=float)
+_2PI = 2.0 * np.pi
+_CONFIGS = frozenset((s, e, w) for s in (-1, 1) for e in (-1, 1) for w in (-1, 1))
+
+
 def ik_flange_batch(
     X_BE: np.ndarray,
     config: tuple[int, int, int],
@@ -758,14 +775,17 @@ def ik_flange_batch(
     At the wrist singularity q5 = 0 and q4 + q6 is split as in :func:`ik_flange`; at the shoulder
     singularity q1 is the seed's q1 (or 0). Near those singularities a returned row may carry a
     flag value of +1 where ``config`` asked for -1 (the two branches coincide there). Poses are
-    not checked for rigidity (use :func:`ik_flange` for validated single poses).
+    not checked for rigidity (use :func:`ik_flange` for validated single poses). Each row
+    depends only on its own pose (and seed row): one call on many poses gives the same rows as
+    one call per pose.
     """
     X = np.asarray(X_BE, dtype=float)
     if X.ndim != 3 or X.shape[1:] != (4, 4):
         raise MalformedPoseError(f"X_BE: expected poses of shape (N, 4, 4), got {X.shape}")
-    if len(config) != 3 or any(f not in (-1, 1) for f in config):
+    config = tuple(config)
+    if config not in _CONFIGS or len(config) != 3:
         raise ValueError(f"config: expected three flags in {{-1, +1}}, got {config}")
-    lo, hi = (np.asarray(v) for v in _check_limits(q_lower, q_upper))
+    lo, hi = _batch_limits(q_lower, q_upper)
     n = X.shape[0]
     shoulder, elbow, wrist = config
     seed = None
@@ -776,43 +796,50 @@ def ik_flange_batch(
             raise ValueError(
                 f"q_seed: expected shape (6,) or ({n}, 6), got {np.shape(q_seed)}"
             ) from None
-        if not np.all(np.isfinite(seed)):
+        if not np.isfinite(seed).all():
             raise ValueError("q_seed: non-finite joint values")
     R = X[:, :3, :3]
     w = X[:, :3, 3] - D6 * R[:, :, 2]
+    wx, wy = w[:, 0], w[:, 1]
     h = w[:, 2] - D1
-    r_h = np.hypot(w[:, 0], w[:, 1])
+    r_h = np.hypot(wx, wy)
     c3 = (r_h**2 + h**2 - A2**2 - D4**2) / (2.0 * A2 * D4)
     ok = (c3 <= 1.0 + _REACH_TOL) & (c3 >= -1.0 - _REACH_TOL)
-    q3a = np.arccos(np.clip(c3, -1.0, 1.0))
+    q3a = np.arccos(c3.clip(-1.0, 1.0))
     q3 = np.where(q3a < ELBOW_SINGULAR_TOL, 0.0, elbow * q3a)
     sing1 = r_h < SHOULDER_SINGULAR_TOL
-    q1 = np.arctan2(w[:, 1], w[:, 0])
+    q1 = np.arctan2(wy, wx)
     if shoulder < 0:
         q1 = _wrap_np(q1 + np.pi)
-    if np.any(sing1):
+    any_sing1 = sing1.any()
+    if any_sing1:
         q1 = np.where(sing1, seed[:, 0] if seed is not None else 0.0, q1)
     c1, s1 = np.cos(q1), np.sin(q1)
-    rho = np.where(sing1, c1 * w[:, 0] + s1 * w[:, 1], shoulder * r_h)
+    if any_sing1:
+        rho = np.where(sing1, c1 * wx + s1 * wy, shoulder * r_h)
+    else:
+        rho = shoulder * r_h
     k1 = A2 + D4 * np.cos(q3)
     k2 = D4 * np.sin(q3)
     q2 = _wrap_np(np.arctan2(-rho, h) - np.arctan2(k2, k1))
     u = q2 + q3
     cu, su = -np.cos(u), -np.sin(u)
-    a0 = c1[:, None] * R[:, 0, :] + s1[:, None] * R[:, 1, :]
-    a1 = -s1[:, None] * R[:, 0, :] + c1[:, None] * R[:, 1, :]
-    a2 = R[:, 2, :]
-    C0 = cu[:, None] * a0 + su[:, None] * a2
-    C1 = -su[:, None] * a0 + cu[:, None] * a2
-    C2 = -a1
+    c1c, s1c = c1[:, None], s1[:, None]
+    R0, R1, a2 = R[:, 0, :], R[:, 1, :], R[:, 2, :]
+    a0 = c1c * R0 + s1c * R1
+    a1 = -s1c * R0 + c1c * R1
+    cuc, suc = cu[:, None], su[:, None]
+    C0 = cuc * a0 + suc * a2
+    C1 = -suc * a0 + cuc * a2
+    # M = C Rx(-pi/2) with C = (C0; C1; -a1): columns (C0, -C2, C1).
     m00, m01, m02 = C0[:, 0], -C0[:, 2], C0[:, 1]
     m10, m11, m12 = C1[:, 0], -C1[:, 2], C1[:, 1]
-    m20, m21, m22 = C2[:, 0], -C2[:, 2], C2[:, 1]
+    m20, m21, m22 = -a1[:, 0], a1[:, 2], -a1[:, 1]
     sb = np.hypot(m10, m12)
     sing5 = sb < WRIST_SINGULAR_TOL
     b = wrist * np.arctan2(sb, m11)
     a = np.arctan2(wrist * m21, -wrist * m01)
-    if np.any(sing5):
+    if sing5.any():
         if seed is not None:  # split q4 + q6 like ik_flange (equal share of the residual)
             delta = _wrap_np(-np.arctan2(m02, m00) - seed[:, 3] - seed[:, 5])
             a_s = np.where(m11 > 0, -_wrap_np(seed[:, 3] + 0.5 * delta), -seed[:, 3])
@@ -822,14 +849,20 @@ def ik_flange_batch(
         b = np.where(sing5, np.where(m11 > 0, 0.0, np.pi), b)
     sa, ca = np.sin(a), np.cos(a)
     c = np.arctan2(-(sa * m00 + ca * m20), sa * m02 + ca * m22)
-    Q = np.column_stack([q1, q2, q3, _wrap_np(-a), b, _wrap_np(-c)])
+    Q = np.empty((n, 6))
+    Q[:, 0] = q1
+    Q[:, 1] = q2
+    Q[:, 2] = q3
+    Q[:, 3] = _wrap_np(-a)
+    Q[:, 4] = b
+    Q[:, 5] = _wrap_np(-c)
     # Pick the 2 pi alternative per joint: closest to the seed (or principal), within limits.
     ref = seed if seed is not None else Q
-    k = np.round((ref - Q) / (2.0 * np.pi))
-    k = np.clip(k, np.ceil((lo - _LIMIT_TOL - Q) / (2.0 * np.pi)), None)
-    k = np.clip(k, None, np.floor((hi + _LIMIT_TOL - Q) / (2.0 * np.pi)))
-    Q = Q + 2.0 * np.pi * k
-    inside = np.all((Q >= lo - _LIMIT_TOL) & (Q <= hi + _LIMIT_TOL), axis=1)
-    Q = np.clip(Q, lo, hi)
+    k = np.round((ref - Q) / _2PI)
+    np.maximum(k, np.ceil((lo - _LIMIT_TOL - Q) / _2PI), out=k)
+    np.minimum(k, np.floor((hi + _LIMIT_TOL - Q) / _2PI), out=k)
+    Q = Q + _2PI * k
+    inside = ((Q >= lo - _LIMIT_TOL) & (Q <= hi + _LIMIT_TOL)).all(axis=1)
+    Q = Q.clip(lo, hi)
     Q[~(ok & inside)] = np.nan
     return Q
