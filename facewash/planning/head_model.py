@@ -21,6 +21,13 @@ Holes in the cloud larger than the piece overlap are not filled (the cloud must 
 The arm, device and camera come from :func:`facewash.models.cell.add_cell`; the cell's own head
 geometry (an ellipsoid stand-in, parked far below the base) is filtered out of every query, so
 only link/housing/camera-vs-sphere pairs are computed; the brush is excluded (it may touch).
+
+``check_path`` (the planner's hot loop) does not run Drake's all-pairs query per row: numpy
+bounds (:mod:`facewash.planning.clearance_bounds`: the arm's FK from the plant's joints,
+support functions of the arm primitives and of each piece's bounding box) certify most pairs
+farther than the cut-off, and only the remaining (geometry, piece) pairs are asked with
+``ComputeSignedDistancePairClosestPoints``, nearest bound first. The values are Drake's, equal
+to ``check_path_drake`` (the all-pairs reference); on the planner's rows ~5-9x faster.
 Joint vectors ``q`` in rad, poses 4x4 in {B}.
 """
 
@@ -28,23 +35,36 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.geometry import (
+    Box,
+    Capsule,
     CollisionFilterDeclaration,
     Convex,
+    Cylinder,
+    Ellipsoid,
     GeometryInstance,
     GeometrySet,
     ProximityProperties,
     Sphere,
 )
 from pydrake.math import RigidTransform
+from pydrake.multibody.tree import RevoluteJoint
 from pydrake.systems.framework import DiagramBuilder
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from facewash.models.cell import CLEARANCE_ROLES, add_cell
 from facewash.models.cell_config import CellConfig
+from facewash.planning.clearance_bounds import (
+    ArmShapes,
+    HeadPieces,
+    JointChain,
+    candidate_pairs,
+    geometry_poses,
+)
+from facewash.robot.rm65 import JOINT_NAMES, LINK_NAMES
 from facewash.robot.tool import ToolConfig
-from facewash.robot.transforms import make_pose
+from facewash.robot.transforms import invert, make_pose
 
-__all__ = ["voxel_centres", "HeadSphereChecker", "HeadCloudChecker"]
+__all__ = ["voxel_centres", "ClearanceQueryError", "HeadSphereChecker", "HeadCloudChecker"]
 
 _PARKED_HEAD = make_pose(p=[0.0, 0.0, -20.0])  # the cell's stand-in head, out of the way
 
@@ -64,7 +84,8 @@ def voxel_centres(points_B: np.ndarray, voxel: float) -> np.ndarray:
 def _patch_pieces(
     points_B: np.ndarray, voxel: float, overlap: float, thickness: float
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(centre (3,), points (M,3)) of each convex piece (see the module docstring)."""
+    """(centre (3,), hull vertices (M,3)) of each convex piece in {B} (see the module
+    docstring)."""
     P = np.asarray(points_B, dtype=float)
     P = P[np.all(np.isfinite(P), axis=1)]
     key = np.floor(P / voxel).astype(np.int64)
@@ -93,12 +114,55 @@ def _patch_pieces(
     return out
 
 
+class ClearanceQueryError(ValueError):
+    """A clearance query got a malformed joint vector / matrix (names the argument)."""
+
+
+def _joint_chain(cell) -> JointChain:
+    """The arm's revolute chain (joint_1 .. joint_6) from the Drake plant's own joint frames."""
+    plant = cell.plant
+    ctx = plant.CreateDefaultContext()
+    joints = [plant.GetJointByName(n, cell.arm) for n in JOINT_NAMES]
+    for a, b in zip(joints[:-1], joints[1:], strict=True):
+        if b.parent_body().index() != a.child_body().index():
+            raise RuntimeError(f"{b.name()}: the arm is not a serial chain")
+    X_PJ, axis, X_JC = [], [], []
+    for j in joints:
+        if not isinstance(j, RevoluteJoint):
+            raise RuntimeError(f"{j.name()} is not revolute")
+        X_PJ.append(j.frame_on_parent().GetFixedPoseInBodyFrame().GetAsMatrix4())
+        X_JC.append(invert(j.frame_on_child().GetFixedPoseInBodyFrame().GetAsMatrix4()))
+        axis.append(np.asarray(j.revolute_axis(), dtype=float))
+    X_WP0 = plant.EvalBodyPoseInWorld(ctx, joints[0].parent_body()).GetAsMatrix4()
+    return JointChain(X_WP0, np.stack(X_PJ), np.stack(axis), np.stack(X_JC))
+
+
+def _shape_dims(shape) -> tuple | None:
+    """``(kind, dims...)`` of a Drake primitive for :class:`ArmShapes` (None: not supported)."""
+    if isinstance(shape, Cylinder):
+        return ("cylinder", shape.radius(), shape.length())
+    if isinstance(shape, Capsule):
+        return ("capsule", shape.radius(), shape.length())
+    if isinstance(shape, Box):
+        return ("box", shape.width(), shape.depth(), shape.height())
+    if isinstance(shape, Sphere):
+        return ("sphere", shape.radius())
+    if isinstance(shape, Ellipsoid):
+        return ("ellipsoid", shape.a(), shape.b(), shape.c())
+    return None
+
+
 class HeadSphereChecker:
-    """Clearance (m) from links 1-6, the housing and the camera to the sphere-union head.
+    """Clearance (m) from links 1-6, the housing and the camera to the head pieces.
 
     Parameters: ``points_B`` the fused face cloud (N,3) in {B}; ``tool`` the device; ``X_EC``
-    the camera mount (4x4, flange frame); ``voxel``/``radius`` the sphere model (m);
-    ``max_distance`` (m): pairs farther apart are not computed (reported as ``inf``).
+    the camera mount (4x4, flange frame); ``voxel``/``radius`` the head model (m, see the module
+    docstring); ``max_distance`` (m): pairs farther apart are not computed (reported as
+    ``inf``); ``fast`` (default True): :meth:`check_path` asks Drake only about the (arm
+    geometry, head piece) pairs that :func:`facewash.planning.clearance_bounds.candidate_pairs`
+    cannot certify farther than the cut-off (same results as :meth:`check_path_drake`, the
+    all-pairs query, several times faster); ``bound_tol`` (m) the margin by which a certified
+    pair must clear the cut-off.
     """
 
     def __init__(
@@ -112,6 +176,8 @@ class HeadSphereChecker:
         representation: str = "patches",
         overlap: float = 0.002,
         thickness: float = 0.001,
+        fast: bool = True,
+        bound_tol: float = 1e-4,
     ) -> None:
         cfg = CellConfig(X_BH=_PARKED_HEAD, head_ellipsoid=(0.01, 0.01, 0.01))
         if tool is not None:
@@ -128,6 +194,8 @@ class HeadSphereChecker:
             raise ValueError("HeadSphereChecker: the face cloud has no finite points")
         self.radius = float(radius)
         self.max_distance = float(max_distance)
+        self.fast = bool(fast)
+        self.bound_tol = float(bound_tol)
         builder = DiagramBuilder()
         cell = add_cell(builder, cfg)
         sg = cell.scene_graph
@@ -141,6 +209,8 @@ class HeadSphereChecker:
                 )
                 sg.AssignRole(src, gid, ProximityProperties())
                 self._sphere_ids.append(gid)
+            piece_vertices = [c[None, :] for c in self.centres_B]
+            inflate = np.full(len(self.centres_B), self.radius)
         else:
             self.pieces = _patch_pieces(points_B, voxel, overlap, thickness)
             for i, (c, pts) in enumerate(self.pieces):
@@ -150,6 +220,10 @@ class HeadSphereChecker:
                 )
                 sg.AssignRole(src, gid, ProximityProperties())
                 self._sphere_ids.append(gid)
+            piece_vertices = [pts for _, pts in self.pieces]
+            inflate = np.zeros(len(self.pieces))
+        if not self._sphere_ids:
+            raise ValueError("HeadSphereChecker: the face cloud gave no head pieces")
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()
         self.cell = cell
@@ -165,6 +239,59 @@ class HeadSphereChecker:
         )
         sg.collision_filter_manager(self.sg_context).Apply(decl)
         self._sphere_set = set(self._sphere_ids)
+        self._arm_ids = keep
+        self._bounds = self._make_bounds(piece_vertices, inflate)
+
+    # ------------------------------------------------------------------ fast-path set-up
+    def _make_bounds(self, piece_vertices, inflate):
+        """(chain, arm shapes, head pieces) for :func:`candidate_pairs`, or None if an arm
+        geometry is not a supported primitive (then every query is the all-pairs one)."""
+        cell = self.cell
+        inspector = cell.scene_graph.model_inspector()
+        dims = [_shape_dims(inspector.GetShape(g)) for g in self._arm_ids]
+        if any(d is None for d in dims):
+            return None
+        chain = _joint_chain(cell)
+        links = [
+            LINK_NAMES.index(r) - 1 if r.startswith("link_") else len(JOINT_NAMES) - 1
+            for r in (self._role_of[g] for g in self._arm_ids)
+        ]
+        # Each geometry in its link's frame, read off Drake at one configuration ...
+        q0 = np.array([0.3, -0.4, 0.5, -0.6, 0.7, -0.8])
+        X_WG0, X_WL0 = self._drake_poses(q0)
+        X_LG = [invert(X_WL0[k]) @ X for k, X in zip(links, X_WG0, strict=True)]
+        shapes = ArmShapes.from_shapes(links, X_LG, dims)
+        # ... and the numpy chain checked against Drake at others.
+        for q in (np.zeros(6), np.array([-1.1, 0.9, -1.3, 2.0, -0.4, 2.9])):
+            X_WG, _ = self._drake_poses(q)
+            err = np.abs(geometry_poses(chain, shapes, q[None])[0] - np.stack(X_WG)).max()
+            if err > 1e-9:
+                raise RuntimeError(f"clearance bounds: numpy FK differs from Drake by {err:.2e}")
+        pieces = HeadPieces.build(piece_vertices, inflate)
+        return chain, shapes, pieces
+
+    def _drake_poses(self, q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """World poses of the arm geometries and of link_1..link_6 at ``q`` (rad), from Drake."""
+        self.cell.set_q(self.plant_context, q)
+        qo = self.cell.scene_graph.get_query_output_port().Eval(self.sg_context)
+        X_WG = [qo.GetPoseInWorld(g).GetAsMatrix4() for g in self._arm_ids]
+        plant = self.cell.plant
+        X_WL = [
+            plant.EvalBodyPoseInWorld(
+                self.plant_context, plant.GetBodyByName(n, self.cell.arm)
+            ).GetAsMatrix4()
+            for n in LINK_NAMES[1:]
+        ]
+        return X_WG, X_WL
+
+    # ------------------------------------------------------------------ queries
+    @staticmethod
+    def _check_q(q: np.ndarray, name: str, ndim: int) -> np.ndarray:
+        a = np.asarray(q, dtype=float)
+        if a.ndim != ndim or a.shape[-1] != len(JOINT_NAMES):
+            want = "(6,)" if ndim == 1 else "(N, 6)"
+            raise ClearanceQueryError(f"{name}: expected joint angles {want} rad, got {a.shape}")
+        return a
 
     def _pairs(self, q: np.ndarray, max_distance: float | None = None):
         self.cell.set_q(self.plant_context, q)
@@ -173,10 +300,11 @@ class HeadSphereChecker:
         return qo.ComputeSignedDistancePairwiseClosestPoints(md)
 
     def distances(self, q: np.ndarray) -> dict[str, float]:
-        """Signed distance (m) per role (link_1..link_6, housing, camera) to the head spheres at
-        ``q`` (rad); ``inf`` beyond ``max_distance``."""
+        """Signed distance (m) per role (link_1..link_6, housing, camera) to the head pieces at
+        ``q`` (rad); ``inf`` beyond ``max_distance`` (Drake's all-pairs query)."""
+        q = self._check_q(q, "q", 1)
         out = {r: np.inf for r in CLEARANCE_ROLES if r != "base_link"}
-        for p in self._pairs(np.asarray(q, dtype=float)):
+        for p in self._pairs(q):
             g = p.id_B if p.id_A in self._sphere_set else p.id_A
             r = self._role_of.get(g)
             if r in out and p.distance < out[r]:
@@ -189,11 +317,9 @@ class HeadSphereChecker:
         role = min(d, key=d.get)
         return (float(d[role]), role) if np.isfinite(d[role]) else (float("inf"), "")
 
-    def check_path(self, Q: np.ndarray, max_distance: float | None = None) -> np.ndarray:
-        """Minimum clearance (m, ``inf`` beyond ``max_distance``, default the checker's) at
-        each row of ``Q`` (N,6); rows with NaN give ``-inf``. A small ``max_distance`` (just
-        above the clearance bound) makes a pass/fail check cheaper."""
-        Q = np.asarray(Q, dtype=float)
+    def check_path_drake(self, Q: np.ndarray, max_distance: float | None = None) -> np.ndarray:
+        """:meth:`check_path` by Drake's all-pairs query on every row (the reference; slow)."""
+        Q = self._check_q(Q, "Q", 2)
         out = np.full(len(Q), np.inf)
         for i, q in enumerate(Q):
             if not np.all(np.isfinite(q)):
@@ -202,6 +328,50 @@ class HeadSphereChecker:
             for p in self._pairs(q, max_distance):
                 if p.distance < out[i]:
                     out[i] = p.distance
+        return out
+
+    def check_path(self, Q: np.ndarray, max_distance: float | None = None) -> np.ndarray:
+        """Minimum clearance (m) at each row of ``Q`` (N,6) rad: Drake's signed distance over
+        the (link_1..link_6, housing, camera) x head-piece pairs where it is <= ``max_distance``
+        (m, default the checker's), ``inf`` beyond; rows with NaN give ``-inf``. A small
+        ``max_distance`` (just above the clearance bound) makes a pass/fail check cheaper.
+
+        Equal to :meth:`check_path_drake`: only the pairs that the bounds of
+        :mod:`facewash.planning.clearance_bounds` cannot place beyond ``max_distance +
+        bound_tol`` are asked (``ComputeSignedDistancePairClosestPoints``), nearest bound
+        first, stopping once the next bound exceeds the smallest distance found."""
+        Q = self._check_q(Q, "Q", 2)
+        md = self.max_distance if max_distance is None else float(max_distance)
+        if not self.fast or self._bounds is None:
+            return self.check_path_drake(Q, md)
+        out = np.full(len(Q), np.inf)
+        finite = np.all(np.isfinite(Q), axis=1)
+        out[~finite] = -np.inf
+        ok = np.flatnonzero(finite)
+        chain, shapes, pieces = self._bounds
+        rows, g, p, lb = candidate_pairs(chain, shapes, pieces, Q[ok], md, self.bound_tol)
+        if len(rows) == 0:
+            return out
+        starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+        ends = np.r_[starts[1:], len(rows)]
+        arm_ids, piece_ids = self._arm_ids, self._sphere_ids
+        port = self.cell.scene_graph.get_query_output_port()
+        g_l, p_l, lb_l = g.tolist(), p.tolist(), lb.tolist()
+        for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
+            i = ok[rows[s]]
+            self.cell.set_q(self.plant_context, Q[i])
+            qo = port.Eval(self.sg_context)
+            best = np.inf
+            for j in range(s, e):
+                if lb_l[j] >= best:
+                    break
+                d = qo.ComputeSignedDistancePairClosestPoints(
+                    arm_ids[g_l[j]], piece_ids[p_l[j]]
+                ).distance
+                if d < best:
+                    best = d
+            if best <= md:
+                out[i] = best
         return out
 
 

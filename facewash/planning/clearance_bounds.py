@@ -1,0 +1,391 @@
+"""Rigorous lower bounds on arm-to-head-piece signed distances, to skip Drake pair queries.
+
+The planner's clearance check asks, per joint vector ``q`` (rad), for the smallest Drake signed
+distance between the arm's collision geometries (links 1-6, housing, camera: Drake primitives)
+and the anchored head pieces (convex hulls or spheres, :mod:`facewash.planning.head_model`),
+when it is below a cut-off ``max_distance`` (m). This module finds, with numpy only, which
+(arm geometry, head piece) pairs *can* be within the cut-off; every other pair is certified
+farther, so only the candidates need an exact Drake query
+(``QueryObject.ComputeSignedDistancePairClosestPoints``).
+
+The bounds (all rigorous lower bounds of the signed distance, positive or negative):
+
+* bounding spheres: ``|c_G - c_P| - R_G - R_P``;
+* separating directions: for any unit ``u``, ``min_{b in P} u.b - max_{a in G} u.a`` (support
+  functions; for two convex sets the signed distance is the maximum of this over ``u``). Two
+  directions are tried per pair: from the closest point of the geometry's core segment towards
+  the piece centre, the piece's normal and the geometry's axis. The arm supports are exact
+  (cylinder, capsule, box, sphere, ellipsoid); a piece is bounded by the oriented box of its hull
+  vertices (PCA axes), grown by its inflation radius (sphere pieces).
+
+The pairs are culled hierarchically (the head's bounding sphere, clusters of pieces, pieces)
+before the separating-direction bounds, so the cost follows the number of nearby pairs.
+
+Joint chain poses come from the Drake plant's own joint frames (see
+``facewash.planning.head_model``, which builds the chain and checks this numpy FK against
+Drake). Frames: world {W} = base {B}; poses 4x4; lengths m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "SHAPE_KINDS",
+    "JointChain",
+    "ArmShapes",
+    "HeadPieces",
+    "chain_poses",
+    "geometry_poses",
+    "arm_support",
+    "piece_min_support",
+    "candidate_pairs",
+]
+
+# Arm shape kinds: ``half`` holds (r, r, h) for cylinders/capsules (axis z, half length h),
+# the half extents for boxes, (r, r, r) for spheres and the semi-axes for ellipsoids.
+SHAPE_KINDS: tuple[str, ...] = ("sphere", "cylinder", "capsule", "box", "ellipsoid")
+_SPHERE, _CYL, _CAPS, _BOX, _ELL = range(5)
+
+
+@dataclass(frozen=True)
+class JointChain:
+    """A serial chain of revolute joints (the arm): ``X_WP0`` (4,4) the first joint's parent
+    body in {W}; per joint i: ``X_PJ[i]`` (4,4) the joint frame on the parent body, ``axis[i]``
+    (3,) the unit axis in the joint frame, ``X_JC[i]`` (4,4) the child body in the joint frame
+    (the inverse of the joint frame on the child). The child of joint i is the parent of i + 1.
+    """
+
+    X_WP0: np.ndarray
+    X_PJ: np.ndarray
+    axis: np.ndarray
+    X_JC: np.ndarray
+
+
+@dataclass(frozen=True)
+class ArmShapes:
+    """G arm collision geometries: ``link[g]`` (0..5) the chain body that carries g (link_1 =
+    0), ``X_LG[g]`` (4,4) the geometry in that body's frame, ``kind[g]`` an index into
+    :data:`SHAPE_KINDS`, ``half[g]`` (3,) its dimensions (see there), ``radius[g]`` a bounding
+    sphere radius about the geometry origin; the geometry lies inside the capsule of radius
+    ``cap_radius[g]`` around its core segment, ``seg[g]`` the segment's half length along its
+    axis ``axis_index[g]`` (0 for spheres/ellipsoids), and reaches ``axial[g]`` along that axis
+    from its origin."""
+
+    link: np.ndarray
+    X_LG: np.ndarray
+    kind: np.ndarray
+    half: np.ndarray
+    radius: np.ndarray
+    seg: np.ndarray
+    axis_index: np.ndarray
+    cap_radius: np.ndarray
+    axial: np.ndarray
+
+    @staticmethod
+    def from_shapes(links: list[int], X_LG: list[np.ndarray], shapes: list[tuple]) -> ArmShapes:
+        """From per-geometry ``(kind, dims)``: ``("cylinder"|"capsule", r, length)``,
+        ``("box", sx, sy, sz)``, ``("sphere", r)``, ``("ellipsoid", a, b, c)`` (m)."""
+        kind, half, radius, seg, ax, cap = [], [], [], [], [], []
+        for s in shapes:
+            k = SHAPE_KINDS.index(s[0])
+            if k in (_CYL, _CAPS):
+                r, h = float(s[1]), 0.5 * float(s[2])
+                half.append((r, r, h))
+                radius.append(np.hypot(r, h) if k == _CYL else r + h)
+                seg.append(h)
+                ax.append(2)
+                cap.append(r)
+            elif k == _BOX:
+                e = 0.5 * np.array(s[1:4], dtype=float)
+                half.append(tuple(e))
+                radius.append(float(np.linalg.norm(e)))
+                seg.append(float(e.max()))
+                ax.append(int(np.argmax(e)))
+                cap.append(float(np.hypot(*np.delete(e, np.argmax(e)))))
+            elif k == _SPHERE:
+                r = float(s[1])
+                half.append((r, r, r))
+                radius.append(r)
+                seg.append(0.0)
+                ax.append(2)
+                cap.append(r)
+            else:
+                e = np.array(s[1:4], dtype=float)
+                half.append(tuple(e))
+                radius.append(float(e.max()))
+                seg.append(0.0)
+                ax.append(2)
+                cap.append(float(e.max()))
+            kind.append(k)
+        return ArmShapes(
+            link=np.asarray(links, dtype=int),
+            X_LG=np.asarray(X_LG, dtype=float).reshape(-1, 4, 4),
+            kind=np.asarray(kind, dtype=int),
+            half=np.asarray(half, dtype=float).reshape(-1, 3),
+            radius=np.asarray(radius, dtype=float),
+            seg=np.asarray(seg, dtype=float),
+            axis_index=np.asarray(ax, dtype=int),
+            cap_radius=np.asarray(cap, dtype=float),
+            axial=np.array([_axial_extent(k, e) for k, e in zip(kind, half, strict=True)]),
+        )
+
+
+@dataclass(frozen=True)
+class HeadPieces:
+    """P anchored head pieces in {W}, each bounded by an oriented box inflated by a radius:
+    ``centres`` (P,3) box centres, ``axes`` (P,3,3) box axes (columns, unit), ``half`` (P,3)
+    half extents, ``inflate`` (P,) radius around the box (a sphere piece: a point box and its
+    radius), ``radius`` (P,) bounding sphere radii about the centres, ``normals`` (P,3) the
+    direction to try as a separating axis (either sign; the thinnest box axis). Pieces are
+    grouped into clusters (bounding spheres ``cluster_centres`` (K,3), ``cluster_radius`` (K,);
+    members ``members[ptr[k]:ptr[k + 1]]``) and the whole head bounded by one sphere."""
+
+    centres: np.ndarray
+    axes: np.ndarray
+    half: np.ndarray
+    inflate: np.ndarray
+    radius: np.ndarray
+    normals: np.ndarray
+    cluster_centres: np.ndarray
+    cluster_radius: np.ndarray
+    members: np.ndarray
+    ptr: np.ndarray
+    head_centre: np.ndarray
+    head_radius: float
+
+    @staticmethod
+    def build(
+        vertices: list[np.ndarray], inflate: np.ndarray, cluster_size: float = 0.04
+    ) -> HeadPieces:
+        """From each piece's vertices (M_i,3) in {W} (the piece is their convex hull, grown by
+        ``inflate[i]`` m); clusters are cubic cells of edge ``cluster_size`` m."""
+        P = len(vertices)
+        if P == 0:
+            raise ValueError("HeadPieces.build: no pieces")
+        cen = np.empty((P, 3))
+        axes = np.empty((P, 3, 3))
+        half = np.empty((P, 3))
+        infl = np.asarray(inflate, dtype=float).reshape(P)
+        for i, v in enumerate(vertices):
+            v = np.asarray(v, dtype=float).reshape(-1, 3)
+            m = v.mean(axis=0)
+            if len(v) >= 4:
+                _, A = np.linalg.eigh(np.cov((v - m).T))
+            else:
+                A = np.eye(3)
+            t = (v - m) @ A  # vertex coordinates along the box axes
+            lo, hi = t.min(axis=0), t.max(axis=0)
+            cen[i] = m + A @ (0.5 * (lo + hi))
+            half[i] = 0.5 * (hi - lo)
+            axes[i] = A
+        rad = np.linalg.norm(half, axis=1) + infl
+        normals = axes[:, :, 0]  # eigh: ascending variance, the thinnest axis first
+        key = np.floor(cen / cluster_size).astype(np.int64)
+        _, lab = np.unique(key, axis=0, return_inverse=True)
+        lab = lab.reshape(-1)
+        members = np.argsort(lab, kind="stable")
+        counts = np.bincount(lab)
+        ptr = np.r_[0, np.cumsum(counts)]
+        K = len(counts)
+        cc = np.empty((K, 3))
+        cr = np.empty(K)
+        for k in range(K):
+            mem = members[ptr[k] : ptr[k + 1]]
+            lo = (cen[mem] - rad[mem, None]).min(axis=0)
+            hi = (cen[mem] + rad[mem, None]).max(axis=0)
+            cc[k] = 0.5 * (lo + hi)
+            cr[k] = float(np.max(np.linalg.norm(cen[mem] - cc[k], axis=1) + rad[mem]))
+        hc = cc.mean(axis=0)
+        hr = float(np.max(np.linalg.norm(cc - hc, axis=1) + cr))
+        return HeadPieces(cen, axes, half, infl, rad, normals, cc, cr, members, ptr, hc, hr)
+
+
+def _axial_extent(kind: int, half: tuple) -> float:
+    """Support (m) of a shape along its core axis, from its centre."""
+    if kind == _CAPS:
+        return float(half[0] + half[2])
+    if kind == _BOX:
+        return float(max(half))
+    return float(half[2])  # cylinder: half length; sphere: r; ellipsoid: c (axis z)
+
+
+def _rot(axis: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(N,3,3) rotations by angles ``q`` (N,) rad about the unit ``axis`` (3,) (Rodrigues)."""
+    a = np.asarray(axis, dtype=float)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+
+
+def chain_poses(chain: JointChain, Q: np.ndarray) -> np.ndarray:
+    """Poses X_WL (N,n,4,4) of the n chain bodies (child of joint i) for joint rows ``Q`` (N,n)
+    rad."""
+    Q = np.asarray(Q, dtype=float)
+    N, n = Q.shape
+    out = np.empty((N, n, 4, 4))
+    X = np.broadcast_to(chain.X_WP0, (N, 4, 4))
+    J = np.zeros((N, 4, 4))
+    J[:, 3, 3] = 1.0
+    for i in range(n):
+        J[:, :3, :3] = _rot(chain.axis[i], Q[:, i])
+        X = X @ chain.X_PJ[i] @ J @ chain.X_JC[i]
+        out[:, i] = X
+    return out
+
+
+def geometry_poses(chain: JointChain, shapes: ArmShapes, Q: np.ndarray) -> np.ndarray:
+    """Poses X_WG (N,G,4,4) of the arm geometries for joint rows ``Q`` (N,n) rad."""
+    X_WL = chain_poses(chain, Q)
+    return X_WL[:, shapes.link] @ shapes.X_LG[None]
+
+
+def arm_support(shapes: ArmShapes, g: np.ndarray, X_WG: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``max_{a in G} u.a`` (M,) of geometries ``g`` (M,) at poses ``X_WG`` (M,4,4) along unit
+    directions ``u`` (M,3) in {W} (exact for every kind)."""
+    v = np.einsum("mji,mj->mi", X_WG[:, :3, :3], u)  # u in the geometry frame
+    kind = shapes.kind[g]
+    e = shapes.half[g]
+    av = np.abs(v)
+    s = np.sum(e * av, axis=1)  # box
+    cyl = e[:, 2] * av[:, 2] + e[:, 0] * np.sqrt(np.maximum(0.0, v[:, 0] ** 2 + v[:, 1] ** 2))
+    s = np.where(kind == _CYL, cyl, s)
+    s = np.where(kind == _CAPS, e[:, 2] * av[:, 2] + e[:, 0], s)
+    s = np.where(kind == _SPHERE, e[:, 0], s)
+    s = np.where(kind == _ELL, np.sqrt(np.sum((e * v) ** 2, axis=1)), s)
+    return np.einsum("mi,mi->m", u, X_WG[:, :3, 3]) + s
+
+
+def piece_min_support(pieces: HeadPieces, p: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """A lower bound of ``min_{b in piece} u.b`` (M,) for pieces ``p`` (M,) along unit
+    directions ``u`` (M,3): the support of the piece's inflated bounding box."""
+    a = np.abs(np.einsum("mij,mi->mj", pieces.axes[p], u))
+    return (
+        np.einsum("mi,mi->m", u, pieces.centres[p])
+        - np.sum(a * pieces.half[p], axis=1)
+        - pieces.inflate[p]
+    )
+
+
+def _seg_dist(c: np.ndarray, a: np.ndarray, ax: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Distance (...) from points ``c`` to the segments ``a + t ax``, ``|t| <= h``."""
+    d = c - a
+    t = np.clip(np.sum(d * ax, axis=-1), -h, h)
+    return np.linalg.norm(d - t[..., None] * ax, axis=-1)
+
+
+def _sphere_bound(
+    c: np.ndarray,
+    R: np.ndarray | float,
+    a: np.ndarray,
+    ax: np.ndarray,
+    h: np.ndarray,
+    r: np.ndarray,
+    e: np.ndarray,
+) -> np.ndarray:
+    """Lower bound (...) of the signed distance from arm geometries (capsule: core segment
+    ``a + t ax``, ``|t| <= h``, radius ``r``; extent ``e`` along ``ax`` from ``a``) to spheres
+    (centres ``c``, radii ``R``): the larger of the capsule-sphere gap and the gap along the
+    axis."""
+    d = c - a
+    along = np.sum(d * ax, axis=-1)
+    t = np.clip(along, -h, h)
+    seg = np.linalg.norm(d - t[..., None] * ax, axis=-1) - r
+    return np.maximum(seg, np.abs(along) - e) - R
+
+
+def _unit(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = np.linalg.norm(d, axis=1)
+    ok = n > 1e-12
+    out = np.zeros_like(d)
+    out[ok] = d[ok] / n[ok, None]
+    return out, ok
+
+
+def _expand(sel: np.ndarray, k: np.ndarray, pieces: HeadPieces) -> tuple[np.ndarray, np.ndarray]:
+    """(selection index, piece) for every member piece of the clusters ``k``."""
+    counts = pieces.ptr[k + 1] - pieces.ptr[k]
+    total = int(counts.sum())
+    first = np.repeat(pieces.ptr[k], counts)
+    offs = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    return np.repeat(sel, counts), pieces.members[first + offs]
+
+
+def candidate_pairs(
+    chain: JointChain,
+    shapes: ArmShapes,
+    pieces: HeadPieces,
+    Q: np.ndarray,
+    max_distance: float,
+    tol: float = 1e-4,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The (row, geometry, piece) triples whose signed distance may be below
+    ``max_distance + tol`` (m), for finite joint rows ``Q`` (N,n) rad, and a rigorous lower
+    bound (m) of each one's signed distance: ``(rows, g, p, lower)`` (M,) each, sorted by row
+    then bound. Every pair left out has a signed distance >= ``max_distance + tol``."""
+    Q = np.asarray(Q, dtype=float)
+    N = len(Q)
+    G = len(shapes.kind)
+    empty = (np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), np.zeros(0))
+    if N == 0:
+        return empty
+    cut = float(max_distance) + float(tol)
+    X_WG = geometry_poses(chain, shapes, Q).reshape(N * G, 4, 4)
+    g_all = np.tile(np.arange(G), N)
+    # Each geometry inside a capsule: core segment (centre, axis, half length) + radius.
+    c_G = X_WG[:, :3, 3]
+    ax_G = X_WG[np.arange(N * G), :3, shapes.axis_index[g_all]]
+    h_G = shapes.seg[g_all]
+    r_G = shapes.cap_radius[g_all]
+    e_G = shapes.axial[g_all]
+    # 1. Geometry vs the head sphere.
+    d = _sphere_bound(pieces.head_centre, pieces.head_radius, c_G, ax_G, h_G, r_G, e_G)
+    sel = np.flatnonzero(d < cut)
+    if len(sel) == 0:
+        return empty
+    # 2. ... vs the cluster spheres: bounding spheres first (dense), then the capsule.
+    c = c_G[sel]
+    C = pieces.cluster_centres
+    D2 = np.sum(c * c, axis=1)[:, None] + np.sum(C * C, axis=1)[None] - 2.0 * (c @ C.T)
+    reach = shapes.radius[g_all[sel]][:, None] + pieces.cluster_radius[None] + cut
+    si, k = np.nonzero(D2 < reach * reach + 1e-9)
+    if len(si) == 0:
+        return empty
+    f = sel[si]
+    d = _sphere_bound(C[k], pieces.cluster_radius[k], c_G[f], ax_G[f], h_G[f], r_G[f], e_G[f])
+    keep = d < cut
+    si, k = si[keep], k[keep]
+    if len(si) == 0:
+        return empty
+    # 3. ... vs the member pieces' spheres.
+    s, p = _expand(sel[si], k, pieces)
+    cp = pieces.centres[p]
+    lb = _sphere_bound(cp, pieces.radius[p], c_G[s], ax_G[s], h_G[s], r_G[s], e_G[s])
+    keep = lb < cut
+    s, p, lb, cp = s[keep], p[keep], lb[keep], cp[keep]
+    if len(s) == 0:
+        return empty
+    # 4. Separating directions with the exact arm support and the piece's box support:
+    #    the closest core-segment point -> piece centre, the piece normal, the core axis.
+    g = g_all[s]
+    X = X_WG[s]
+    a = X[:, :3, 3]
+    ax = ax_G[s]
+    t = np.clip(np.einsum("mi,mi->m", cp - a, ax), -h_G[s], h_G[s])
+    u, ok = _unit(cp - (a + t[:, None] * ax))
+    b = piece_min_support(pieces, p, u) - arm_support(shapes, g, X, u)
+    lb = np.where(ok, np.maximum(lb, b), lb)
+    n = pieces.normals[p]
+    u2 = n * np.where(np.einsum("mi,mi->m", cp - a, n) >= 0.0, 1.0, -1.0)[:, None]
+    b = piece_min_support(pieces, p, u2) - arm_support(shapes, g, X, u2)
+    lb = np.maximum(lb, b)
+    u3 = ax * np.where(np.einsum("mi,mi->m", cp - a, ax) >= 0.0, 1.0, -1.0)[:, None]
+    b = piece_min_support(pieces, p, u3) - arm_support(shapes, g, X, u3)
+    lb = np.maximum(lb, b)
+    keep = lb < cut
+    rows = s[keep] // G
+    g, p, lb = g[keep], p[keep], lb[keep]
+    order = np.lexsort((lb, rows))
+    return rows[order], g[order], p[order], lb[order]

@@ -1,0 +1,164 @@
+"""The planner's fast clearance check against Drake's all-pairs query, on real planner rows.
+
+A synthetic reconstruction (canonical face at the default head pose) is planned for one region;
+every ``check_path`` call the planner makes (lazy rung checks: unrelated rows; trajectory
+checks: consecutive samples) is recorded, and the fast check (numpy bounds + Drake pair queries)
+must equal :meth:`HeadSphereChecker.check_path_drake` exactly. Rows are also probed with cut-offs
+just above and below their own clearance, and far apart in joint space.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facewash.models.cell_config import head_pose
+from facewash.planning.clearance_bounds import candidate_pairs, geometry_poses
+from facewash.planning.config import PlanConfig
+from facewash.planning.head_model import ClearanceQueryError, HeadSphereChecker
+from facewash.planning.pipeline import plan_reconstruction
+from facewash.robot.rm65 import Q_LOWER, Q_UPPER
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+REGION = "forehead"
+
+
+@pytest.fixture(scope="module")
+def recon():
+    from planning_synthetic import synthetic_recon
+
+    return synthetic_recon(head_pose(0.52, 0.0, 0.37), 8000, seed=2)
+
+
+@pytest.fixture(scope="module")
+def checker(recon):
+    cfg = PlanConfig()
+    return HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
+
+
+@pytest.fixture(scope="module")
+def planner_calls(recon, checker):
+    """(Q, max_distance) of every check_path call while planning REGION, and the plan."""
+    from facewash.regions.pipeline import segment
+
+    calls = []
+    fast = checker.check_path
+
+    def recording(Q, max_distance=None):
+        calls.append((np.array(Q, dtype=float), max_distance))
+        return fast(Q, max_distance)
+
+    checker.check_path = recording
+    try:
+        res = plan_reconstruction(
+            recon, segment(recon), PlanConfig(), "ours", [REGION], checker=checker
+        )
+    finally:
+        del checker.check_path
+    return calls, res.regions[REGION]
+
+
+def test_planner_rows_equal_the_all_pairs_query(checker, planner_calls):
+    calls, rp = planner_calls
+    assert rp.samples > 100 and len(calls) > 20
+    rows = finite = 0
+    for Q, md in calls:
+        fast = checker.check_path(Q, md)
+        ref = checker.check_path_drake(Q, md)
+        np.testing.assert_array_equal(fast, ref)
+        rows += len(Q)
+        finite += int(np.sum(np.isfinite(ref)))
+    assert finite > 10, "no planner row came within the cut-off: the test would prove nothing"
+    # The executed trajectory at the verification cut-off (default max_distance) too.
+    np.testing.assert_array_equal(checker.check_path(rp.Q), checker.check_path_drake(rp.Q))
+
+
+def test_cut_off_just_above_and_below_each_rows_clearance(checker, planner_calls):
+    """A row whose clearance d is below the cut-off reports exactly d; with the cut-off a hair
+    below d it must not report anything below the cut-off."""
+    _, rp = planner_calls
+    Q = rp.Q[:: max(1, len(rp.Q) // 150)]
+    d = checker.check_path_drake(Q, 0.1)
+    near = np.flatnonzero(np.isfinite(d))
+    assert len(near) > 20
+    for i in near:
+        q = Q[i : i + 1]
+        for eps in (1e-3, 1e-5):
+            assert checker.check_path(q, d[i] + eps)[0] == d[i]
+            assert checker.check_path(q, d[i] - eps)[0] >= d[i] - eps
+        assert checker.check_path(q, d[i] - 1e-5)[0] == checker.check_path_drake(q, d[i] - 1e-5)[0]
+
+
+def test_rows_far_apart_in_joint_space(checker, planner_calls):
+    """Shuffled trajectory rows, rows mixed with random joint vectors (some colliding with the
+    head) and a pose far from the face: all cut-offs agree with the all-pairs query."""
+    _, rp = planner_calls
+    rng = np.random.default_rng(7)
+    Q = rp.Q[rng.permutation(len(rp.Q))[:120]]
+    R = rng.uniform(Q_LOWER, Q_UPPER, size=(60, 6))
+    P = rp.Q[rng.integers(0, len(rp.Q), 60)] + rng.normal(0.0, 0.3, size=(60, 6))
+    M = np.vstack([Q, R, P, np.zeros((1, 6))])
+    for md in (0.005, 0.012, 0.05, 0.15):
+        ref = checker.check_path_drake(M, md)
+        np.testing.assert_array_equal(checker.check_path(M, md), ref)
+    assert np.any(ref < 0.0), "expected some colliding rows among the perturbed ones"
+
+
+def test_bounds_never_exceed_a_drake_pair_distance(checker, planner_calls):
+    """Every (geometry, piece) pair left out of the candidates is farther than the cut-off, and
+    every candidate's bound is below its Drake distance."""
+    _, rp = planner_calls
+    chain, shapes, pieces = checker._bounds
+    Q = rp.Q[:: max(1, len(rp.Q) // 40)]
+    md = 0.03
+    rows, g, p, lb = candidate_pairs(chain, shapes, pieces, Q, md, checker.bound_tol)
+    cand = set(zip(rows.tolist(), g.tolist(), p.tolist(), strict=True))
+    lower = dict(zip(zip(rows.tolist(), g.tolist(), p.tolist(), strict=True), lb, strict=True))
+    gi = {gid: i for i, gid in enumerate(checker._arm_ids)}
+    pi = {gid: i for i, gid in enumerate(checker._sphere_ids)}
+    seen = 0
+    for r, q in enumerate(Q):
+        for pair in checker._pairs(q, md + checker.bound_tol):
+            a, b = (pair.id_A, pair.id_B) if pair.id_A in gi else (pair.id_B, pair.id_A)
+            key = (r, gi[a], pi[b])
+            assert key in cand, f"row {r}: pair within {pair.distance:.4f} m was left out"
+            assert lower[key] <= pair.distance + 1e-9
+            seen += 1
+    assert seen > 10
+
+
+def test_numpy_chain_matches_drake_geometry_poses(checker):
+    rng = np.random.default_rng(3)
+    chain, shapes, _ = checker._bounds
+    Q = rng.uniform(Q_LOWER, Q_UPPER, size=(5, 6))
+    X = geometry_poses(chain, shapes, Q)
+    for q, Xq in zip(Q, X, strict=True):
+        X_WG, _ = checker._drake_poses(q)
+        np.testing.assert_allclose(Xq, np.stack(X_WG), atol=1e-12)
+
+
+def test_nan_rows_and_bad_shapes(checker, planner_calls):
+    _, rp = planner_calls
+    Q = rp.Q[:5].copy()
+    Q[2, 3] = np.nan
+    out = checker.check_path(Q, 0.012)
+    assert out[2] == -np.inf
+    np.testing.assert_array_equal(out, checker.check_path_drake(Q, 0.012))
+    with pytest.raises(ClearanceQueryError, match=r"Q: expected joint angles \(N, 6\)"):
+        checker.check_path(np.zeros((3, 7)))
+    with pytest.raises(ClearanceQueryError, match=r"q: expected joint angles \(6,\)"):
+        checker.distances(np.zeros(5))
+    assert len(checker.check_path(np.zeros((0, 6)))) == 0
+
+
+def test_sphere_head_model_agrees_too(recon, planner_calls):
+    _, rp = planner_calls
+    chk = HeadSphereChecker(recon.points_B, voxel=0.012, radius=0.009, representation="spheres")
+    Q = rp.Q[:: max(1, len(rp.Q) // 100)]
+    for md in (0.012, 0.03):
+        np.testing.assert_array_equal(chk.check_path(Q, md), chk.check_path_drake(Q, md))
+    assert np.any(np.isfinite(chk.check_path(Q, 0.03)))
