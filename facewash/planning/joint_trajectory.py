@@ -26,18 +26,23 @@ def unwrap_j6(
     """Shift J6 by multiples of 2 pi so consecutive rows differ by at most pi where the limits
     allow it (rows with NaN are skipped). Returns a copy."""
     Q = np.array(Q, dtype=float)
+    # Sequential (each row follows the previous kept one): python floats, same arithmetic.
+    fin = np.isfinite(Q).all(axis=1).tolist()
+    col = Q[:, 5].tolist()
+    lo, hi = float(q_lower[5]), float(q_upper[5])
+    two_pi = 2 * np.pi
     prev = None
-    for i in range(len(Q)):
-        if not np.all(np.isfinite(Q[i])):
+    for i, ok in enumerate(fin):
+        if not ok:
             continue
         if prev is not None:
-            d = Q[i, 5] - prev
-            k = np.round(d / (2 * np.pi))
+            k = round((col[i] - prev) / two_pi)
             if k != 0:
-                cand = Q[i, 5] - 2 * np.pi * k
-                if q_lower[5] <= cand <= q_upper[5]:
-                    Q[i, 5] = cand
-        prev = Q[i, 5]
+                cand = col[i] - two_pi * k
+                if lo <= cand <= hi:
+                    col[i] = cand
+        prev = col[i]
+    Q[:, 5] = col
     return Q
 
 

@@ -12,6 +12,8 @@ from the velocity-limited ones, so the velocity bounds keep holding; the result 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["time_parameterize", "finite_differences"]
@@ -28,26 +30,35 @@ def finite_differences(t: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.nda
     return v, a
 
 
-def _feasible(d: np.ndarray, c: np.ndarray, p: float | None, amax: float, x: float) -> bool:
+def _feasible(d: list[float], c: list[float], p: float | None, amax: float, x: float) -> bool:
+    """|d_j x - c_j| <= amax tau(x) for every joint j (python floats: this runs ~10^5 times)."""
     tau = 1.0 / x if p is None else 0.5 * (p + 1.0 / x)
-    return bool(np.all(np.abs(d * x - c) <= amax * tau * (1 + 1e-9) + 1e-15))
+    lim = amax * tau * (1 + 1e-9) + 1e-15
+    for dj, cj in zip(d, c, strict=True):
+        if not abs(dj * x - cj) <= lim:
+            return False
+    return True
 
 
-def _largest_rate(d: np.ndarray, c: np.ndarray, p: float | None, amax: float, hi: float) -> float:
+def _largest_rate(d: list[float], c: list[float], p: float | None, amax: float, hi: float) -> float:
     """Largest rate x in (0, hi] with |d x - c| <= amax tau(x) for every joint, where
     tau = (p + 1/x) / 2 (or 1/x at the start). Multiplying by x > 0 turns each joint's two
-    one-sided bounds into quadratics in x; the answer is hi or one of their roots."""
+    one-sided bounds into quadratics in x; the answer is hi or one of their roots.
+
+    ``d``, ``c`` are the joint changes of this segment and ``c`` = d_prev * x_prev (lists of
+    floats, rad); ``p`` = 1 / x_prev (s) or None at rest."""
     if _feasible(d, c, p, amax, hi):
         return hi
     pp = 0.0 if p is None else p
     half = 0.5 if p is not None else 1.0
     # +-(d x^2 - c x) - amax * half * (pp x + 1) <= 0
     cands = []
+    c0 = -amax * half
+    bb = amax * half * pp
     for sgn in (1.0, -1.0):
-        A = sgn * d
-        B = -sgn * c - amax * half * pp
-        C = np.full_like(d, -amax * half)
-        for a2, b1, c0 in zip(A, B, C, strict=True):
+        for dj, cj in zip(d, c, strict=True):
+            a2 = sgn * dj
+            b1 = -sgn * cj - bb
             if abs(a2) < 1e-15:
                 if abs(b1) > 1e-15:
                     cands.append(-c0 / b1)
@@ -55,7 +66,7 @@ def _largest_rate(d: np.ndarray, c: np.ndarray, p: float | None, amax: float, hi
             disc = b1 * b1 - 4 * a2 * c0
             if disc < 0:
                 continue
-            sq = np.sqrt(disc)
+            sq = math.sqrt(disc)
             cands += [(-b1 - sq) / (2 * a2), (-b1 + sq) / (2 * a2)]
     cands = sorted((x for x in cands if 0 < x < hi), reverse=True)
     for x in cands:
@@ -72,16 +83,20 @@ def _largest_rate(d: np.ndarray, c: np.ndarray, p: float | None, amax: float, hi
 def _pass(D: np.ndarray, U: np.ndarray, amax: float) -> np.ndarray:
     """One forward pass of the discrete speed profile: segment rates u (N-1,) (segments/s),
     u_i <= U_i, each as large as the acceleration bound at its start sample allows given
-    u_{i-1} (rest before the first segment). ``D`` (N-1,6) the joint change per segment."""
-    u = np.zeros(len(U))
-    c = np.zeros(D.shape[1])
+    u_{i-1} (rest before the first segment). ``D`` (N-1,6) the joint change per segment.
+    Sequential by nature; runs on python floats (the same IEEE operations as numpy scalars)."""
+    Dl = np.asarray(D, dtype=float).tolist()
+    Ul = np.asarray(U, dtype=float).tolist()
+    amax = float(amax)
+    u = [0.0] * len(Ul)
+    c = [0.0] * (len(Dl[0]) if Dl else 0)
     p = None
-    for i in range(len(U)):
-        x = _largest_rate(D[i], c, p, amax, U[i])
+    for i, (d, hi) in enumerate(zip(Dl, Ul, strict=True)):
+        x = _largest_rate(d, c, p, amax, hi)
         u[i] = x
-        c = D[i] * x
+        c = [dj * x for dj in d]
         p = 1.0 / x
-    return u
+    return np.array(u, dtype=float)
 
 
 def time_parameterize(
