@@ -55,7 +55,7 @@ def planner_calls(recon, checker):
     checker.check_path = recording
     try:
         res = plan_reconstruction(
-            recon, segment(recon), PlanConfig(), "ours", [REGION], checker=checker
+            recon, segment(recon), PlanConfig(), "ours", [REGION], checker=checker, workers=1
         )
     finally:
         del checker.check_path
@@ -162,3 +162,80 @@ def test_sphere_head_model_agrees_too(recon, planner_calls):
     for md in (0.012, 0.03):
         np.testing.assert_array_equal(chk.check_path(Q, md), chk.check_path_drake(Q, md))
     assert np.any(np.isfinite(chk.check_path(Q, 0.03)))
+
+
+# ---------------------------------------------------------------------- parallel regions
+PARALLEL_REGIONS = ["forehead", "nasal", "left_infraorbital"]
+
+
+def _same_plans(a, b) -> None:
+    assert list(a.regions) == list(b.regions)
+    for k in a.regions:
+        ra, rb = a.regions[k], b.regions[k]
+        assert ra.samples == rb.samples and ra.valid == rb.valid and ra.failures == rb.failures
+        assert ra.config == rb.config
+        np.testing.assert_array_equal(ra.contact, rb.contact)
+        # The in-process planner itself is reproducible only to ~1 ulp across histories
+        # (measured: same region planned twice in one process differs by 2.2e-16 rad).
+        np.testing.assert_allclose(ra.Q, rb.Q, rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(ra.t, rb.t, rtol=1e-12, atol=1e-12)
+        for key, v in ra.metrics.items():
+            if "time" in key:
+                continue
+            if isinstance(v, float):
+                assert rb.metrics[key] == pytest.approx(v, rel=1e-9, abs=1e-12, nan_ok=True), key
+            else:
+                assert rb.metrics[key] == v, key
+
+
+def test_parallel_regions_equal_in_process(recon, checker):
+    from facewash.regions.pipeline import segment
+
+    regions = segment(recon)
+    cfg = PlanConfig()
+    serial = plan_reconstruction(
+        recon, regions, cfg, "ours", PARALLEL_REGIONS, checker=checker, workers=1
+    )
+    par = plan_reconstruction(
+        recon, regions, cfg, "ours", PARALLEL_REGIONS, checker=checker, workers=2, progress=True
+    )
+    assert serial.info["workers"] == 1 and par.info["workers"] == 2
+    _same_plans(serial, par)
+    assert all(rp.samples > 10 for rp in par.regions.values())
+
+
+def test_worker_exception_names_the_region(recon):
+    """A checker broken after construction fails inside the worker; the error comes back to the
+    caller with the region's name, in-process and from a forked worker."""
+    from facewash.regions.pipeline import segment
+
+    regions = segment(recon)
+    broken = HeadSphereChecker(recon.points_B, PlanConfig().tool, voxel=0.02)
+    del broken._bounds
+    for workers in (1, 2):
+        with pytest.raises(AttributeError) as info:
+            plan_reconstruction(
+                recon,
+                regions,
+                PlanConfig(),
+                "ours",
+                ["nasal", "forehead"],
+                checker=broken,
+                workers=workers,
+            )
+        notes = " ".join(getattr(info.value, "__notes__", []))
+        assert "while planning cleaning region" in notes and (
+            "'nasal'" in notes or "'forehead'" in notes
+        ), notes
+        assert ("worker process" in notes) == (workers > 1)
+
+
+def test_default_workers_follow_the_cpus_and_regions():
+    import os
+
+    from facewash.planning.pipeline import default_workers
+
+    cpus = len(os.sched_getaffinity(0))
+    assert default_workers(1) == 1
+    assert default_workers(9) == min(cpus, 9)
+    assert default_workers(0) == 1

@@ -5,14 +5,25 @@ views in {B}) -> regions ``segment`` (9 cleaning regions, keep-out polygons) -> 
 planning (``ours``: :func:`facewash.planning.region_planner.plan_region_ours`; ``paper``: the
 published method, :func:`facewash.planning.baseline.plan_region_paper`) -> the plan directory
 (``facewash.plan/1``, see :mod:`facewash.io.plan_io`). The head geometry for clearance queries
-is the fused cloud as a union of spheres (:mod:`facewash.planning.head_model`).
+is the fused cloud as overlapping convex pieces (:mod:`facewash.planning.head_model`).
+
+Regions are independent once the head model is built, so :func:`plan_reconstruction` plans them
+in ``workers`` processes (default: one per core, at most one per region): the context (cloud,
+KD-tree, the Drake clearance checker, which does not pickle) is built once in the parent and
+the workers are forked from it; each worker returns its :class:`RegionPlan` by pickling. The
+plans are the same as in-process ones (same samples and metrics; only ``planning_time``
+differs) and come back in the regions' order. ``workers=1``, or a platform without the "fork"
+start method, plans in-process.
 Units: m, rad, s; every pose in the arm base {B}.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import os
 import time
+from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -35,7 +46,88 @@ if TYPE_CHECKING:
     from facewash.perception.types import Reconstruction
     from facewash.regions.types import FaceRegions
 
-__all__ = ["region_inputs", "plan_reconstruction", "plan", "plan_from_cli", "summary_table"]
+__all__ = [
+    "region_inputs",
+    "default_workers",
+    "plan_reconstruction",
+    "plan",
+    "plan_from_cli",
+    "summary_table",
+]
+
+# (planning function, {region: RegionInput}, PlanContext) for forked workers; set only while
+# a pool is running (a forked child inherits it; nothing is pickled but the region key).
+_FORK_JOB: tuple[Any, dict[str, RegionInput], PlanContext] | None = None
+
+
+def default_workers(n_regions: int) -> int:
+    """Worker processes for ``n_regions`` regions: the CPUs this process may run on (at least
+    1), at most one per region."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(cpus, n_regions))
+
+
+def _note(e: BaseException, key: str, where: str) -> None:
+    if hasattr(e, "add_note"):
+        e.add_note(f"while planning cleaning region {key!r} ({where})")
+
+
+def _plan_forked(key: str) -> RegionPlan:
+    """Worker body: plan one region with the job inherited from the parent."""
+    if _FORK_JOB is None:  # only reachable if the pool was not forked from plan_reconstruction
+        raise RuntimeError("region worker started without a planning job")
+    fn, inputs, ctx = _FORK_JOB
+    try:
+        return fn(inputs[key], ctx)
+    except BaseException as e:
+        _note(e, key, f"worker process {os.getpid()}")
+        raise
+
+
+def _plan_regions(
+    fn: Any, inputs: dict[str, RegionInput], ctx: PlanContext, workers: int, bar: Any
+) -> dict[str, RegionPlan]:
+    """Plan every region (in ``workers`` forked processes when > 1), keyed in input order."""
+    global _FORK_JOB
+    results: dict[str, RegionPlan] = {}
+    if workers <= 1:
+        for key, inp in inputs.items():
+            if bar is not None:
+                bar.set_postfix_str(key)
+            try:
+                results[key] = fn(inp, ctx)
+            except BaseException as e:
+                _note(e, key, "in-process")
+                raise
+            if bar is not None:
+                bar.update(1)
+        return results
+    # Largest regions first, so the last one to start is a small one.
+    order = sorted(inputs, key=lambda k: -len(inputs[k].points_B))
+    _FORK_JOB = (fn, inputs, ctx)
+    try:
+        ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+        try:
+            futures = {ex.submit(_plan_forked, key): key for key in order}  # forks here
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_EXCEPTION)
+                for f in done:
+                    key = futures[f]
+                    results[key] = f.result()  # a worker's exception is raised here
+                    if bar is not None:
+                        bar.set_postfix_str(key)
+                        bar.update(1)
+        except BaseException:
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
+        ex.shutdown(wait=True)
+    finally:
+        _FORK_JOB = None
+    return {k: results[k] for k in inputs}
 
 
 def _anchor_for(view: str | None, anchors: dict) -> str:
@@ -94,8 +186,15 @@ def plan_reconstruction(
     X_EC: np.ndarray | None = None,
     progress: bool = False,
     checker: Any = None,
+    workers: int | None = None,
 ) -> PlanResult:
-    """Plan the cleaning regions ``names`` (default all) of a reconstruction (in memory)."""
+    """Plan the cleaning regions ``names`` (default all) of a reconstruction (in memory).
+
+    ``workers``: processes planning regions in parallel (default :func:`default_workers`;
+    1 = in-process). The result is the same either way (same samples and metrics, regions in
+    the same order; ``planning_time`` is each region's own wall time); ``info["workers"]``
+    says how many were used. An exception while planning a region is raised with a note
+    naming the region."""
     cfg = config or PlanConfig()
     if method not in METHODS:
         raise PlanningError(f"method {method!r}: expected one of {', '.join(METHODS)}")
@@ -131,25 +230,27 @@ def plan_reconstruction(
         from facewash.planning.baseline import plan_region_paper
 
         fn = plan_region_paper
-    it = list(inputs.items())
+    n = default_workers(len(inputs)) if workers is None else max(1, min(int(workers), len(inputs)))
+    if n > 1 and "fork" not in multiprocessing.get_all_start_methods():
+        n = 1  # the checker's Drake objects cannot be sent to spawned workers
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(it), desc=f"plan ({method})", unit="region")
-    results: dict[str, RegionPlan] = {}
-    for key, inp in it:
+        bar = tqdm(total=len(inputs), desc=f"plan ({method}, {n} proc)", unit="region")
+    try:
+        results = _plan_regions(fn, inputs, ctx, n, bar)
+    finally:
         if bar is not None:
-            bar.set_postfix_str(key)
-        results[key] = fn(inp, ctx)
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+            bar.close()
     return PlanResult(
         regions=results,
         method=method,
-        info={"head_model_time": t_model, "head_geometries": int(len(checker._sphere_ids))},
+        info={
+            "head_model_time": t_model,
+            "head_geometries": int(len(checker._sphere_ids)),
+            "workers": n,
+        },
     )
 
 
@@ -228,6 +329,7 @@ def write_plan_dir(
         "regions": {k: _region_json(rp) for k, rp in result.regions.items()},
         "valid": bool(result.valid),
         "timings": timings,
+        "workers": result.info.get("workers"),
         "files": hash_files(out, written),
     }
     written.append(write_plan_json(out / "plan.json", doc))
@@ -242,9 +344,11 @@ def plan(
     regions: list[str] | None = None,
     progress: bool = True,
     overwrite: bool = False,
+    workers: int | None = None,
 ) -> PlanResult:
     """Plan a capture end to end and write the plan directory ``out_dir`` (refused if not empty
-    unless ``overwrite``). ``regions``: cleaning region keys to plan (default all 9).
+    unless ``overwrite``). ``regions``: cleaning region keys to plan (default all 9);
+    ``workers``: region planning processes (see :func:`plan_reconstruction`).
     Returns the :class:`PlanResult` (``out_dir`` set); an unreachable head gives invalid
     regions with their reasons, not an exception."""
     from facewash.perception.config import ReconConfig
@@ -283,7 +387,7 @@ def plan(
     t2 = time.perf_counter()
     X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
     result = plan_reconstruction(
-        recon, fr, cfg, method, regions, capture=cap, X_EC=X_EC, progress=progress
+        recon, fr, cfg, method, regions, capture=cap, X_EC=X_EC, progress=progress, workers=workers
     )
     timings["plan"] = time.perf_counter() - t2
     timings["total"] = time.perf_counter() - t0
