@@ -32,7 +32,10 @@ __all__ = ["PlannerSystem", "JointTrajectorySource"]
 class PlannerSystem(LeafSystem):
     """Plans the cleaning regions of the reconstruction on its input ports (see module doc).
 
-    ``names``: the cleaning regions to plan (default all); ``method``: "ours" or "paper".
+    ``names``: the cleaning regions to plan (default all); ``method``: "ours" or "paper";
+    ``workers``: region planning processes (default 1, in-process: the plan is computed inside
+    a simulation step, where forking a process that may run other threads, e.g. Meshcat's,
+    is not worth the risk; pass None for one per core).
     """
 
     def __init__(
@@ -40,8 +43,10 @@ class PlannerSystem(LeafSystem):
         config: PlanConfig | None = None,
         method: str = "ours",
         names: list[str] | None = None,
+        workers: int | None = 1,
     ) -> None:
         super().__init__()
+        self._workers = workers
         self._cfg = config or PlanConfig()
         self._method = method
         self._names = list(names) if names is not None else None
@@ -63,7 +68,9 @@ class PlannerSystem(LeafSystem):
             return
         key = (id(recon), id(regions))
         if key != self._cache_key:
-            self._cache = plan_reconstruction(recon, regions, self._cfg, self._method, self._names)
+            self._cache = plan_reconstruction(
+                recon, regions, self._cfg, self._method, self._names, workers=self._workers
+            )
             self._cache_key = key
         out.set_value(self._cache)
 
