@@ -75,13 +75,32 @@ def region_frame(points_B: np.ndarray, outward_B: np.ndarray | None = None) -> R
 
 
 def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances (N,M) from points p (N,3) to segments a->b (M,3)."""
+    """Distances (N,M) from points p (N,3) to segments a->b (M,3).
+
+    Per coordinate on (N,M) arrays (no (N,M,3) temporaries). The projection parameter sums
+    the coordinate products in the order x, z, y: the order ``np.einsum('nmj,mj->nm')``
+    used here before, so the distances are unchanged to the last bit."""
     ab = b - a
     L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
-    ap = p[:, None, :] - a[None, :, :]
-    t = np.clip(np.einsum("nmj,mj->nm", ap, ab) / L2, 0.0, 1.0)
-    d = ap - t[..., None] * ab[None]
-    return np.linalg.norm(d, axis=2)
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    bx, by, bz = ab[:, 0], ab[:, 1], ab[:, 2]
+    dx = p[:, 0, None] - ax
+    dy = p[:, 1, None] - ay
+    dz = p[:, 2, None] - az
+    t = dx * bx
+    t += dz * bz
+    t += dy * by
+    t /= L2
+    np.clip(t, 0.0, 1.0, out=t)
+    dx -= t * bx
+    dy -= t * by
+    dz -= t * bz
+    dx *= dx
+    dy *= dy
+    dz *= dz
+    dx += dy
+    dx += dz
+    return np.sqrt(dx, out=dx)
 
 
 def keepout_distance(p_B: np.ndarray, polygons_B: list[np.ndarray]) -> np.ndarray:
@@ -133,6 +152,28 @@ class _CloudProjector:
                 top = hh[hh >= hh.max() - 0.004]  # the outer layer only (ignore a far side)
                 h[i] = float(np.median(top))
         return h, np.isfinite(h)
+
+
+def _within(tree: cKDTree, p: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) bool: the nearest tree point is within ``radius`` (m) of each point p (N,d), i.e.
+    ``tree.query(p)[0] <= radius``; the search is bounded just above the radius (neighbours
+    beyond it come back as inf), which gives the same mask faster."""
+    d, _ = tree.query(p, distance_upper_bound=radius * (1.0 + 1e-9) + 1e-300)
+    return d <= radius
+
+
+def _tree_of(C: np.ndarray) -> cKDTree:
+    """k-d tree of an allowed-centre set returned by :func:`allowed_centres` (cached with it)."""
+    for entry in _TREE_CACHE:
+        if entry[0] is C:
+            return entry[1]
+    tree = cKDTree(C)
+    _TREE_CACHE.insert(0, (C, tree))
+    del _TREE_CACHE[4:]
+    return tree
+
+
+_TREE_CACHE: list = []
 
 
 def coverage_path(
@@ -187,8 +228,7 @@ def coverage_path(
         if j % 2 == 1:
             u = u[::-1]
         uv = np.column_stack([u, np.full_like(u, v)])
-        d_reg, _ = region_tree.query(uv)
-        relevant = d_reg <= r * 0.9
+        relevant = _within(region_tree, uv, r * 0.9)
         h, on = proj(uv)
         on &= relevant
         p = fr.to_B(np.column_stack([uv, np.nan_to_num(h)]))
@@ -229,8 +269,7 @@ def _fill_gaps(P, W, pieces, keepouts, cloud_B, r, margin, fr, proj, step, spaci
     A = allowed_centres(cloud_B, keepouts, need)
     if len(A) == 0:
         return W, pieces
-    dA, _ = cKDTree(P).query(A)
-    A = A[dA <= r]
+    A = A[_within(cKDTree(P), A, r)]
     if len(A) == 0:
         return W, pieces
     Pc = P[cleanable_mask(P, keepouts, cloud_B, r, margin)]
@@ -238,13 +277,12 @@ def _fill_gaps(P, W, pieces, keepouts, cloud_B, r, margin, fr, proj, step, spaci
         return W, pieces
     covered = np.zeros(len(Pc), bool)
     if len(W):
-        d, _ = cKDTree(W).query(Pc)
-        covered = d <= 0.95 * r
-    # Incidence matrix: candidate centre a covers cleanable point p (within 0.95 r).
-    near_A = cKDTree(Pc).query_ball_point(A, 0.95 * r)
-    rows = np.repeat(np.arange(len(A)), [len(nb) for nb in near_A])
-    cols = np.concatenate([np.asarray(nb, dtype=int) for nb in near_A]) if len(rows) else rows
-    M = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(A), len(Pc)))
+        covered = _within(cKDTree(W), Pc, 0.95 * r)
+    # Incidence matrix: candidate centre a covers cleanable point p (within 0.95 r). The pairs
+    # come straight from the two trees (the same pairs as a ball query per centre, without
+    # the python lists of indices).
+    pairs = cKDTree(A).sparse_distance_matrix(cKDTree(Pc), 0.95 * r, output_type="ndarray")
+    M = csr_matrix((np.ones(len(pairs)), (pairs["i"], pairs["j"])), shape=(len(A), len(Pc)))
     extra: list[np.ndarray] = []
     for _ in range(80):
         if np.mean(covered) >= 0.995:
@@ -254,7 +292,7 @@ def _fill_gaps(P, W, pieces, keepouts, cloud_B, r, margin, fr, proj, step, spaci
         if gain[k] < 2:
             break
         extra.append(A[k])
-        covered[near_A[k]] = True
+        covered[M.indices[M.indptr[k] : M.indptr[k + 1]]] = True
     if not extra:
         return W, pieces
     # Nearest-first tour from the raster's end.
@@ -323,8 +361,8 @@ def cleanable_mask(
     C = allowed_centres(cloud_B, keepouts_B, brush_radius + margin)
     if len(C) == 0:
         return np.zeros(len(P), bool)
-    d, _ = cKDTree(C).query(P)
-    return (d <= brush_radius) & (keepout_distance(P, keepouts_B) >= margin)
+    near = _within(_tree_of(C), P, brush_radius)
+    return near & (keepout_distance(P, keepouts_B) >= margin)
 
 
 def allowed_centres(

@@ -800,7 +800,10 @@ def ik_flange_batch(
             raise ValueError("q_seed: non-finite joint values")
     R = X[:, :3, :3]
     w = X[:, :3, 3] - D6 * R[:, :, 2]
-    wx, wy = w[:, 0], w[:, 1]
+    # Contiguous copies: numpy 1.26 runs arctan2 on strided inputs through libm instead of its
+    # SIMD kernel whenever the output buffer happens to sit right after the input's buffer
+    # (a conservative overlap test), which changes the last bit depending on the heap layout.
+    wx, wy = w[:, 0].copy(), w[:, 1].copy()
     h = w[:, 2] - D1
     r_h = np.hypot(wx, wy)
     c3 = (r_h**2 + h**2 - A2**2 - D4**2) / (2.0 * A2 * D4)
@@ -841,7 +844,7 @@ def ik_flange_batch(
     a = np.arctan2(wrist * m21, -wrist * m01)
     if sing5.any():
         if seed is not None:  # split q4 + q6 like ik_flange (equal share of the residual)
-            delta = _wrap_np(-np.arctan2(m02, m00) - seed[:, 3] - seed[:, 5])
+            delta = _wrap_np(-np.arctan2(m02.copy(), m00.copy()) - seed[:, 3] - seed[:, 5])
             a_s = np.where(m11 > 0, -_wrap_np(seed[:, 3] + 0.5 * delta), -seed[:, 3])
         else:
             a_s = 0.0
