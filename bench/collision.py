@@ -13,13 +13,24 @@ Rows:
 - ``checker self_clearance`` / ``self_in_collision``: the device/wrist-vs-proximal-links
   self check (signed distances / boolean).
 
-Run: ``.venv/bin/python bench/collision.py [--n 500]``.
+Second table (``--planner``, on by default): the planner's head model
+(:class:`facewash.planning.head_model.HeadSphereChecker`, convex pieces of a fused cloud) on
+real planner rows. A capture is simulated (or ``--capture`` used), reconstructed, segmented and
+two regions planned while every ``check_path`` call is recorded (rung checks: unrelated rows;
+trajectory checks: consecutive samples); then the calls are replayed with the fast
+``check_path`` (numpy bounds + Drake pair queries) and with ``check_path_drake`` (Drake's
+all-pairs query per row, the baseline), in the same run, plus the executed samples at the
+verification cut-off and at 50 mm. The last column says whether every value is identical.
+
+Run: ``.venv/bin/python bench/collision.py [--n 500] [--capture DIR | --no-planner]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -45,10 +56,85 @@ def _face_samples(cfg: CellConfig, n: int, rng: np.random.Generator) -> np.ndarr
     return np.array(out)
 
 
+def planner_rows(capture: Path | None, regions: list[str], frames: int) -> None:
+    """Fast vs all-pairs ``check_path`` of the planner's head model on recorded planner rows."""
+    from facewash.io.capture import load_capture
+    from facewash.perception.pipeline import reconstruct
+    from facewash.planning.config import PlanConfig
+    from facewash.planning.head_model import HeadSphereChecker
+    from facewash.planning.pipeline import plan_reconstruction
+    from facewash.regions.pipeline import segment
+
+    if capture is None:
+        from facewash.sim.simulate import SimConfig, simulate_capture
+
+        tmp = Path(tempfile.mkdtemp(prefix="facewash_bench_collision_"))
+        capture = simulate_capture(tmp / "cap", SimConfig(seed=0, n_frames=frames), progress=False)
+    cap = load_capture(capture)
+    recon = reconstruct(cap)
+    fr = segment(recon)
+    X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
+    cfg = PlanConfig()
+    t0 = time.perf_counter()
+    chk = HeadSphereChecker(recon.points_B, cfg.tool, X_EC, voxel=cfg.head_voxel)
+    t_build = time.perf_counter() - t0
+    calls: list[tuple[str, np.ndarray, float | None]] = []
+    fast = chk.check_path
+
+    def recording(Q, max_distance=None):
+        import traceback
+
+        caller = traceback.extract_stack(limit=2)[0]
+        calls.append((Path(caller.filename).stem, np.array(Q, dtype=float), max_distance))
+        return fast(Q, max_distance)
+
+    chk.check_path = recording
+    res = plan_reconstruction(recon, fr, cfg, "ours", regions, cap, X_EC, checker=chk, workers=1)
+    del chk.check_path
+    Q_exec = np.vstack([rp.Q for rp in res.regions.values() if rp.samples])
+    groups: dict[str, list[tuple[np.ndarray, float | None]]] = {}
+    for who, Q, md in calls:
+        groups.setdefault(f"{who} ({(md or chk.max_distance) * 1e3:.0f} mm)", []).append((Q, md))
+    groups[f"executed ({chk.max_distance * 1e3:.0f} mm)"] = [(Q_exec, None)]
+    groups["executed (50 mm)"] = [(Q_exec, 0.05)]
+    print(
+        f"\nPlanner head model: {len(chk._sphere_ids)} convex pieces (built in {t_build:.1f} s), "
+        f"{len(calls)} recorded check_path calls planning {', '.join(regions)}"
+    )
+    hdr = (
+        f"{'rows (cut-off)':<34}{'calls':>6}{'rows':>7}{'near':>6}"
+        f"{'all-pairs us/row':>18}{'fast us/row':>13}{'speed-up':>10}  same"
+    )
+    print(hdr)
+    print("-" * len(hdr))
+    tot_b = tot_f = 0.0
+    for name, items in groups.items():
+        n = sum(len(Q) for Q, _ in items)
+        t0 = time.perf_counter()
+        ref = [chk.check_path_drake(Q, md) for Q, md in items]
+        t_b = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        got = [chk.check_path(Q, md) for Q, md in items]
+        t_f = time.perf_counter() - t0
+        same = all(np.array_equal(a, b) for a, b in zip(got, ref, strict=True))
+        near = sum(int(np.sum(np.isfinite(r))) for r in ref)
+        if not name.startswith("executed"):
+            tot_b, tot_f = tot_b + t_b, tot_f + t_f
+        print(
+            f"{name:<34}{len(items):>6}{n:>7}{near:>6}{1e6 * t_b / n:>18.1f}{1e6 * t_f / n:>13.1f}"
+            f"{t_b / t_f:>10.1f}  {'yes' if same else 'NO'}"
+        )
+    print(f"all planner calls: all-pairs {tot_b:.2f} s, fast {tot_f:.2f} s ({tot_b / tot_f:.1f}x)")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=500)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--capture", type=Path, default=None, help="capture for the planner rows")
+    ap.add_argument("--frames", type=int, default=24, help="frames of the simulated capture")
+    ap.add_argument("--regions", type=str, default="forehead,left_lateral")
+    ap.add_argument("--no-planner", action="store_true", help="skip the planner-rows table")
     args = ap.parse_args(argv)
     cfg = CellConfig()
     rng = np.random.default_rng(args.seed)
@@ -108,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     for i, (name, q, t, note) in enumerate(rows):
         tb = rows[i - i % 5][2]
         print(f"{name:<8}{q:<28}{1e6 * t / args.n:>11.1f}{tb / t:>12.1f}  {note:<12}")
+    if not args.no_planner:
+        planner_rows(args.capture, args.regions.split(","), args.frames)
     return 0
 
 

@@ -5,12 +5,15 @@ and segmented once; then both methods plan all 9 cleaning regions on the same re
 Printed per pose: one row per region and method (validity, samples, configuration flips, IK
 failures, max translation / rotation / joint steps, min clearance, coverage, contact samples
 violating a keep-out zone, normal alignment, trajectory duration, planning time), then
-totals: planning time per method against the capture's acquisition time, and the process's
-peak memory.
+totals: planning time per method against the capture's acquisition time (the arm motion of the
+capture: first to last frame stamp), with the worker processes used; ours is also planned
+in-process (1 worker) as the same-run baseline of the parallel planner, and must give the same
+plan; then the peak memory, parent and worker processes (``RUSAGE_CHILDREN``: the largest
+finished child), against the 3 GB target.
 
     .venv/bin/python bench/planning.py                      # 3 head poses, 36-frame captures
     .venv/bin/python bench/planning.py --capture CAPTURE    # an existing capture
-    .venv/bin/python bench/planning.py --poses 0.52,0,0.37,0,0 --frames 24
+    .venv/bin/python bench/planning.py --poses 0.52,0,0.37,0,0 --frames 24 --workers 2
 """
 
 from __future__ import annotations
@@ -26,7 +29,9 @@ import numpy as np
 
 from facewash.io.capture import load_capture
 from facewash.planning.config import PlanConfig
-from facewash.planning.pipeline import plan_reconstruction
+from facewash.planning.pipeline import default_workers, plan_reconstruction
+
+MEMORY_TARGET_MB = 3072.0
 
 DEFAULT_POSES = [
     (0.52, 0.0, 0.37, 0.0, 0.0),
@@ -83,7 +88,22 @@ def _table(rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def bench_capture(cap_dir: Path, regions: list[str] | None, sim_time: float | None) -> dict:
+def _same_plan(a, b) -> bool:
+    """Same regions, samples, validity and joint trajectories (to 1e-12 rad)."""
+    if list(a.regions) != list(b.regions):
+        return False
+    for k, ra in a.regions.items():
+        rb = b.regions[k]
+        if ra.samples != rb.samples or ra.valid != rb.valid:
+            return False
+        if ra.samples and not np.allclose(ra.Q, rb.Q, rtol=0.0, atol=1e-12):
+            return False
+    return True
+
+
+def bench_capture(
+    cap_dir: Path, regions: list[str] | None, sim_time: float | None, workers: int | None
+) -> dict:
     from facewash.perception.pipeline import reconstruct
     from facewash.regions.pipeline import segment
 
@@ -103,10 +123,21 @@ def bench_capture(cap_dir: Path, regions: list[str] | None, sim_time: float | No
     results = {}
     for method in ("paper", "ours"):
         t0 = time.perf_counter()
-        res = plan_reconstruction(recon, fr, PlanConfig(), method, regions, cap, X_EC)
+        res = plan_reconstruction(
+            recon, fr, PlanConfig(), method, regions, cap, X_EC, workers=workers
+        )
         results[method] = res
         out[f"plan_{method}_s"] = time.perf_counter() - t0
         out[f"valid_{method}"] = sum(rp.valid for rp in res.regions.values())
+        out["workers"] = res.info["workers"]
+    if out["workers"] > 1:  # same-run baseline: ours in-process
+        t0 = time.perf_counter()
+        serial = plan_reconstruction(recon, fr, PlanConfig(), "ours", regions, cap, X_EC, workers=1)
+        out["plan_ours_1_s"] = time.perf_counter() - t0
+        out["same_plan"] = _same_plan(serial, results["ours"])
+    else:
+        out["plan_ours_1_s"] = out["plan_ours_s"]
+        out["same_plan"] = True
     for name in results["ours"].regions:
         for method in ("paper", "ours"):
             rows.append(_row(name, method, results[method].regions[name]))
@@ -125,11 +156,19 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=36)
     ap.add_argument("--regions", type=str, default=None)
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    ap.add_argument(
+        "--workers", type=int, default=None, help="planning processes (default: one per CPU)"
+    )
     args = ap.parse_args()
     regions = args.regions.split(",") if args.regions else None
     runs = []
     if args.capture is not None:
-        runs.append(("capture " + str(args.capture), bench_capture(args.capture, regions, None)))
+        runs.append(
+            (
+                "capture " + str(args.capture),
+                bench_capture(args.capture, regions, None, args.workers),
+            )
+        )
     else:
         from facewash.models.cell_config import head_pose
         from facewash.sim.simulate import SimConfig, simulate_capture
@@ -152,7 +191,7 @@ def main() -> int:
             label = (
                 f"head at ({x:.2f}, {y:.2f}, {z:.2f}) m, yaw {yaw:.0f} deg, pitch {pitch:.0f} deg"
             )
-            runs.append((label, bench_capture(cap, regions, t_sim)))
+            runs.append((label, bench_capture(cap, regions, t_sim, args.workers)))
     summary = []
     for label, r in runs:
         print(f"\n=== {label}")
@@ -170,21 +209,37 @@ def main() -> int:
                 f"{r['acquisition_s']:.1f}",
                 "-" if r["simulate_s"] is None else f"{r['simulate_s']:.1f}",
                 f"{r['reconstruct_s']:.1f}",
+                str(r["workers"]),
                 f"{r['plan_paper_s']:.1f}",
+                f"{r['plan_ours_1_s']:.1f}",
                 f"{r['plan_ours_s']:.1f}",
+                f"{r['plan_ours_s'] / r['acquisition_s']:.1f}",
+                "yes" if r["same_plan"] else "NO",
                 f"{r['valid_paper']}/{r['n_regions']}",
                 f"{r['valid_ours']}/{r['n_regions']}",
             ]
         )
-    head = ["capture", "acq s", "sim s", "recon s", "plan paper s", "plan ours s"]
-    head += ["valid paper", "valid ours"]
+    head = ["capture", "acq s", "sim s", "recon s", "workers", "plan paper s", "ours 1 proc s"]
+    head += ["plan ours s", "ours/acq", "same plan", "valid paper", "valid ours"]
     w = [max(len(str(x[i])) for x in [head] + summary) for i in range(len(head))]
     print("\n=== totals (baseline = the published method, same reconstruction)")
     print("  ".join(h.rjust(w[i]) for i, h in enumerate(head)))
     for s in summary:
         print("  ".join(str(c).rjust(w[i]) for i, c in enumerate(s)))
+    print(
+        "(plan s: wall time with the workers shown; ours 1 proc s: the same plan in-process, "
+        f"same run; ours/acq: planning time over acquisition time; CPUs: {default_workers(999)})"
+    )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    print(f"peak memory (max RSS of this process): {peak:.0f} MB (target < 3072 MB)")
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    nw = max((r["workers"] for _, r in runs), default=1)
+    total = peak + (nw * child if nw > 1 else 0.0)
+    print(
+        f"peak memory: this process {peak:.0f} MB, largest child {child:.0f} MB; "
+        f"bound with {nw} workers at once: {total:.0f} MB (parent + {nw} x child, shared "
+        f"copy-on-write pages counted each time); target < {MEMORY_TARGET_MB:.0f} MB: "
+        f"{'met' if total < MEMORY_TARGET_MB else 'NOT met'}"
+    )
     if args.json:
         args.json.write_text(json.dumps({lbl: {k: v for k, v in r.items()} for lbl, r in runs}))
     return 0
