@@ -1,0 +1,511 @@
+"""Planner hot paths: the previous implementation against the current one, in the same run.
+
+Each row times one function on realistic synthetic inputs (reachable RM65 poses in front of
+the arm, 24 z rungs per waypoint, keep-out rings, a joint path of a few thousand samples), old
+(the implementation before the speed-up, kept below as ``_old_*``) and new (the library),
+checks that both give the same result (``same``: bit-identical, else the largest difference)
+and prints the per-call times and the speed-up. The rows "batched" show what a caller gains by
+handing many poses / pairs to one call instead of one call per waypoint (the region planner's
+per-waypoint loops).
+
+    .venv/bin/python bench/planning_hotpaths.py            # default sizes
+    .venv/bin/python bench/planning_hotpaths.py --repeat 5 # more repetitions (best of)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation, Slerp
+
+from facewash.planning import attitude, joint_trajectory, timing, waypoints
+from facewash.robot import kinematics as kin
+from facewash.robot.rm65 import A2, D1, D4, D6, Q_LOWER, Q_UPPER, QD_MAX
+
+# --------------------------------------------------------------------------------------------
+# The previous implementations (verbatim, renamed)
+# --------------------------------------------------------------------------------------------
+
+
+def _old_slerp(R0, R1, w):
+    if w <= 0.0:
+        return R0.copy()
+    if w >= 1.0:
+        return R1.copy()
+    s = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([R0, R1])))
+    return s([w]).as_matrix()[0]
+
+
+def _old_align_z(R_ref, z_target):
+    z0 = R_ref[:, 2]
+    z1 = np.asarray(z_target, dtype=float)
+    z1 = z1 / np.linalg.norm(z1)
+    axis = np.cross(z0, z1)
+    s = np.linalg.norm(axis)
+    c = float(np.clip(z0 @ z1, -1.0, 1.0))
+    if s < 1e-12:
+        if c > 0:
+            return R_ref.copy()
+        return Rotation.from_rotvec(np.pi * R_ref[:, 0]).as_matrix() @ R_ref
+    return Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix() @ R_ref
+
+
+def _old_tilt_cone(R_ref, z_ideal, tilt, n_dirs):
+    z = np.asarray(z_ideal, dtype=float)
+    z = z / np.linalg.norm(z)
+    R1 = _old_align_z(R_ref, z)
+    d = R_ref[:, 2] - (R_ref[:, 2] @ z) * z
+    if np.linalg.norm(d) < 1e-9:
+        d = R1[:, 0]
+    d = d / np.linalg.norm(d)
+    e = np.cross(z, d)
+    out = np.empty((n_dirs, 3, 3))
+    for k in range(n_dirs):
+        a = 2.0 * np.pi * k / n_dirs
+        t = np.cos(a) * d + np.sin(a) * e
+        axis = np.cross(z, t)
+        out[k] = Rotation.from_rotvec(tilt * axis).as_matrix() @ R1
+    return out
+
+
+_30_DEG = np.radians(30.0)
+
+
+def _old_ladder_dp(Q, psi, rot_weight=0.02, max_jump=_30_DEG, start_q=None):
+    W, K, _ = Q.shape
+    feas = np.all(np.isfinite(Q), axis=2)
+    INF = np.inf
+    cost = np.full(K, INF)
+    if W == 0:
+        return np.zeros(0, int), 0.0
+    if start_q is not None:
+        d0 = np.max(np.abs(Q[0] - start_q), axis=1)
+        cost = np.where(feas[0], np.nan_to_num(d0, nan=INF), INF)
+    else:
+        cost = np.where(feas[0], 0.0, INF)
+    back = np.full((W, K), -1, dtype=int)
+    dpsi = np.abs(np.angle(np.exp(1j * (psi[:, None] - psi[None, :]))))
+    last_ok = 0 if np.any(feas[0]) else -1
+    for i in range(1, W):
+        if not np.any(feas[i]):
+            back[i] = -1
+            continue
+        prev = i - 1
+        while prev >= 0 and not np.any(feas[prev]):
+            prev -= 1
+        if prev < 0 or not np.any(np.isfinite(cost)):
+            cost = np.where(feas[i], 0.0, INF)
+            last_ok = i
+            continue
+        dq = np.max(np.abs(Q[prev][:, None, :] - Q[i][None, :, :]), axis=2)
+        dq = np.nan_to_num(dq, nan=INF)
+        edge = dq + rot_weight * dpsi
+        allowed = dq <= max_jump
+        total = cost[:, None] + np.where(allowed, edge, INF)
+        if not np.any(np.isfinite(total)):
+            total = cost[:, None] + edge + 10.0
+        best_prev = np.argmin(total, axis=0)
+        new = total[best_prev, np.arange(K)]
+        new = np.where(feas[i], new, INF)
+        back[i] = np.where(feas[i], best_prev, -1)
+        cost = new
+        last_ok = i
+    choice = np.full(W, -1, dtype=int)
+    if last_ok < 0 or not np.any(np.isfinite(cost)):
+        return choice, INF
+    k = int(np.argmin(cost))
+    total_cost = float(cost[k])
+    i = last_ok
+    while i >= 0:
+        if not np.any(feas[i]):
+            i -= 1
+            continue
+        choice[i] = k
+        kp = back[i, k]
+        i -= 1
+        while i >= 0 and not np.any(feas[i]):
+            i -= 1
+        if i < 0:
+            break
+        if kp < 0:
+            kp = int(np.flatnonzero(feas[i])[0])
+        k = int(kp)
+    return choice, total_cost
+
+
+def _old_feasible(d, c, p, amax, x):
+    tau = 1.0 / x if p is None else 0.5 * (p + 1.0 / x)
+    return bool(np.all(np.abs(d * x - c) <= amax * tau * (1 + 1e-9) + 1e-15))
+
+
+def _old_largest_rate(d, c, p, amax, hi):
+    if _old_feasible(d, c, p, amax, hi):
+        return hi
+    pp = 0.0 if p is None else p
+    half = 0.5 if p is not None else 1.0
+    cands = []
+    for sgn in (1.0, -1.0):
+        A = sgn * d
+        B = -sgn * c - amax * half * pp
+        C = np.full_like(d, -amax * half)
+        for a2, b1, c0 in zip(A, B, C, strict=True):
+            if abs(a2) < 1e-15:
+                if abs(b1) > 1e-15:
+                    cands.append(-c0 / b1)
+                continue
+            disc = b1 * b1 - 4 * a2 * c0
+            if disc < 0:
+                continue
+            sq = np.sqrt(disc)
+            cands += [(-b1 - sq) / (2 * a2), (-b1 + sq) / (2 * a2)]
+    cands = sorted((x for x in cands if 0 < x < hi), reverse=True)
+    for x in cands:
+        for y in (x * (1 - 1e-9), x * (1 - 1e-6)):
+            if _old_feasible(d, c, p, amax, y):
+                return y
+    x = hi
+    while x > 1e-9 and not _old_feasible(d, c, p, amax, x):
+        x *= 0.5
+    return x
+
+
+def _old_pass(D, U, amax):
+    u = np.zeros(len(U))
+    c = np.zeros(D.shape[1])
+    p = None
+    for i in range(len(U)):
+        x = _old_largest_rate(D[i], c, p, amax, U[i])
+        u[i] = x
+        c = D[i] * x
+        p = 1.0 / x
+    return u
+
+
+def _old_unwrap_j6(Q, q_lower=Q_LOWER, q_upper=Q_UPPER):
+    Q = np.array(Q, dtype=float)
+    prev = None
+    for i in range(len(Q)):
+        if not np.all(np.isfinite(Q[i])):
+            continue
+        if prev is not None:
+            d = Q[i, 5] - prev
+            k = np.round(d / (2 * np.pi))
+            if k != 0:
+                cand = Q[i, 5] - 2 * np.pi * k
+                if q_lower[5] <= cand <= q_upper[5]:
+                    Q[i, 5] = cand
+        prev = Q[i, 5]
+    return Q
+
+
+def _old_seg_dist(p, a, b):
+    ab = b - a
+    L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
+    ap = p[:, None, :] - a[None, :, :]
+    t = np.clip(np.einsum("nmj,mj->nm", ap, ab) / L2, 0.0, 1.0)
+    d = ap - t[..., None] * ab[None]
+    return np.linalg.norm(d, axis=2)
+
+
+def _old_incidence(A, Pc, radius):
+    near_A = cKDTree(Pc).query_ball_point(A, radius)
+    rows = np.repeat(np.arange(len(A)), [len(nb) for nb in near_A])
+    cols = np.concatenate([np.asarray(nb, dtype=int) for nb in near_A]) if len(rows) else rows
+    return csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(A), len(Pc)))
+
+
+def _old_time_parameterize(*args):
+    """time_parameterize with the previous forward/backward pass swapped in."""
+    new_pass = timing._pass
+    timing._pass = _old_pass
+    try:
+        return timing.time_parameterize(*args)
+    finally:
+        timing._pass = new_pass
+
+
+def _new_incidence(A, Pc, radius):
+    pairs = cKDTree(A).sparse_distance_matrix(cKDTree(Pc), radius, output_type="ndarray")
+    return csr_matrix((np.ones(len(pairs)), (pairs["i"], pairs["j"])), shape=(len(A), len(Pc)))
+
+
+def _old_ik_flange_batch(X_BE, config, q_lower=Q_LOWER, q_upper=Q_UPPER, q_seed=None):
+    X = np.asarray(X_BE, dtype=float)
+    lo, hi = (np.asarray(v) for v in kin._check_limits(q_lower, q_upper))
+    n = X.shape[0]
+    shoulder, elbow, wrist = config
+    seed = None if q_seed is None else np.broadcast_to(np.asarray(q_seed, dtype=float), (n, 6))
+    wrap = kin._wrap_np
+    R = X[:, :3, :3]
+    w = X[:, :3, 3] - D6 * R[:, :, 2]
+    h = w[:, 2] - D1
+    r_h = np.hypot(w[:, 0], w[:, 1])
+    c3 = (r_h**2 + h**2 - A2**2 - D4**2) / (2.0 * A2 * D4)
+    ok = (c3 <= 1.0 + kin._REACH_TOL) & (c3 >= -1.0 - kin._REACH_TOL)
+    q3a = np.arccos(np.clip(c3, -1.0, 1.0))
+    q3 = np.where(q3a < kin.ELBOW_SINGULAR_TOL, 0.0, elbow * q3a)
+    sing1 = r_h < kin.SHOULDER_SINGULAR_TOL
+    q1 = np.arctan2(w[:, 1], w[:, 0])
+    if shoulder < 0:
+        q1 = wrap(q1 + np.pi)
+    if np.any(sing1):
+        q1 = np.where(sing1, seed[:, 0] if seed is not None else 0.0, q1)
+    c1, s1 = np.cos(q1), np.sin(q1)
+    rho = np.where(sing1, c1 * w[:, 0] + s1 * w[:, 1], shoulder * r_h)
+    k1 = A2 + D4 * np.cos(q3)
+    k2 = D4 * np.sin(q3)
+    q2 = wrap(np.arctan2(-rho, h) - np.arctan2(k2, k1))
+    u = q2 + q3
+    cu, su = -np.cos(u), -np.sin(u)
+    a0 = c1[:, None] * R[:, 0, :] + s1[:, None] * R[:, 1, :]
+    a1 = -s1[:, None] * R[:, 0, :] + c1[:, None] * R[:, 1, :]
+    a2 = R[:, 2, :]
+    C0 = cu[:, None] * a0 + su[:, None] * a2
+    C1 = -su[:, None] * a0 + cu[:, None] * a2
+    C2 = -a1
+    m00, m01, m02 = C0[:, 0], -C0[:, 2], C0[:, 1]
+    m10, m11, m12 = C1[:, 0], -C1[:, 2], C1[:, 1]
+    m20, m21, m22 = C2[:, 0], -C2[:, 2], C2[:, 1]
+    sb = np.hypot(m10, m12)
+    sing5 = sb < kin.WRIST_SINGULAR_TOL
+    b = wrist * np.arctan2(sb, m11)
+    a = np.arctan2(wrist * m21, -wrist * m01)
+    if np.any(sing5):
+        if seed is not None:
+            delta = wrap(-np.arctan2(m02, m00) - seed[:, 3] - seed[:, 5])
+            a_s = np.where(m11 > 0, -wrap(seed[:, 3] + 0.5 * delta), -seed[:, 3])
+        else:
+            a_s = 0.0
+        a = np.where(sing5, a_s, a)
+        b = np.where(sing5, np.where(m11 > 0, 0.0, np.pi), b)
+    sa, ca = np.sin(a), np.cos(a)
+    c = np.arctan2(-(sa * m00 + ca * m20), sa * m02 + ca * m22)
+    Q = np.column_stack([q1, q2, q3, wrap(-a), b, wrap(-c)])
+    ref = seed if seed is not None else Q
+    k = np.round((ref - Q) / (2.0 * np.pi))
+    k = np.clip(k, np.ceil((lo - kin._LIMIT_TOL - Q) / (2.0 * np.pi)), None)
+    k = np.clip(k, None, np.floor((hi + kin._LIMIT_TOL - Q) / (2.0 * np.pi)))
+    Q = Q + 2.0 * np.pi * k
+    inside = np.all((Q >= lo - kin._LIMIT_TOL) & (Q <= hi + kin._LIMIT_TOL), axis=1)
+    Q = np.clip(Q, lo, hi)
+    Q[~(ok & inside)] = np.nan
+    return Q
+
+
+# --------------------------------------------------------------------------------------------
+# Inputs
+# --------------------------------------------------------------------------------------------
+
+Q_NOMINAL = np.array([0.0, -0.6, 1.6, 0.0, 1.1, 0.0])  # tool roughly forward, face height
+CONFIG = kin.config_flags(Q_NOMINAL)
+
+
+def _waypoint_poses(W: int, rng: np.random.Generator) -> np.ndarray:
+    """(W,4,4) reachable flange poses along a smooth joint-space sweep (a raster-like path)."""
+    s = np.linspace(0.0, 1.0, W)[:, None]
+    amp = np.array([0.35, 0.15, 0.2, 0.4, 0.3, 0.5])
+    Q = Q_NOMINAL + amp * np.sin(2 * np.pi * (s * [1.0, 2.0, 1.5, 1.0, 2.5, 1.2]))
+    return kin.fk_flange_batch(Q + rng.normal(0, 0.002, Q.shape))
+
+
+def _rungs(X: np.ndarray, K: int) -> np.ndarray:
+    """(W*K,4,4) the poses turned about their z axis at K equally spaced angles."""
+    psi = np.linspace(0.0, 2 * np.pi, K, endpoint=False)
+    Rz = np.stack([attitude.rot_z(a) for a in psi])
+    out = np.repeat(X[:, None], K, axis=1)
+    out[:, :, :3, :3] = np.einsum("wij,kjl->wkil", X[:, :3, :3], Rz)
+    return out.reshape(-1, 4, 4)
+
+
+def _same(a, b) -> str:
+    if isinstance(a, tuple):
+        parts = [_same(x, y) for x, y in zip(a, b, strict=True)]
+        return "yes" if all(p == "yes" for p in parts) else max(parts)
+    if isinstance(a, float | int):
+        return "yes" if a == b else f"{abs(a - b):.1e}"
+    if hasattr(a, "tocsr"):  # sparse matrices: same pattern and values
+        return "yes" if a.shape == b.shape and (a != b).nnz == 0 else "DIFF"
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape:
+        return "SHAPE"
+    if np.array_equal(a, b, equal_nan=True):
+        return "yes"
+    if not np.array_equal(np.isnan(a), np.isnan(b)):
+        return "NAN"
+    return f"{np.nanmax(np.abs(a - b)):.1e}"
+
+
+def _time(fn, repeat: int) -> tuple[float, object]:
+    best, out = math.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--repeat", type=int, default=3, help="repetitions per row (best is kept)")
+    ap.add_argument("--waypoints", type=int, default=50, help="waypoints per region (W)")
+    ap.add_argument("--rungs", type=int, default=24, help="z samples per waypoint (K)")
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    W, K = args.waypoints, args.rungs
+    X = _waypoint_poses(W, rng)
+    XK = _rungs(X, K)
+    lo, hi = Q_LOWER + 0.05, Q_UPPER - 0.05  # the planner's limit margin (new arrays per call)
+    Qw = kin.ik_flange_batch(XK, CONFIG, lo, hi).reshape(W, K, 6)
+    psi = np.linspace(0.0, 2 * np.pi, K, endpoint=False)
+    Rr = Rotation.random(400, random_state=1).as_matrix()
+    Ri = Rotation.random(400, random_state=2).as_matrix()
+    wts = rng.uniform(0.05, 0.95, 400)
+    zs = -Rr[:, :, 2] + 0.4 * rng.normal(size=(400, 3))
+    zs /= np.linalg.norm(zs, axis=1, keepdims=True)
+    # A joint path (N samples) for the timing and the J6 unwrap.
+    n_path = 3000
+    s = np.linspace(0, 1, n_path)[:, None]
+    Qp = Q_NOMINAL + [0.3, 0.1, 0.15, 0.6, 0.25, 3.5] * np.sin(2 * np.pi * s * [1, 3, 2, 1, 4, 2])
+    Xp = kin.fk_flange_batch(Qp)
+    Qj = Qp.copy()
+    Qj[:, 5] = kin._wrap_np(Qj[:, 5])  # principal J6 values: what the IK hands out
+    Qj[rng.random(n_path) < 0.02] = np.nan
+
+    # Keep-out rings (eyes, nostrils, mouth) and points around them.
+    def ring(c, r, m):
+        a = np.linspace(0, 2 * np.pi, m, endpoint=False)
+        return np.asarray(c) + r * np.column_stack([np.cos(a), np.sin(a), np.zeros(m)])
+
+    polys = [
+        ring([0.03, 0.02, 0], 0.015, 16),
+        ring([-0.03, 0.02, 0], 0.015, 16),
+        ring([0, -0.04, 0], 0.02, 20),
+        ring([0.008, -0.01, 0], 0.004, 7),
+        ring([-0.008, -0.01, 0], 0.004, 7),
+    ]
+    pts = rng.uniform([-0.07, -0.08, -0.01], [0.07, 0.06, 0.01], (3000, 3))
+    cloud = rng.uniform([-0.03, -0.03, -0.001], [0.03, 0.03, 0.001], (5000, 3))  # ~1.4 pts/mm2
+    cand = cloud[rng.choice(len(cloud), 2000, replace=False)]
+    amax = 0.999 * 3.0
+
+    def loop(f, *xs):
+        return lambda: [f(*a) for a in zip(*xs, strict=True)]
+
+    rows = [
+        (
+            "attitude.ladder_dp",
+            f"W={W} K={K}",
+            1,
+            lambda: _old_ladder_dp(Qw, psi, 0.02, np.radians(10)),
+            lambda: attitude.ladder_dp(Qw, psi, 0.02, np.radians(10)),
+        ),
+        (
+            "attitude.slerp",
+            "1 pair",
+            400,
+            loop(_old_slerp, Rr, Ri, wts),
+            loop(attitude.slerp, Rr, Ri, wts),
+        ),
+        (
+            "attitude.slerp_batch",
+            "400 pairs (batched)",
+            400,
+            loop(_old_slerp, Rr, Ri, wts),
+            lambda: attitude.slerp_batch(Rr, Ri, wts),
+        ),
+        (
+            "attitude.align_z",
+            "1 attitude",
+            400,
+            loop(_old_align_z, Rr, zs),
+            loop(attitude.align_z, Rr, zs),
+        ),
+        (
+            "attitude.tilt_cone",
+            "12 directions",
+            100,
+            loop(_old_tilt_cone, Rr[:100], zs[:100], [0.1] * 100, [12] * 100),
+            loop(attitude.tilt_cone, Rr[:100], zs[:100], [0.1] * 100, [12] * 100),
+        ),
+        (
+            "kinematics.ik_flange_batch",
+            f"{K} poses",
+            W,
+            lambda: [
+                _old_ik_flange_batch(XK[i * K : (i + 1) * K], CONFIG, lo, hi) for i in range(W)
+            ],
+            lambda: [
+                kin.ik_flange_batch(XK[i * K : (i + 1) * K], CONFIG, lo, hi) for i in range(W)
+            ],
+        ),
+        (
+            "kinematics.ik_flange_batch",
+            f"{W}x{K} poses (batched)",
+            W,
+            lambda: np.concatenate(
+                [_old_ik_flange_batch(XK[i * K : (i + 1) * K], CONFIG, lo, hi) for i in range(W)]
+            ),
+            lambda: kin.ik_flange_batch(XK, CONFIG, lo, hi),
+        ),
+        (
+            "timing._pass (fwd)",
+            f"N={n_path}",
+            1,
+            lambda: _old_pass(np.diff(Qp, axis=0), np.full(n_path - 1, 400.0), amax),
+            lambda: timing._pass(np.diff(Qp, axis=0), np.full(n_path - 1, 400.0), amax),
+        ),
+        (
+            "timing.time_parameterize",
+            f"N={n_path}",
+            1,
+            lambda: _old_time_parameterize(Qp, Xp, QD_MAX, 3.0, 0.05, 0.5),
+            lambda: timing.time_parameterize(Qp, Xp, QD_MAX, 3.0, 0.05, 0.5),
+        ),
+        (
+            "joint_trajectory.unwrap_j6",
+            f"N={n_path}",
+            1,
+            lambda: _old_unwrap_j6(Qj),
+            lambda: joint_trajectory.unwrap_j6(Qj),
+        ),
+        (
+            "waypoints._seg_dist",
+            "3000 pts x 16 edges",
+            5,
+            lambda: [_old_seg_dist(pts, V, np.roll(V, -1, axis=0)) for V in polys],
+            lambda: [waypoints._seg_dist(pts, V, np.roll(V, -1, axis=0)) for V in polys],
+        ),
+        (
+            "waypoints gap-fill incidence",
+            "2000 centres x 5000 pts",
+            1,
+            lambda: _old_incidence(cand, cloud, 0.0095).toarray(),
+            lambda: _new_incidence(cand, cloud, 0.0095).toarray(),
+        ),
+    ]
+    print(
+        f"{'function':30s} {'input':26s} {'old ms/call':>12s} {'new ms/call':>12s} "
+        f"{'speed-up':>9s}  same"
+    )
+    for name, what, per, old, new in rows:
+        t_new, out_new = _time(new, args.repeat)
+        t_old, out_old = _time(old, args.repeat)
+        if isinstance(out_old, list) and not isinstance(out_new, list):
+            out_old = np.stack(out_old) if name.startswith("attitude") else out_old
+        same = _same(
+            tuple(out_old) if isinstance(out_old, list) else out_old,
+            tuple(out_new) if isinstance(out_new, list) else out_new,
+        )
+        print(
+            f"{name:30s} {what:26s} {t_old / per * 1e3:12.3f} {t_new / per * 1e3:12.3f} "
+            f"{t_old / t_new:8.1f}x  {same}"
+        )
+
+
+if __name__ == "__main__":
+    main()
