@@ -397,3 +397,24 @@ def test_ik_accurate_near_singularities(which):
             d = np.abs(sols[0].q - q)
             assert d[[0, 1, 2, 4]].max() < 1e-6
             assert abs((sols[0].q[3] + sols[0].q[5]) - (q[3] + q[5])) < 1e-6
+
+
+def test_ik_flange_batch_rows_do_not_depend_on_the_batch_or_the_memory_layout():
+    # The planner batches poses freely (one call per waypoint or per region): each row must
+    # come out the same, to the last bit, however the poses are grouped or laid out.
+    rng = np.random.default_rng(21)
+    Q = rng.uniform(K.Q_LOWER * 0.6, K.Q_UPPER * 0.6, size=(96, 6))
+    X = K.fk_flange_batch(Q)
+    cfg = (1, 1, 1)
+    whole = K.ik_flange_batch(X, cfg)
+    parts = np.concatenate([K.ik_flange_batch(X[i : i + 24], cfg) for i in range(0, 96, 24)])
+    assert np.array_equal(whole, parts, equal_nan=True)
+    # A strided view of a larger buffer (as slices of the rung arrays are).
+    big = np.zeros((96, 2, 4, 4))
+    big[:, 1] = X
+    assert np.array_equal(K.ik_flange_batch(big[:, 1], cfg), whole, equal_nan=True)
+    # Repeated calls, with unrelated allocations in between, give the same bits.
+    for n in range(20):
+        _junk = [np.empty(int(m)) for m in rng.integers(1, 600, n)]  # shuffle the heap
+        assert np.array_equal(K.ik_flange_batch(X, cfg), whole, equal_nan=True)
+    assert np.sum(np.isfinite(whole[:, 0])) > 10  # some rows are solved in this configuration

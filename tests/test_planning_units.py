@@ -212,3 +212,187 @@ def test_plan_json_refuses_nan_and_writes_format(tmp_path):
     p = write_plan_json(tmp_path / "plan.json", {"x": float("inf"), "y": np.float32(1.5)})
     d = json.loads(p.read_text())
     assert d["format"] == "facewash.plan/1" and d["x"] is None and d["y"] == 1.5
+
+
+# ----------------------------------------------------------------------------------------
+# The fast paths give the results of the plain formulations (the planner's output must not
+# depend on how these are computed).
+# ----------------------------------------------------------------------------------------
+
+
+def _ladder_reference(Q, psi, rot_weight, max_jump, start_q=None):
+    """Layer-by-layer ladder DP written plainly (the formulation ladder_dp batches)."""
+    W, K, _ = Q.shape
+    feas = np.all(np.isfinite(Q), axis=2)
+    if W == 0:
+        return np.zeros(0, int), 0.0
+    if start_q is not None:
+        d0 = np.nan_to_num(np.max(np.abs(Q[0] - start_q), axis=1), nan=np.inf)
+        cost = np.where(feas[0], d0, np.inf)
+    else:
+        cost = np.where(feas[0], 0.0, np.inf)
+    back = np.full((W, K), -1)
+    dpsi = np.abs(np.angle(np.exp(1j * (psi[:, None] - psi[None, :]))))
+    last, prev = (0, 0) if feas[0].any() else (-1, -1)
+    for i in range(1, W):
+        if not feas[i].any():
+            continue
+        if prev < 0 or not np.isfinite(cost).any():
+            cost, last, prev = np.where(feas[i], 0.0, np.inf), i, i
+            continue
+        dq = np.full((K, K), np.inf)
+        for a in range(K):
+            for b in range(K):
+                if feas[prev, a] and feas[i, b]:
+                    dq[a, b] = np.max(np.abs(Q[prev, a] - Q[i, b]))
+        edge = dq + rot_weight * dpsi
+        total = cost[:, None] + np.where(dq <= max_jump, edge, np.inf)
+        if not np.isfinite(total).any():
+            total = cost[:, None] + edge + 10.0
+        bp = np.argmin(total, axis=0)
+        cost = np.where(feas[i], total[bp, np.arange(K)], np.inf)
+        back[i] = np.where(feas[i], bp, -1)
+        last, prev = i, i
+    choice = np.full(W, -1)
+    if last < 0 or not np.isfinite(cost).any():
+        return choice, np.inf
+    k = int(np.argmin(cost))
+    best = float(cost[k])
+    layers = [i for i in range(last + 1) if feas[i].any()]
+    for n in range(len(layers) - 1, -1, -1):
+        i = layers[n]
+        choice[i] = k
+        if n > 0:
+            kp = back[i, k]
+            k = int(kp) if kp >= 0 else int(np.flatnonzero(feas[layers[n - 1]])[0])
+    return choice, best
+
+
+def test_ladder_dp_equals_the_plain_layer_by_layer_recursion():
+    rng = np.random.default_rng(7)
+    for it in range(60):
+        W, K = int(rng.integers(0, 14)), int(rng.integers(1, 7))
+        Q = np.cumsum(rng.normal(scale=0.08, size=(W, K, 6)), axis=0)
+        Q[rng.random((W, K)) < rng.uniform(0, 0.6)] = np.nan  # infeasible rungs
+        Q[rng.random(W) < 0.15] = np.nan  # unreachable layers (skipped)
+        psi = np.linspace(0.0, 2 * np.pi, K, endpoint=False)
+        start = rng.normal(scale=0.1, size=6) if it % 3 == 0 else None
+        max_jump = float(rng.choice([0.02, 0.15, 10.0]))  # 0.02: mostly forced jumps
+        got = ladder_dp(Q, psi, 0.02, max_jump, start)
+        ref = _ladder_reference(Q, psi, 0.02, max_jump, start)
+        assert np.array_equal(got[0], ref[0]), it
+        assert got[1] == ref[1] or (np.isinf(got[1]) and np.isinf(ref[1])), it
+        # Chosen rungs are feasible, and exactly the layers with a feasible rung get one.
+        reach = np.any(np.all(np.isfinite(Q), axis=2), axis=1) if W else np.zeros(0, bool)
+        if np.isfinite(got[1]):
+            assert np.array_equal(got[0] >= 0, reach)
+
+
+def test_slerp_and_slerp_batch_are_scipy_slerp():
+    from scipy.spatial.transform import Slerp
+
+    from facewash.planning.attitude import slerp_batch
+
+    R0 = Rotation.random(50, random_state=11).as_matrix()
+    R1 = Rotation.random(50, random_state=12).as_matrix()
+    w = np.random.default_rng(13).uniform(-0.2, 1.2, 50)
+    w[:3] = [0.0, 1.0, 0.5]
+    ref = np.stack(
+        [
+            a
+            if x <= 0
+            else b
+            if x >= 1
+            else Slerp([0, 1], Rotation.from_matrix([a, b]))([x]).as_matrix()[0]
+            for a, b, x in zip(R0, R1, w, strict=True)
+        ]
+    )
+    one = np.stack([slerp(a, b, x) for a, b, x in zip(R0, R1, w, strict=True)])
+    assert np.allclose(one, ref, atol=1e-14, rtol=0)
+    assert np.array_equal(slerp_batch(R0, R1, w), one)  # row i == slerp(R0[i], R1[i], w[i])
+    with pytest.raises(ValueError, match="slerp_batch"):
+        slerp_batch(R0, R1[:3], w)
+
+
+def test_timing_pass_equals_the_numpy_formulation():
+    from facewash.planning import timing
+
+    def largest_rate_np(d, c, p, amax, hi):
+        def ok(x):
+            tau = 1.0 / x if p is None else 0.5 * (p + 1.0 / x)
+            return bool(np.all(np.abs(d * x - c) <= amax * tau * (1 + 1e-9) + 1e-15))
+
+        if ok(hi):
+            return hi
+        pp, half = (0.0, 1.0) if p is None else (p, 0.5)
+        cands = []
+        for sgn in (1.0, -1.0):
+            for a2, b1 in zip(sgn * d, -sgn * c - amax * half * pp, strict=True):
+                c0 = -amax * half
+                if abs(a2) < 1e-15:
+                    if abs(b1) > 1e-15:
+                        cands.append(-c0 / b1)
+                    continue
+                disc = b1 * b1 - 4 * a2 * c0
+                if disc >= 0:
+                    sq = np.sqrt(disc)
+                    cands += [(-b1 - sq) / (2 * a2), (-b1 + sq) / (2 * a2)]
+        for x in sorted((x for x in cands if 0 < x < hi), reverse=True):
+            for y in (x * (1 - 1e-9), x * (1 - 1e-6)):
+                if ok(y):
+                    return y
+        x = hi
+        while x > 1e-9 and not ok(x):
+            x *= 0.5
+        return x
+
+    rng = np.random.default_rng(5)
+    D = np.cumsum(rng.normal(scale=2e-3, size=(300, 6)), axis=0) * rng.random((300, 1))
+    D[40:45] = 0.0  # standing still for a while
+    U = rng.uniform(5.0, 400.0, 300)
+    u, c, p = np.zeros(300), np.zeros(6), None
+    for i in range(300):
+        u[i] = largest_rate_np(D[i], c, p, 2.5, U[i])
+        c, p = D[i] * u[i], 1.0 / u[i]
+    assert np.array_equal(timing._pass(D, U, 2.5), u)
+    assert np.all(u <= U) and np.all(u > 0)
+
+
+def test_unwrap_j6_keeps_j6_continuous_within_its_limits():
+    from facewash.planning.joint_trajectory import unwrap_j6
+    from facewash.robot.rm65 import Q_LOWER, Q_UPPER
+
+    rng = np.random.default_rng(2)
+    q6 = np.cumsum(rng.normal(scale=0.4, size=400))  # a J6 path over several turns
+    Q = np.zeros((400, 6))
+    Q[:, 5] = np.pi - np.mod(np.pi - q6, 2 * np.pi)  # principal values, as the IK gives them
+    Q[rng.random(400) < 0.05] = np.nan
+    out = unwrap_j6(Q)
+    ok = np.isfinite(out[:, 5])
+    assert np.array_equal(ok, np.isfinite(Q[:, 5]))
+    assert np.allclose(np.mod(out[ok, 5] - Q[ok, 5] + 1e-9, 2 * np.pi), 1e-9, atol=1e-12)
+    assert np.all((out[ok, 5] >= Q_LOWER[5]) & (out[ok, 5] <= Q_UPPER[5]))
+    steps = np.abs(np.diff(out[ok, 5]))
+    # A step above pi remains only where the unwrapped value would leave the +-360 deg range.
+    big = np.flatnonzero(steps > np.pi + 1e-12)
+    for j in big:
+        a, b = out[ok, 5][j], out[ok, 5][j + 1]
+        k = np.round((b - a) / (2 * np.pi))
+        assert not (Q_LOWER[5] <= b - 2 * np.pi * k <= Q_UPPER[5])
+    assert np.array_equal(Q[:, :5], out[:, :5], equal_nan=True)
+
+
+def test_keepout_segment_distance_is_the_plain_point_to_segment_distance():
+    from facewash.planning.waypoints import _seg_dist
+
+    rng = np.random.default_rng(4)
+    p = rng.normal(scale=0.03, size=(200, 3))
+    a = rng.normal(scale=0.03, size=(9, 3))
+    b = np.roll(a, -1, axis=0)
+    b[3] = a[3]  # a degenerate (zero-length) edge
+    d = _seg_dist(p, a, b)
+    for i in range(0, 200, 7):
+        for m in range(9):
+            ab = b[m] - a[m]
+            t = np.clip((p[i] - a[m]) @ ab / max(ab @ ab, 1e-18), 0.0, 1.0)
+            assert d[i, m] == pytest.approx(np.linalg.norm(p[i] - a[m] - t * ab), abs=1e-15)
