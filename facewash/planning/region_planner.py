@@ -29,6 +29,7 @@ Frames: everything in the arm base {B}; tool {T} z into the skin; m, rad, s.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,6 +48,7 @@ from facewash.planning.attitude import (
 from facewash.planning.config import PlanConfig
 from facewash.planning.joint_trajectory import ALL_CONFIGS
 from facewash.planning.normals import estimate_normals
+from facewash.planning.reach import reach_deficit
 from facewash.planning.result import RegionPlan
 from facewash.planning.trajectory_builder import TrajectoryBuilder
 from facewash.planning.waypoints import coverage_path
@@ -54,7 +56,14 @@ from facewash.robot.kinematics import config_flags_batch, ik_flange_batch
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER
 from facewash.robot.transforms import invert, make_pose
 
-__all__ = ["RegionInput", "PlanContext", "plan_region_ours", "ik_nodes"]
+__all__ = [
+    "RegionInput",
+    "PlanContext",
+    "plan_region_ours",
+    "ik_nodes",
+    "DropReport",
+    "explain_dropped",
+]
 
 
 @dataclass
@@ -139,6 +148,119 @@ def ik_nodes(
         fl = config_flags_batch(np.where(ok[:, None], Q, 0.0))
         Q[ok & np.any(fl != np.asarray(config), axis=1)] = np.nan
     return Q
+
+
+@dataclass
+class DropReport:
+    """Why waypoints were left out of a region's plan (counts, and the worst reach deficit)."""
+
+    beyond_reach: int
+    reach_deficit_max: float  # m
+    too_far: int  # of beyond_reach: the wrist would have to go past the stretched arm
+    blocked: int
+    no_ik: int
+    in_dropped_pieces: int
+    max_tilt: float  # rad
+    clearance: float  # m
+
+    @property
+    def metrics(self) -> dict:
+        """The counts as plan metrics (``waypoints_beyond_reach``, ...; deficit in m)."""
+        return {
+            "waypoints_beyond_reach": self.beyond_reach,
+            "waypoints_beyond_reach_far": self.too_far,
+            "reach_deficit_max": self.reach_deficit_max,
+            "waypoints_blocked": self.blocked,
+            "waypoints_no_ik": self.no_ik,
+            "waypoints_in_dropped_pieces": self.in_dropped_pieces,
+        }
+
+    def text(self, n_waypoints: int) -> str:
+        """One sentence for a user: what was dropped, why, and what to change."""
+        n = self.beyond_reach + self.blocked + self.no_ik + self.in_dropped_pieces
+        parts = []
+        tilt = f"{np.degrees(self.max_tilt):.0f} deg"
+        if self.beyond_reach:
+            near = self.beyond_reach - self.too_far
+            where = (
+                "too far from the arm's shoulder or turned away from it: move the head closer "
+                "or turn this side towards the arm"
+                if near == 0
+                else "too close to the arm's shoulder (the elbow cannot fold further): move "
+                "the head away"
+                if self.too_far == 0
+                else f"{self.too_far} too far, {near} too close to the arm's shoulder"
+            )
+            parts.append(
+                f"{self.beyond_reach} beyond the arm's reach at every attitude within {tilt} "
+                f"of the normal (the wrist centre up to {self.reach_deficit_max * 1e3:.0f} mm "
+                f"outside its band; {where})"
+            )
+        if self.blocked:
+            parts.append(
+                f"{self.blocked} reachable only with a link, the camera or the housing closer "
+                f"than {self.clearance * 1e3:.0f} mm to the head"
+            )
+        if self.no_ik:
+            parts.append(
+                f"{self.no_ik} without an IK solution in the region's configuration within the "
+                "joint limits and singularity margins"
+            )
+        if self.in_dropped_pieces:
+            parts.append(
+                f"{self.in_dropped_pieces} in raster pieces left out because the hop into them "
+                "could not be flown"
+            )
+        if not parts:
+            return "no waypoint was dropped (the brush footprint misses part of the region)"
+        return f"{n} of {n_waypoints} waypoints dropped: " + "; ".join(parts)
+
+
+def explain_dropped(
+    dropped: np.ndarray,
+    in_pieces: np.ndarray,
+    Pc: np.ndarray,
+    N: np.ndarray,
+    R_init: np.ndarray,
+    reachable: Callable[[int, np.ndarray], bool],
+    Rz: np.ndarray,
+    cfg: PlanConfig,
+) -> DropReport:
+    """Classify dropped waypoints: ``dropped`` (indices into the waypoints ``Pc`` (W,3) with
+    outward normals ``N`` (W,3), {B}) that no collision-free attitude was found for, and
+    ``in_pieces`` those lost with a raster piece. ``reachable(i, R)`` says whether attitude
+    ``R`` (3,3) (then every free rotation ``Rz`` (K,3,3) about the brush axis) has an IK
+    solution at waypoint i in the region's configuration. Beyond reach is proven in closed form
+    (:func:`facewash.planning.reach.reach_deficit`); the rest is "blocked" when an attitude of
+    the tilt cone reaches (so the clearance failed), else "no IK"."""
+    dropped = np.asarray(dropped, dtype=int)
+    X_ET = cfg.tool.X_ET()
+    deficit, side = (
+        reach_deficit(Pc[dropped], N[dropped], X_ET, cfg.max_tilt, return_side=True)
+        if len(dropped)
+        else (np.zeros(0), np.zeros(0, int))
+    )
+    far = deficit > 0
+    blocked = no_ik = 0
+    tilts = np.linspace(0.0, cfg.max_tilt, cfg.tilt_steps + 1)
+    for i in dropped[~far]:
+        cands = [align_z(R_init, -N[i])] + [
+            R for t in tilts[1:] for R in tilt_cone(R_init, -N[i], float(t), cfg.tilt_dirs)
+        ]
+        if any(reachable(int(i), R) for R in cands):
+            blocked += 1
+        else:
+            no_ik += 1
+    return DropReport(
+        beyond_reach=int(np.sum(far)),
+        reach_deficit_max=float(np.max(deficit)) if np.any(far) else 0.0,
+        too_far=int(np.sum(side > 0)),
+        blocked=blocked,
+        no_ik=no_ik,
+        in_dropped_pieces=int(len(in_pieces)),
+        max_tilt=float(cfg.max_tilt),
+        clearance=float(cfg.clearance),
+    )
 
 
 def _failed(inp: RegionInput, method: str, reason: str, t0: float) -> RegionPlan:
@@ -381,13 +503,14 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
         ]
     )
     pieces = cp.piece[kept]
+    kept_resolved = kept.copy()
     # Build; as a last resort, pieces that still fail after repair (e.g. a hop that cannot be
     # flown in this configuration) are left out and the rest rebuilt: coverage may drop (and
     # is then reported), but nothing unexecutable is kept.
     pieces_dropped = []
     fail_count: dict[int, int] = {}
     for _ in range(6):
-        builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B)
+        builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B, inp.keepouts_B)
         traj = builder.build(X_knot, q_knot, pieces, N[kept], P[kept])
         if not builder.failing_pieces or len(np.unique(pieces)) <= 1:
             break
@@ -422,6 +545,21 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
     m["tilt_clamped"] = bool(clamp)
     m["pieces"] = int(len(np.unique(pieces)))
     m["pieces_dropped"] = [int(p) for p in pieces_dropped]
+    if any(f.startswith("coverage") for f in plan.failures):
+        why = explain_dropped(
+            np.setdiff1d(np.arange(W), kept_resolved),
+            np.setdiff1d(kept_resolved, kept),
+            Pc,
+            N,
+            R_init,
+            lambda i, R: np.any(np.isfinite(node_q_in(i, 0.0, config, _poses(R, Pc[i]))[:, 0])),
+            Rz,
+            cfg,
+        )
+        m.update(why.metrics)
+        plan.failures = [
+            f"{f}: {why.text(W)}" if f.startswith("coverage") else f for f in plan.failures
+        ]
     plan.planning_time = time.perf_counter() - t0
     m["planning_time"] = plan.planning_time
     return plan

@@ -96,8 +96,19 @@ class Trajectory:
 class TrajectoryBuilder:
     """Builds one region's trajectory in ``config`` (see the module docstring)."""
 
-    def __init__(self, ctx, config, R_init: np.ndarray, view_dir_B: np.ndarray):
+    def __init__(
+        self,
+        ctx,
+        config,
+        R_init: np.ndarray,
+        view_dir_B: np.ndarray,
+        keepouts_B: list[np.ndarray] | None = None,
+    ):
         self.ctx = ctx
+        # Keep-out polygons (M,3) in {B}: contact samples whose brush edge comes within
+        # keepout_margin of one fail like a collision (the spline between two knots that
+        # keep the margin can cut the corner of a keep-out zone).
+        self.keepouts = list(keepouts_B or [])
         self.cfg = ctx.cfg
         self.config = tuple(int(v) for v in config)
         self.R_init = np.asarray(R_init, dtype=float)
@@ -124,6 +135,14 @@ class TrajectoryBuilder:
         if np.any(ok):
             out[ok] = self.ctx.checker.check_path(Q[ok], self.cfg.clearance + 0.002)
         return out
+
+    def _keepout_ok(self, p_B: np.ndarray) -> np.ndarray:
+        """(N,) True where a brush centre (N,3) keeps its edge ``keepout_margin`` (less 0.5 mm
+        of the 1 mm verification tolerance) from every keep-out zone."""
+        if not self.keepouts:
+            return np.ones(len(p_B), bool)
+        edge = keepout_distance(p_B, self.keepouts) - self.cfg.tool.brush_radius
+        return edge >= self.cfg.keepout_margin - 0.0005
 
     def _lifted(self, X: np.ndarray, h: float) -> np.ndarray:
         Y = X.copy()
@@ -181,20 +200,83 @@ class TrajectoryBuilder:
         sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = X, Q, bad, u, np.array([0.0, 1.0])
         sg.dirty = False
 
+    def _sample_direct_transit(self, sg: _Segment) -> None:
+        """A straight Cartesian transit first; if it fails, linear in joint space; keeps the
+        better (fewest failing samples)."""
+        self._sample_cartesian(sg)
+        if np.any(sg.bad):
+            best = (sg.X, sg.Q, sg.bad, sg.s, sg.s_knots, sg.clear)
+            self._sample_joint_transit(sg)
+            if np.sum(sg.bad) >= np.sum(best[2]):
+                sg.X, sg.Q, sg.bad, sg.s, sg.s_knots, sg.clear = best
+            else:
+                self.stats["joint_space_transits"] = self.stats.get("joint_space_transits", 0) + 1
+
+    def _via_poses(self, a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
+        """Candidate via poses (4,4) for a transit a -> b that cannot be flown directly: the
+        midpoint moved 20-60 mm away from the face, up, down or sideways, at the mid, a's or
+        b's attitude; nearest first."""
+        mid = 0.5 * (a[:3, 3] + b[:3, 3])
+        away = -(a[:3, 2] + b[:3, 2])
+        away = away / max(np.linalg.norm(away), 1e-9)
+        up = np.array([0.0, 0.0, 1.0])
+        side = np.cross(away, up)
+        side = side / np.linalg.norm(side) if np.linalg.norm(side) > 1e-6 else np.eye(3)[0]
+        dirs = [away, up, -up, side, -side, away + up, away - up, up + side, up - side]
+        dirs = [d / np.linalg.norm(d) for d in dirs]
+        rots = [slerp(a[:3, :3], b[:3, :3], 0.5), a[:3, :3], b[:3, :3]]
+        out = []
+        for dist in (0.02, 0.04, 0.06):
+            for d in dirs:
+                for R in rots:
+                    X = np.eye(4)
+                    X[:3, :3] = R
+                    X[:3, 3] = mid + dist * d
+                    out.append(X)
+        return out
+
+    def _sample_via_transit(self, sg: _Segment, max_tries: int = 12) -> None:
+        """Replace a failing direct transit by two legs through a via pose (see
+        :meth:`_via_poses`) when that leaves fewer failing samples (none, if one is found
+        within ``max_tries`` reachable vias)."""
+        a, b = sg.knots[0], sg.knots[-1]
+        qa, qb = sg.q[0], sg.q[-1]
+        best_bad = int(np.sum(sg.bad))
+        tries = 0
+        for Xv in self._via_poses(a, b):
+            qv = self._ik(Xv[None], 0.5 * (qa + qb), margins=True)[0]
+            if not np.all(np.isfinite(qv)) or self._clear(qv[None])[0] < self.cfg.clearance:
+                continue
+            tries += 1
+            legs = [
+                _Segment([a, Xv], [qa, qv], False, "transit", sg.pieces),
+                _Segment([Xv, b], [qv, qb], False, "transit", sg.pieces),
+            ]
+            for leg in legs:
+                self._sample_direct_transit(leg)
+                if np.any(leg.bad):
+                    break
+            n_bad = sum(int(np.sum(leg.bad)) for leg in legs if leg.bad is not None)
+            complete = all(leg.bad is not None for leg in legs)
+            if complete and n_bad < best_bad:
+                l0, l1 = legs
+                sg.X = np.concatenate([l0.X, l1.X[1:]])
+                sg.Q = np.concatenate([l0.Q, l1.Q[1:]])
+                sg.bad = np.concatenate([l0.bad, l1.bad[1:]])
+                sg.clear = np.concatenate([l0.clear, l1.clear[1:]])
+                n0 = len(l0.X)
+                sg.s = np.linspace(0.0, 1.0, len(sg.X))
+                sg.s_knots = np.array([0.0, sg.s[n0 - 1], 1.0])
+                best_bad = n_bad
+                self.stats["via_transits"] = self.stats.get("via_transits", 0) + 1
+            if best_bad == 0 or tries >= max_tries:
+                break
+
     def _sample(self, sg: _Segment) -> None:
         if sg.kind == "transit":
-            # A straight Cartesian transit first; if it fails, linear in joint space; keep the
-            # better (fewest failing samples).
-            self._sample_cartesian(sg)
+            self._sample_direct_transit(sg)
             if np.any(sg.bad):
-                best = (sg.X, sg.Q, sg.bad, sg.s, sg.s_knots, sg.clear)
-                self._sample_joint_transit(sg)
-                if np.sum(sg.bad) >= np.sum(best[2]):
-                    sg.X, sg.Q, sg.bad, sg.s, sg.s_knots, sg.clear = best
-                else:
-                    self.stats["joint_space_transits"] = (
-                        self.stats.get("joint_space_transits", 0) + 1
-                    )
+                self._sample_via_transit(sg)
             return
         self._sample_cartesian(sg)
 
@@ -223,6 +305,8 @@ class TrajectoryBuilder:
             bad[1:] |= jump
         clear = self._clear(Q)
         bad |= clear < cfg.clearance
+        if sg.contact:
+            bad |= ~self._keepout_ok(X[:, :3, 3])
         sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = X, Q, bad, s, spline.s_knots
         sg.clear = clear
         sg.dirty = False
@@ -249,6 +333,8 @@ class TrajectoryBuilder:
         )
         n = n[0]
         pc = p - cfg.press_depth * n
+        if not self._keepout_ok(pc[None])[0]:
+            return None  # the midpoint is too near a keep-out: drop a knot instead
         q_ref = 0.5 * (qa + qb)
         # Initial attitude: the anchor view's; if it cannot reach the knot, the smallest tilt
         # cone (as for the waypoints) that can.
