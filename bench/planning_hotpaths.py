@@ -24,8 +24,10 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
 from facewash.planning import attitude, joint_trajectory, timing, waypoints
+from facewash.planning.config import PlanConfig
 from facewash.robot import kinematics as kin
 from facewash.robot.rm65 import A2, D1, D4, D6, Q_LOWER, Q_UPPER, QD_MAX
+from facewash.robot.transforms import invert
 
 # --------------------------------------------------------------------------------------------
 # The previous implementations (verbatim, renamed)
@@ -229,6 +231,48 @@ def _old_time_parameterize(*args):
         timing._pass = new_pass
 
 
+def _node_q_loop(slerp_f, ik_f, R0, R1, p, Rz, w, X_ET, lo, hi):
+    """The region planner's per-waypoint pattern: one slerp and one IK call per waypoint."""
+    out = []
+    for i in range(len(R0)):
+        Ri = slerp_f(R0[i], R1[i], w[i]) if w[i] < 1.0 else R1[i]
+        X = np.broadcast_to(np.eye(4), (len(Rz), 4, 4)).copy()
+        X[:, :3, :3] = np.einsum("ij,kjl->kil", Ri, Rz)
+        X[:, :3, 3] = p[i]
+        Q = ik_f(X @ invert(X_ET), CONFIG, lo, hi)
+        ok = np.all(np.isfinite(Q), axis=1)
+        fl = kin.config_flags_batch(np.where(ok[:, None], Q, 0.0))
+        Q[ok & np.any(fl != np.asarray(CONFIG), axis=1)] = np.nan
+        out.append(Q)
+    return np.stack(out)
+
+
+def _node_q_batch(R0, R1, p, Rz, w, X_ET, margin):
+    Rw = attitude.slerp_batch(R0, R1, w)
+    return joint_trajectory.ik_in_config_batch(
+        joint_trajectory.rung_poses(Rw, Rz, p), X_ET, CONFIG, None, margin
+    )
+
+
+def _bisect_loop(slerp_f, ik_f, R0, R1, p, Rz, X_ET, lo, hi):
+    def feas(i, w):
+        Q = _node_q_loop(
+            slerp_f, ik_f, R0[i : i + 1], R1[i : i + 1], p[i : i + 1], Rz, [w], X_ET, lo, hi
+        )
+        return bool(np.isfinite(Q[0, :, 0]).any())
+
+    out = [attitude.bisect_weight(lambda w, i=i: feas(i, w)) for i in range(len(R0))]
+    return np.array([np.nan if w is None else w for w in out])
+
+
+def _bisect_batch(R0, R1, p, Rz, X_ET, margin):
+    def feas(idx, w):
+        Q = _node_q_batch(R0[idx], R1[idx], p[idx], Rz, w, X_ET, margin)
+        return np.isfinite(Q[:, :, 0]).any(axis=1)
+
+    return attitude.bisect_weights(feas, len(R0))
+
+
 def _new_incidence(A, Pc, radius):
     pairs = cKDTree(A).sparse_distance_matrix(cKDTree(Pc), radius, output_type="ndarray")
     return csr_matrix((np.ones(len(pairs)), (pairs["i"], pairs["j"])), shape=(len(A), len(Pc)))
@@ -392,6 +436,13 @@ def main() -> None:
     cloud = rng.uniform([-0.03, -0.03, -0.001], [0.03, 0.03, 0.001], (5000, 3))  # ~1.4 pts/mm2
     cand = cloud[rng.choice(len(cloud), 2000, replace=False)]
     amax = 0.999 * 3.0
+    # Region-planner patterns: W waypoints, initial attitudes tilted off the ideal ones.
+    X_ET = PlanConfig().tool.X_ET()
+    XT = X @ X_ET
+    R1w, pw = XT[:, :3, :3], XT[:, :3, 3]
+    R0w = np.einsum("wij,jk->wik", R1w, Rotation.from_rotvec([0.5, -0.4, 0.2]).as_matrix())
+    Rz = np.stack([attitude.rot_z(a) for a in psi])
+    w_mid = np.full(W, 0.5)
 
     def loop(f, *xs):
         return lambda: [f(*a) for a in zip(*xs, strict=True)]
@@ -451,6 +502,42 @@ def main() -> None:
                 [_old_ik_flange_batch(XK[i * K : (i + 1) * K], CONFIG, lo, hi) for i in range(W)]
             ),
             lambda: kin.ik_flange_batch(XK, CONFIG, lo, hi),
+        ),
+        (
+            "rungs+IK, 1 call per waypoint",
+            f"W={W} K={K} (as ik_nodes)",
+            W,
+            lambda: _node_q_loop(
+                _old_slerp, _old_ik_flange_batch, R0w, R1w, pw, Rz, w_mid, X_ET, lo, hi
+            ),
+            lambda: _node_q_loop(
+                attitude.slerp, kin.ik_flange_batch, R0w, R1w, pw, Rz, w_mid, X_ET, lo, hi
+            ),
+        ),
+        (
+            "rungs+IK, batched",
+            f"W={W} K={K} (1 call)",
+            W,
+            lambda: _node_q_loop(
+                _old_slerp, _old_ik_flange_batch, R0w, R1w, pw, Rz, w_mid, X_ET, lo, hi
+            ),
+            lambda: _node_q_batch(R0w, R1w, pw, Rz, w_mid, X_ET, 0.05),
+        ),
+        (
+            "bisection per waypoint",
+            f"W={W} (bisect_weight loop)",
+            W,
+            lambda: _bisect_loop(_old_slerp, _old_ik_flange_batch, R0w, R1w, pw, Rz, X_ET, lo, hi),
+            lambda: _bisect_loop(
+                attitude.slerp, kin.ik_flange_batch, R0w, R1w, pw, Rz, X_ET, lo, hi
+            ),
+        ),
+        (
+            "bisection, batched",
+            f"W={W} (bisect_weights)",
+            W,
+            lambda: _bisect_loop(_old_slerp, _old_ik_flange_batch, R0w, R1w, pw, Rz, X_ET, lo, hi),
+            lambda: _bisect_batch(R0w, R1w, pw, Rz, X_ET, 0.05),
         ),
         (
             "timing._pass (fwd)",

@@ -396,3 +396,57 @@ def test_keepout_segment_distance_is_the_plain_point_to_segment_distance():
             ab = b[m] - a[m]
             t = np.clip((p[i] - a[m]) @ ab / max(ab @ ab, 1e-18), 0.0, 1.0)
             assert d[i, m] == pytest.approx(np.linalg.norm(p[i] - a[m] - t * ab), abs=1e-15)
+
+
+def test_batched_rungs_ik_and_bisection_equal_the_per_waypoint_loops():
+    from facewash.planning.attitude import bisect_weights, slerp_batch
+    from facewash.planning.joint_trajectory import ik_in_config_batch, rung_poses
+    from facewash.robot.kinematics import config_flags_batch, ik_flange_batch
+    from facewash.robot.rm65 import Q_LOWER, Q_UPPER
+    from facewash.robot.transforms import invert
+
+    W, K = 40, 24
+    s = np.linspace(0, 1, W)[:, None]
+    q_w = np.array([0.0, -0.6, 1.6, 0.0, 1.1, 0.0]) + [0.4, 0.2, 0.3, 0.5, 0.6, 0.5] * np.sin(
+        2 * np.pi * s * [1, 2, 1.5, 1, 2.5, 1.2]
+    )
+    X_ET = PlanConfig().tool.X_ET()
+    X_T = fk_flange_batch(q_w) @ X_ET
+    R_ideal = X_T[:, :3, :3]
+    R0 = np.einsum("wij,jk->wik", R_ideal, Rotation.from_rotvec([0.5, -0.4, 0.2]).as_matrix())
+    p = X_T[:, :3, 3]
+    psi = np.linspace(0, 2 * np.pi, K, endpoint=False)
+    Rz = np.stack([rot_z(a) for a in psi])
+    cfg = (1, 1, 1)
+    lm, sm = 0.05, np.radians(3)
+
+    def node_q(i, w):  # the per-waypoint formulation (one IK call per waypoint)
+        Ri = slerp(R0[i], R_ideal[i], w) if w < 1.0 else R_ideal[i]
+        X = np.broadcast_to(np.eye(4), (K, 4, 4)).copy()
+        X[:, :3, :3] = np.einsum("ij,kjl->kil", Ri, Rz)
+        X[:, :3, 3] = p[i]
+        Q = ik_flange_batch(X @ invert(X_ET), cfg, Q_LOWER + lm, Q_UPPER - lm)
+        ok = np.all(np.isfinite(Q), axis=1)
+        Q[ok & np.any(config_flags_batch(np.where(ok[:, None], Q, 0.0)) != cfg, axis=1)] = np.nan
+        Q[(np.abs(Q[:, 4]) < sm) | (np.abs(Q[:, 2]) < sm)] = np.nan
+        return Q
+
+    def node_q_batch(idx, w):
+        Rw = slerp_batch(R0[idx], R_ideal[idx], w)
+        return ik_in_config_batch(rung_poses(Rw, Rz, p[idx]), X_ET, cfg, None, lm, sm)
+
+    for w in (1.0, 0.0, 0.37):
+        loop = np.stack([node_q(i, w) for i in range(W)])
+        assert np.array_equal(node_q_batch(np.arange(W), np.full(W, w)), loop, equal_nan=True)
+    feas_w = np.isfinite(loop[:, :, 0]).any(axis=1)
+    assert 0 < feas_w.sum() < W  # some waypoints reachable at this attitude, some not
+
+    def feasible(idx, w):
+        return np.isfinite(node_q_batch(idx, w)[:, :, 0]).any(axis=1)
+
+    got = bisect_weights(feasible, W, 0.01)
+    ref = [
+        bisect_weight(lambda w, i=i: bool(np.isfinite(node_q(i, w)[:, 0]).any())) for i in range(W)
+    ]
+    assert np.array_equal(got, np.array([np.nan if r is None else r for r in ref]), equal_nan=True)
+    assert len(set(np.round(got[np.isfinite(got)], 6))) > 1  # the bisection actually ran

@@ -40,6 +40,7 @@ __all__ = [
     "slerp",
     "slerp_batch",
     "bisect_weight",
+    "bisect_weights",
     "ladder_dp",
     "angle_between",
     "clamp_tilt",
@@ -184,6 +185,33 @@ def bisect_weight(feasible: Callable[[float], bool], eps: float = 0.01) -> float
         else:
             hi = mid
     return lo
+
+
+def bisect_weights(
+    feasible: Callable[[np.ndarray, np.ndarray], np.ndarray], n: int, eps: float = 0.01
+) -> np.ndarray:
+    """:func:`bisect_weight` for ``n`` independent problems at once.
+
+    ``feasible(idx, w)`` gets problem indices (M,) int and weights (M,) and returns (M,) bool.
+    Returns (n,) weights: problem i gets exactly ``bisect_weight(lambda w: feasible([i], [w])
+    [0], eps)``, NaN for ``None``. Every problem bisects the same intervals (all start from
+    [0, 1] and halve), so a step asks ``feasible`` once for all the problems still open."""
+    out = np.full(n, np.nan)
+    idx = np.arange(n)
+    ok1 = np.asarray(feasible(idx, np.ones(n)), dtype=bool)
+    out[ok1] = 1.0
+    idx = idx[~ok1]
+    if len(idx):
+        ok0 = np.asarray(feasible(idx, np.zeros(len(idx))), dtype=bool)
+        idx = idx[ok0]
+    lo, hi = np.zeros(len(idx)), np.ones(len(idx))
+    while len(idx) and hi[0] - lo[0] > eps:
+        mid = 0.5 * (lo + hi)
+        f = np.asarray(feasible(idx, mid), dtype=bool)
+        lo = np.where(f, mid, lo)
+        hi = np.where(f, hi, mid)
+    out[idx] = lo
+    return out
 
 
 def ladder_dp(

@@ -13,7 +13,14 @@ from facewash.robot.kinematics import config_flags_batch, ik_flange_batch
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER
 from facewash.robot.transforms import invert
 
-__all__ = ["ALL_CONFIGS", "ik_path", "unwrap_j6", "sample_failures"]
+__all__ = [
+    "ALL_CONFIGS",
+    "ik_path",
+    "unwrap_j6",
+    "sample_failures",
+    "rung_poses",
+    "ik_in_config_batch",
+]
 
 ALL_CONFIGS: tuple[tuple[int, int, int], ...] = tuple(
     (s, e, w) for s in (1, -1) for e in (1, -1) for w in (1, -1)
@@ -81,3 +88,64 @@ def sample_failures(
         bad[:-1] |= jump
         bad[1:] |= jump
     return bad
+
+
+def rung_poses(R_BT: np.ndarray, Rz: np.ndarray, p_BT: np.ndarray) -> np.ndarray:
+    """Tool poses (W,K,4,4) of W waypoints at K free rotations about the brush axis.
+
+    ``R_BT`` (W,3,3) the waypoint attitudes and ``p_BT`` (W,3) their positions (m) in {B};
+    ``Rz`` (K,3,3) the rotations about the tool z axis. Pose [i, k] has rotation
+    ``R_BT[i] @ Rz[k]`` (computed as ``np.einsum('ij,kjl->kil', R_BT[i], Rz)``, to the last bit)
+    and position ``p_BT[i]``: the rung poses a per-waypoint loop builds, in one call."""
+    R = np.ascontiguousarray(R_BT, dtype=float)
+    p = np.asarray(p_BT, dtype=float)
+    Rz = np.ascontiguousarray(Rz, dtype=float)
+    if R.ndim != 3 or R.shape[1:] != (3, 3) or p.shape != (len(R), 3) or Rz.shape[1:] != (3, 3):
+        raise ValueError(
+            f"rung_poses: expected R_BT (W,3,3), Rz (K,3,3), p_BT (W,3), got {R.shape}, "
+            f"{Rz.shape}, {p.shape}"
+        )
+    X = np.zeros((len(R), len(Rz), 4, 4))
+    X[:, :, :3, :3] = np.einsum("wij,kjl->wkil", R, Rz)
+    X[:, :, :3, 3] = p[:, None, :]
+    X[:, :, 3, 3] = 1.0
+    return X
+
+
+def ik_in_config_batch(
+    X_BT: np.ndarray,
+    X_ET: np.ndarray,
+    config: tuple[int, int, int],
+    q_seed: np.ndarray | None = None,
+    limit_margin: float = 0.0,
+    singularity_margin: float = 0.0,
+) -> np.ndarray:
+    """Joint vectors (..., 6) rad of tool poses (..., 4, 4) ({B}, m) in ``config``, in one call.
+
+    NaN rows where a pose is unreachable, outside the joint limits shrunk by ``limit_margin``
+    (rad), lands on another configuration, or (``singularity_margin`` > 0, rad) has |q5| or
+    |q3| below it. ``q_seed`` (6,) or (..., 6) picks the 2 pi turn per joint. Each row is the
+    one a call on that pose alone gives (to the last bit), so a loop over waypoints that calls
+    the IK once per waypoint (``region_planner.ik_nodes`` + the singularity mask,
+    ``trajectory_builder.ik_in_config``) can hand all its (W, K) rung poses to one call."""
+    X = np.asarray(X_BT, dtype=float)
+    if X.ndim < 2 or X.shape[-2:] != (4, 4):
+        raise ValueError(f"X_BT: expected poses of shape (..., 4, 4), got {X.shape}")
+    lead = X.shape[:-2]
+    n = int(np.prod(lead, dtype=int))
+    seed = None
+    if q_seed is not None:
+        seed = np.asarray(q_seed, dtype=float)
+        seed = seed if seed.shape == (6,) else seed.reshape(n, 6)
+    lo, hi = Q_LOWER + limit_margin, Q_UPPER - limit_margin
+    X_BE = X.reshape(n, 4, 4) @ invert(np.asarray(X_ET, dtype=float))
+    Q = ik_flange_batch(X_BE, tuple(config), lo, hi, q_seed=seed)
+    ok = np.isfinite(Q).all(axis=1)
+    if ok.any():
+        fl = config_flags_batch(np.where(ok[:, None], Q, 0.0))
+        Q[ok & (fl != np.asarray(config)).any(axis=1)] = np.nan
+    if singularity_margin > 0:
+        with np.errstate(invalid="ignore"):
+            sing = (np.abs(Q[:, 4]) < singularity_margin) | (np.abs(Q[:, 2]) < singularity_margin)
+        Q[sing] = np.nan
+    return Q.reshape(*lead, 6)
