@@ -39,10 +39,12 @@ from facewash.planning.attitude import (
     align_z,
     angle_between,
     bisect_weight,
+    bisect_weights,
     clamp_tilt,
     ladder_dp,
     rot_z,
     slerp,
+    slerp_batch,
     tilt_cone,
 )
 from facewash.planning.config import PlanConfig
@@ -355,12 +357,22 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
         Q[sing] = np.nan
         return Q
 
+    def nodes_q(idx: np.ndarray, w: np.ndarray, config) -> np.ndarray:
+        """(M,K,6) rungs' IK of waypoints ``idx`` at weights ``w`` (M,) in one batch (row for
+        row what ``node_q_in(i, w_i, config)`` gives)."""
+        idx = np.asarray(idx, dtype=int)
+        Ri = slerp_batch(R0[idx], R_ideal[idx], np.asarray(w, dtype=float))
+        X = np.broadcast_to(np.eye(4), (len(idx) * K, 4, 4)).copy()
+        X[:, :3, :3] = np.einsum("mij,kjl->mkil", Ri, Rz).reshape(-1, 3, 3)
+        X[:, :3, 3] = np.repeat(Pc[idx], K, axis=0)
+        return node_q_in(0, 0.0, config, X).reshape(len(idx), K, 6)
+
     # Region configuration: most waypoints with a feasible ideal rung (within the margins),
     # then the least joint motion along the ladder (forced jumps, e.g. J4 wrapping past its
     # +-178 deg limit, cost heavily), then the anchor pose's configuration.
     scores = {}
     for c in ALL_CONFIGS:
-        Qc = np.stack([node_q_in(i, 1.0, c) for i in range(W)])
+        Qc = nodes_q(np.arange(W), np.ones(W), c)
         n_ok = int(np.sum(np.any(np.isfinite(Qc[:, :, 0]), axis=1)))
         if n_ok == 0:
             scores[c] = (0, -np.inf, 0)
@@ -372,7 +384,7 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
     if scores[order[0]][0] == 0:
         # No ideal rung anywhere: the configurations reaching the initial attitude most often.
         c2 = {
-            c: sum(np.any(np.isfinite(node_q_in(i, 0.0, c)[:, 0])) for i in range(W))
+            c: int(np.sum(np.any(np.isfinite(nodes_q(np.arange(W), np.zeros(W), c)[:, :, 0]), 1)))
             for c in scores
         }
         order = sorted(c2, key=c2.get, reverse=True)
@@ -431,15 +443,29 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
                 return True
             return False
 
-        for i in range(W):
-            for R_alt in [R_init, *inp.R_alternatives]:
-                w = bisect_from(i, clamp_tilt(R_alt, -N[i], cfg.max_tilt) if clamp else R_alt)
-                if w is not None:
-                    weights[i] = w
-                    Qn[i] = node_q(i, w)
-                    break
-            else:
-                cone_start(i, need_clear=False)
+        # The anchor views' attitudes first (all waypoints bisect at once), then the tilt cone
+        # for the waypoints none of them reaches.
+        todo = np.arange(W)
+        for R_alt in [R_init, *inp.R_alternatives]:
+            if len(todo) == 0:
+                break
+            for i in todo:
+                R0[i] = clamp_tilt(R_alt, -N[i], cfg.max_tilt) if clamp else R_alt
+                R_ideal[i] = align_z(R0[i], -N[i])
+            w = bisect_weights(
+                lambda loc, ww, todo=todo: np.any(
+                    np.isfinite(nodes_q(todo[loc], ww, config)[:, :, 0]), axis=1
+                ),
+                len(todo),
+                cfg.bisect_eps,
+            )
+            got = np.isfinite(w)
+            if np.any(got):
+                weights[todo[got]] = w[got]
+                Qn[todo[got]] = nodes_q(todo[got], w[got], config)
+            todo = todo[~got]
+        for i in todo:
+            cone_start(int(i), need_clear=False)
         # Ladder DP; clearance is checked lazily on the chosen rungs: a colliding rung is
         # removed and the DP re-run; a waypoint left without rungs retries at lower alignment.
         checked = np.zeros((W, K), bool)
