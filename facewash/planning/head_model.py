@@ -356,7 +356,7 @@ class HeadSphereChecker:
         ends = np.r_[starts[1:], len(rows)]
         arm_ids, piece_ids = self._arm_ids, self._sphere_ids
         port = self.cell.scene_graph.get_query_output_port()
-        g_l, p_l, lb_l = g.tolist(), p.tolist(), lb.tolist()
+        g_l, p_l, lb_l = g.tolist(), p.tolist(), (lb - self.bound_tol).tolist()
         for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
             i = ok[rows[s]]
             self.cell.set_q(self.plant_context, Q[i])
