@@ -212,26 +212,25 @@ def _axial_extent(kind: int, half: tuple) -> float:
     return float(half[2])  # cylinder: half length; sphere: r; ellipsoid: c (axis z)
 
 
-def _rot(axis: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """(N,3,3) rotations by angles ``q`` (N,) rad about the unit ``axis`` (3,) (Rodrigues)."""
-    a = np.asarray(axis, dtype=float)
-    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
-
-
 def chain_poses(chain: JointChain, Q: np.ndarray) -> np.ndarray:
     """Poses X_WL (N,n,4,4) of the n chain bodies (child of joint i) for joint rows ``Q`` (N,n)
-    rad."""
+    rad (Rodrigues' formula about each joint axis; all joints at once, then the chain)."""
     Q = np.asarray(Q, dtype=float)
     N, n = Q.shape
+    a = chain.axis
+    K = np.zeros((n, 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = a[:, 2], -a[:, 1], a[:, 0]
+    J = np.zeros((N, n, 4, 4))
+    J[..., 3, 3] = 1.0
+    J[..., :3, :3] = (
+        np.eye(3) + np.sin(Q)[..., None, None] * K + (1.0 - np.cos(Q))[..., None, None] * (K @ K)
+    )
+    M = chain.X_PJ @ J @ chain.X_JC  # (N,n,4,4): each body in its parent body's frame
     out = np.empty((N, n, 4, 4))
     X = np.broadcast_to(chain.X_WP0, (N, 4, 4))
-    J = np.zeros((N, 4, 4))
-    J[:, 3, 3] = 1.0
     for i in range(n):
-        J[:, :3, :3] = _rot(chain.axis[i], Q[:, i])
-        X = X @ chain.X_PJ[i] @ J @ chain.X_JC[i]
+        X = X @ M[:, i]
         out[:, i] = X
     return out
 
