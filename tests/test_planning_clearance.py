@@ -239,3 +239,22 @@ def test_default_workers_follow_the_cpus_and_regions():
     assert default_workers(1) == 1
     assert default_workers(9) == min(cpus, 9)
     assert default_workers(0) == 1
+
+
+def test_planner_system_plans_in_process_by_default(recon):
+    """The LeafSystem wrapper plans in-process (workers=1) unless told otherwise; its output
+    equals the pipeline's plan."""
+    from pydrake.common.value import AbstractValue
+
+    from facewash.regions.pipeline import segment
+    from facewash.systems.planner_system import PlannerSystem
+
+    regions = segment(recon)
+    system = PlannerSystem(names=["nasal"])
+    ctx = system.CreateDefaultContext()
+    system.get_input_port(0).FixValue(ctx, AbstractValue.Make(recon))
+    system.get_input_port(1).FixValue(ctx, AbstractValue.Make(regions))
+    got = system.get_output_port(0).Eval(ctx)
+    assert got.info["workers"] == 1
+    ref = plan_reconstruction(recon, regions, PlanConfig(), "ours", ["nasal"], workers=1)
+    _same_plans(ref, got)
