@@ -242,6 +242,7 @@ def ladder_dp(
     feas = np.all(np.isfinite(Q), axis=2)
     infeas = ~feas
     any_feas = np.any(feas, axis=1).tolist()
+    all_feas = np.all(feas, axis=1).tolist()
     if start_q is not None:
         d0 = np.max(np.abs(Q[0] - start_q), axis=1)
         cost = np.where(feas[0], np.nan_to_num(d0, nan=INF), INF)
@@ -283,9 +284,10 @@ def ladder_dp(
             total = cost[:, None] + edge[n] + 10.0  # forced jump, heavily penalised
             best_prev = total.argmin(axis=0)
             new = total[best_prev, cols]
-        out = infeas[i]
-        new[out] = INF
-        best_prev[out] = -1
+        if not all_feas[i]:
+            out = infeas[i]
+            new[out] = INF
+            best_prev[out] = -1
         back[i] = best_prev
         cost = new
         cost_finite = bool(np.isfinite(new).any())

@@ -113,20 +113,40 @@ def keepout_distance(p_B: np.ndarray, polygons_B: list[np.ndarray]) -> np.ndarra
     p = np.atleast_2d(np.asarray(p_B, dtype=float))
     out = np.full(len(p), np.inf)
     for poly in polygons_B:
-        V = np.asarray(poly, dtype=float)
-        V = V[np.all(np.isfinite(V), axis=1)]
+        V, V_next, fr, path = _polygon(poly)
         if len(V) < 2:
             continue
-        d = _seg_dist(p, V, np.roll(V, -1, axis=0)).min(axis=1)
-        if len(V) >= 3:
-            fr = region_frame(V)
+        d = _seg_dist(p, V, V_next).min(axis=1)
+        if fr is not None:
             uvh_p = fr.to_uvh(p)
-            uvh_v = fr.to_uvh(V)
-            inside = MplPath(uvh_v[:, :2]).contains_points(uvh_p[:, :2])
+            inside = path.contains_points(uvh_p[:, :2])
             inside &= np.abs(uvh_p[:, 2]) < 0.025
             d = np.where(inside, 0.0, d)
         out = np.minimum(out, d)
     return out
+
+
+def _polygon(poly: np.ndarray) -> tuple:
+    """A keep-out polygon's finite vertices V, V rolled by one (the edge ends), its best-fit
+    frame and its outline in that frame's (u, v) (None, None below 3 vertices). Cached per
+    polygon array (the same keep-outs are asked about for every raster line); an entry is used
+    only while the array still holds the values it was computed from."""
+    for entry in _POLY_CACHE:
+        if entry[0] is poly and np.array_equal(entry[1], poly, equal_nan=True):
+            return entry[2]
+    V = np.asarray(poly, dtype=float)
+    V = V[np.all(np.isfinite(V), axis=1)]
+    fr = path = None
+    if len(V) >= 3:
+        fr = region_frame(V)
+        path = MplPath(fr.to_uvh(V)[:, :2])
+    out = (V, np.roll(V, -1, axis=0), fr, path)
+    _POLY_CACHE.insert(0, (poly, np.array(poly, dtype=float, copy=True), out))
+    del _POLY_CACHE[64:]
+    return out
+
+
+_POLY_CACHE: list = []
 
 
 class _CloudProjector:
@@ -358,11 +378,27 @@ def cleanable_mask(
     P = np.asarray(points_B, dtype=float)
     if not keepouts_B:
         return np.ones(len(P), bool)
+    key = (brush_radius, margin)
+    for entry in _CLEAN_CACHE:
+        p_ref, c_ref, k_ref, key_ref, p_copy, out = entry
+        if (
+            p_ref is P
+            and c_ref is cloud_B
+            and key_ref == key
+            and len(k_ref) == len(keepouts_B)
+            and all(a is b for a, b in zip(k_ref, keepouts_B, strict=True))
+            and np.array_equal(p_copy, P)
+        ):
+            return out.copy()
     C = allowed_centres(cloud_B, keepouts_B, brush_radius + margin)
     if len(C) == 0:
         return np.zeros(len(P), bool)
     near = _within(_tree_of(C), P, brush_radius)
-    return near & (keepout_distance(P, keepouts_B) >= margin)
+    out = near & (keepout_distance(P, keepouts_B) >= margin)
+    # The region's mask is asked for by the gap fill and again by the metrics.
+    _CLEAN_CACHE.insert(0, (P, cloud_B, list(keepouts_B), key, P.copy(), out.copy()))
+    del _CLEAN_CACHE[4:]
+    return out
 
 
 def allowed_centres(
@@ -394,6 +430,8 @@ def allowed_centres(
 # Recent allowed-centre sets, keyed by the identity of the cloud and keep-out arrays (the same
 # reconstruction is queried once per region and again by the metrics).
 _ALLOWED_CACHE: list = []
+# Recent cleanable masks (region points, cloud, keep-outs by identity; the points by value too).
+_CLEAN_CACHE: list = []
 
 
 def landmark_path(
