@@ -298,21 +298,25 @@ def _fill_gaps(P, W, pieces, keepouts, cloud_B, r, margin, fr, proj, step, spaci
     covered = np.zeros(len(Pc), bool)
     if len(W):
         covered = _within(cKDTree(W), Pc, 0.95 * r)
-    # Incidence matrix: candidate centre a covers cleanable point p (within 0.95 r). The pairs
-    # come straight from the two trees (the same pairs as a ball query per centre, without
-    # the python lists of indices).
-    pairs = cKDTree(A).sparse_distance_matrix(cKDTree(Pc), 0.95 * r, output_type="ndarray")
-    M = csr_matrix((np.ones(len(pairs)), (pairs["i"], pairs["j"])), shape=(len(A), len(Pc)))
+    # Incidence matrix: candidate centre a covers a cleanable point the raster missed (within
+    # 0.95 r). Covered points never count again, so only the missed ones are columns; the pairs
+    # come straight from the two trees (the same pairs as a ball query per centre).
+    missed = np.flatnonzero(~covered)
     extra: list[np.ndarray] = []
-    for _ in range(80):
-        if np.mean(covered) >= 0.995:
-            break
-        gain = M @ (~covered).astype(float)
-        k = int(np.argmax(gain))
-        if gain[k] < 2:
-            break
-        extra.append(A[k])
-        covered[M.indices[M.indptr[k] : M.indptr[k + 1]]] = True
+    if np.mean(covered) < 0.995:
+        pairs = cKDTree(A).sparse_distance_matrix(
+            cKDTree(Pc[missed]), 0.95 * r, output_type="ndarray"
+        )
+        M = csr_matrix((np.ones(len(pairs)), (pairs["i"], pairs["j"])), shape=(len(A), len(missed)))
+        for _ in range(80):
+            if np.mean(covered) >= 0.995:
+                break
+            gain = M @ (~covered[missed]).astype(float)
+            k = int(np.argmax(gain))
+            if gain[k] < 2:
+                break
+            extra.append(A[k])
+            covered[missed[M.indices[M.indptr[k] : M.indptr[k + 1]]]] = True
     if not extra:
         return W, pieces
     # Nearest-first tour from the raster's end.
