@@ -450,3 +450,13 @@ def test_batched_rungs_ik_and_bisection_equal_the_per_waypoint_loops():
     ]
     assert np.array_equal(got, np.array([np.nan if r is None else r for r in ref]), equal_nan=True)
     assert len(set(np.round(got[np.isfinite(got)], 6))) > 1  # the bisection actually ran
+
+
+def test_attitude_cross_product_is_numpys():
+    from facewash.planning.attitude import _cross
+
+    rng = np.random.default_rng(17)
+    for _ in range(200):
+        a, b, B = rng.normal(size=3), rng.normal(size=3), rng.normal(size=(5, 3))
+        assert np.array_equal(_cross(a, b), np.cross(a, b))
+        assert np.array_equal(_cross(a, B), np.cross(a, B))

@@ -61,6 +61,17 @@ def angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0))
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of 3-vectors (a (3,), b (3,) or (N,3)): the same products and differences
+    (so the same bits) without its generic-axis overhead (~40 us a call)."""
+    a0, a1, a2 = (float(v) for v in a)
+    if b.ndim == 1:
+        b0, b1, b2 = (float(v) for v in b)
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.column_stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _rotvec_matrices(rv: np.ndarray) -> np.ndarray:
     """Rotation matrices (N,3,3) of rotation vectors (N,3) (rad), as ``Rotation.from_rotvec``."""
     if _cy is None:
@@ -97,7 +108,7 @@ def align_z(R_ref: np.ndarray, z_target: np.ndarray) -> np.ndarray:
     z0 = R_ref[:, 2]
     z1 = np.asarray(z_target, dtype=float)
     z1 = z1 / np.linalg.norm(z1)
-    axis = np.cross(z0, z1)
+    axis = _cross(z0, z1)
     s = np.linalg.norm(axis)
     c = float(np.clip(z0 @ z1, -1.0, 1.0))
     if s < 1e-12:
@@ -159,10 +170,10 @@ def tilt_cone(R_ref: np.ndarray, z_ideal: np.ndarray, tilt: float, n_dirs: int) 
     if np.linalg.norm(d) < 1e-9:
         d = R1[:, 0]
     d = d / np.linalg.norm(d)
-    e = np.cross(z, d)
+    e = _cross(z, d)
     a = 2.0 * np.pi * np.arange(n_dirs) / n_dirs
     t = np.cos(a)[:, None] * d + np.sin(a)[:, None] * e  # tilt directions (unit, perp. to z)
-    axis = np.cross(z, t)  # turning z about these axes by +tilt moves it towards t
+    axis = _cross(z, t)  # turning z about these axes by +tilt moves it towards t
     return _rotvec_matrices(tilt * axis) @ R1
 
 
