@@ -29,9 +29,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 try:  # scipy's compiled rotation kernels (what Rotation runs for numpy input)
     from scipy.spatial.transform import _rotation_cy as _cy
-
-    _cy.as_matrix(_cy.from_rotvec(np.zeros((1, 3)), degrees=False))
-except Exception:  # pragma: no cover - other scipy layouts: the public API, same results
+except ImportError:  # pragma: no cover - other scipy layouts: the public API, same results
     _cy = None
 
 __all__ = [
@@ -100,6 +98,32 @@ def _slerp_rows(R0: np.ndarray, R1: np.ndarray, w: np.ndarray) -> np.ndarray:
     qr = _cy.from_rotvec(np.asarray(_cy.as_rotvec(rel, degrees=False)) * alpha[:, None])
     out = _cy.from_quat(_cy.compose_quat(q0, qr), normalize=True, copy=False)
     return np.asarray(_cy.as_matrix(out))
+
+
+def _kernels_agree() -> bool:
+    """The compiled kernels, called as above, give what Rotation / Slerp give (checked once at
+    import on a few rotations; any other scipy falls back to the public API)."""
+    try:
+        rng = np.random.default_rng(0)
+        R = Rotation.random(6, random_state=rng).as_matrix()
+        w = np.array([0.1, 0.5, 0.9])
+        ref = np.stack(
+            [
+                Slerp([0.0, 1.0], Rotation.from_matrix(R[i : i + 2]))([x]).as_matrix()[0]
+                for i, x in zip((0, 2, 4), w, strict=True)
+            ]
+        )
+        rv = rng.normal(size=(4, 3))
+        return bool(
+            np.array_equal(_slerp_rows(R[0::2], R[1::2], w), ref)
+            and np.array_equal(_rotvec_matrices(rv), Rotation.from_rotvec(rv).as_matrix())
+        )
+    except Exception:  # pragma: no cover - a changed private signature
+        return False
+
+
+if _cy is not None and not _kernels_agree():  # pragma: no cover
+    _cy = None
 
 
 def align_z(R_ref: np.ndarray, z_target: np.ndarray) -> np.ndarray:
