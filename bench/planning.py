@@ -11,7 +11,13 @@ in-process (1 worker) as the same-run baseline of the parallel planner, and must
 plan; then the peak memory, parent and worker processes (``RUSAGE_CHILDREN``: the largest
 finished child), against the 3 GB target.
 
-    .venv/bin/python bench/planning.py                      # 3 head poses, 36-frame captures
+Head poses (x, y, z m of the head centre, yaw and pitch deg, see
+``facewash.models.cell_config.head_pose``): four inside the arm's working band (the default, a
+nod, turned left and looking up, turned right and nodding) where every region should plan, and
+two at its edge (turned 15 deg left 0.52 m out, 10 deg right 0.50 m out) where part of the
+turned-away cheek is provably beyond the wrist's reach; their report says which and by how much.
+
+    .venv/bin/python bench/planning.py                      # 6 head poses, 36-frame captures
     .venv/bin/python bench/planning.py --capture CAPTURE    # an existing capture
     .venv/bin/python bench/planning.py --poses 0.52,0,0.37,0,0 --frames 24 --workers 2
 """
@@ -35,6 +41,9 @@ MEMORY_TARGET_MB = 3072.0
 
 DEFAULT_POSES = [
     (0.52, 0.0, 0.37, 0.0, 0.0),
+    (0.49, 0.0, 0.37, 0.0, 10.0),
+    (0.50, 0.02, 0.35, 10.0, -5.0),
+    (0.48, -0.03, 0.36, -10.0, 8.0),
     (0.52, 0.03, 0.38, 15.0, 0.0),
     (0.50, -0.03, 0.36, -10.0, 8.0),
 ]

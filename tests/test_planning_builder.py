@@ -1,6 +1,6 @@
 """The trajectory builder's per-sample checks on a real Drake head model (a flat skin patch):
-a contact stroke whose chord crosses a keep-out zone is flagged sample by sample (its knots
-alone keep the margin), and a hop between two strokes is flown through the face-free space
+a contact stroke whose chord crosses a keep-out zone (its knots alone keep the margin) fails
+sample by sample and lifts off there, and a hop between two strokes is flown through free space
 with every sample reachable, in the region's configuration and clear of the head."""
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def _knots(scene, ys: list[float]):
     pytest.fail("no configuration reaches the test knots clear of the patch")
 
 
-def test_a_stroke_crossing_a_keepout_is_flagged_where_it_crosses(scene):
+def test_a_stroke_crossing_a_keepout_lifts_off_where_it_crosses(scene):
     ctx, R_init, view = scene
     cfg = ctx.cfg
     X, Q, config, P, N = _knots(scene, [-0.05, 0.05])
@@ -67,18 +67,23 @@ def test_a_stroke_crossing_a_keepout_is_flagged_where_it_crosses(scene):
     )
     edge_knots = keepout_distance(P, [square]) - cfg.tool.brush_radius
     assert np.all(edge_knots >= cfg.keepout_margin), edge_knots
+    # Without the keep-out the stroke runs straight over the square (the test can fail) ...
+    b0 = TrajectoryBuilder(ctx, config, R_init, view)
+    free = b0.build(X, Q, np.zeros(2, int), N, P)
+    assert not np.any(free.bad), b0.stats["failing_segments"]
+    edge0 = keepout_distance(free.X[:, :3, 3], [square]) - cfg.tool.brush_radius
+    assert np.any(free.contact & (edge0 < cfg.keepout_margin - 0.001))
+    # ... with it, the samples that cross are failures; repair cannot move the two stroke ends,
+    # so the builder lifts off over the failing interval: every contact sample keeps the margin
+    # and the rest of the trajectory keeps every check.
     builder = TrajectoryBuilder(ctx, config, R_init, view, [square])
     traj = builder.build(X, Q, np.zeros(2, int), N, P)
-    C = traj.X[:, :3, 3]
-    edge = keepout_distance(C, [square]) - cfg.tool.brush_radius
-    inside = traj.contact & (edge < cfg.keepout_margin - 0.001)
-    assert np.any(inside)  # the stroke does cross it (the test can fail)
-    assert np.all(traj.bad[inside])
-    assert builder.failing_pieces  # the caller learns which piece to leave out
-    # Without the keep-out, the same stroke is clean.
-    b2 = TrajectoryBuilder(ctx, config, R_init, view)
-    clean = b2.build(X, Q, np.zeros(2, int), N, P)
-    assert not np.any(clean.bad), (b2.stats["failing_segments"], b2.stats["unrepaired_samples"])
+    assert builder.stats.get("contact_splits", 0) >= 1
+    assert not np.any(traj.bad), builder.stats["failing_segments"]
+    edge = keepout_distance(traj.X[:, :3, 3], [square]) - cfg.tool.brush_radius
+    assert np.all(edge[traj.contact] >= cfg.keepout_margin - 0.001)
+    assert np.any(~traj.contact[1:-1])  # the lift-off between the two ends
+    assert ctx.checker.check_path(traj.Q).min() >= cfg.clearance
 
 
 def test_a_hop_between_strokes_keeps_every_check(scene):

@@ -210,8 +210,8 @@ class DropReport:
             )
         if self.in_dropped_pieces:
             parts.append(
-                f"{self.in_dropped_pieces} in raster pieces left out because the hop into them "
-                "could not be flown"
+                f"{self.in_dropped_pieces} in raster pieces left out because they, or the hop "
+                "into them, still failed a check after repair"
             )
         if not parts:
             return "no waypoint was dropped (the brush footprint misses part of the region)"

@@ -423,6 +423,44 @@ class TrajectoryBuilder:
         sg.dirty = changed
         return changed
 
+    def _hop(self, Xa, qa, Xb, qb, pab: tuple) -> list[_Segment]:
+        """Lift off at knot a (up to ``hop_height`` along the tool axis), transit, descend
+        onto knot b."""
+        h = self.cfg.hop_height
+        a = self._lifted(Xa, self._lift_height(Xa, qa, h))
+        b = self._lifted(Xb, self._lift_height(Xb, qb, h))
+        return [
+            _Segment([Xa, a], [qa, qa], False, "lift", pab),
+            _Segment([a, b], [qa, qb], False, "transit", pab),
+            _Segment([b, Xb], [qb, qb], False, "descend", pab),
+        ]
+
+    def _split_failing(self, sg: _Segment) -> list[_Segment]:
+        """A contact segment still failing after repair, cut at its failing knot intervals into
+        contact runs joined by hops (``[sg]`` if it passes or cannot be cut)."""
+        if not (sg.contact and np.any(sg.bad)) or len(sg.s_knots) != len(sg.knots):
+            return [sg]
+        n = len(sg.knots)
+        if n < 2:
+            return [sg]
+        cut = set()
+        for i in np.flatnonzero(sg.bad):
+            j = int(np.searchsorted(sg.s_knots, sg.s[i], side="right"))
+            cut.add(min(max(j, 1), n - 1))
+        bounds = [0, *sorted(cut), n]
+        out: list[_Segment] = []
+        pc = sg.pieces
+        for r, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+            knots, q = sg.knots[lo:hi], sg.q[lo:hi]
+            if len(knots) == 1:
+                knots, q = knots * 2, q * 2
+            if r > 0:
+                prev = out[-1]
+                out += self._hop(prev.knots[-1], prev.q[-1], knots[0], q[0], pc * 2)
+            out.append(_Segment(list(knots), list(q), True, "contact", pc))
+        self.stats["contact_splits"] = self.stats.get("contact_splits", 0) + len(cut)
+        return out
+
     # ------------------------------------------------------------------ build
     def build(
         self,
@@ -456,15 +494,8 @@ class TrajectoryBuilder:
                     else _Segment([X_knot[start]] * 2, [q_knot[start]] * 2, True, "contact", pc)
                 )
                 if j < n:
-                    ha = self._lift_height(X_knot[j - 1], q_knot[j - 1], cfg.hop_height)
-                    hb = self._lift_height(X_knot[j], q_knot[j], cfg.hop_height)
-                    a = self._lifted(X_knot[j - 1], ha)
-                    b = self._lifted(X_knot[j], hb)
-                    qa, qb = q_knot[j - 1], q_knot[j]
                     pab = (int(pieces[j - 1]), int(pieces[j]))
-                    segs.append(_Segment([X_knot[j - 1], a], [qa, qa], False, "lift", pab))
-                    segs.append(_Segment([a, b], [qa, qb], False, "transit", pab))
-                    segs.append(_Segment([b, X_knot[j]], [qb, qb], False, "descend", pab))
+                    segs += self._hop(X_knot[j - 1], q_knot[j - 1], X_knot[j], q_knot[j], pab)
                 start = j
         hn = self._lift_height(X_knot[-1], q_knot[-1], cfg.standoff)
         segs.append(
@@ -490,6 +521,13 @@ class TrajectoryBuilder:
                     changed |= self._repair(sg)
             if not changed:
                 break
+        # Last resort inside a piece: lift off over the knot intervals that still fail (a hop
+        # replaces them) rather than leave the whole piece out.
+        if any(sg.contact and np.any(sg.bad) for sg in segs):
+            segs = [part for sg in segs for part in self._split_failing(sg)]
+            for sg in segs:
+                if sg.dirty:
+                    self._sample(sg)
         X = np.concatenate([sg.X if i == 0 else sg.X[1:] for i, sg in enumerate(segs)])
         Q = np.concatenate([sg.Q if i == 0 else sg.Q[1:] for i, sg in enumerate(segs)])
         # Segments were solved separately: keep J6 on one turn across their junctions (the
