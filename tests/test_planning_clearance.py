@@ -95,14 +95,15 @@ def test_cut_off_just_above_and_below_each_rows_clearance(checker, planner_calls
 
 def test_rows_far_apart_in_joint_space(checker, planner_calls):
     """Shuffled trajectory rows, rows mixed with random joint vectors (some colliding with the
-    head) and a pose far from the face: all cut-offs agree with the all-pairs query."""
+    head) and a pose far from the face: all cut-offs (negative ones too) agree with the all-pairs
+    query."""
     _, rp = planner_calls
     rng = np.random.default_rng(7)
     Q = rp.Q[rng.permutation(len(rp.Q))[:120]]
     R = rng.uniform(Q_LOWER, Q_UPPER, size=(60, 6))
     P = rp.Q[rng.integers(0, len(rp.Q), 60)] + rng.normal(0.0, 0.3, size=(60, 6))
     M = np.vstack([Q, R, P, np.zeros((1, 6))])
-    for md in (0.005, 0.012, 0.05, 0.15):
+    for md in (-0.005, 0.0, 0.005, 0.012, 0.05, 0.15):
         ref = checker.check_path_drake(M, md)
         np.testing.assert_array_equal(checker.check_path(M, md), ref)
     assert np.any(ref < 0.0), "expected some colliding rows among the perturbed ones"
