@@ -84,18 +84,42 @@ def _pass(D: np.ndarray, U: np.ndarray, amax: float) -> np.ndarray:
     """One forward pass of the discrete speed profile: segment rates u (N-1,) (segments/s),
     u_i <= U_i, each as large as the acceleration bound at its start sample allows given
     u_{i-1} (rest before the first segment). ``D`` (N-1,6) the joint change per segment.
-    Sequential by nature; runs on python floats (the same IEEE operations as numpy scalars)."""
-    Dl = np.asarray(D, dtype=float).tolist()
-    Ul = np.asarray(U, dtype=float).tolist()
+
+    Sequential by nature. Most segments run at their velocity limit: whether segment i can
+    follow segment i-1 when both run at their limits is checked for all i at once (the same
+    floating-point operations as :func:`_feasible`), and only the other segments go through
+    :func:`_largest_rate` (on python floats)."""
+    Da = np.asarray(D, dtype=float)
+    Ua = np.asarray(U, dtype=float)
+    n = len(Ua)
+    if n == 0:
+        return np.zeros(0)
+    # at_hi[i]: U_i is feasible after segment i-1 ran at U_{i-1} (after rest for i = 0).
+    tau = np.empty(n)
+    tau[0] = 1.0 / Ua[0]
+    tau[1:] = 0.5 * (1.0 / Ua[:-1] + 1.0 / Ua[1:])
+    lim = amax * tau * (1 + 1e-9) + 1e-15
+    c = np.zeros_like(Da)
+    c[1:] = Da[:-1] * Ua[:-1, None]
+    at_hi = np.all(np.abs(Da * Ua[:, None] - c) <= lim[:, None], axis=1).tolist()
+    Dl = Da.tolist()
+    Ul = Ua.tolist()
     amax = float(amax)
-    u = [0.0] * len(Ul)
-    c = [0.0] * (len(Dl[0]) if Dl else 0)
-    p = None
-    for i, (d, hi) in enumerate(zip(Dl, Ul, strict=True)):
-        x = _largest_rate(d, c, p, amax, hi)
+    u = [0.0] * n
+    prev_hi = True  # the state before segment 0 (rest) is what at_hi[0] assumed
+    for i in range(n):
+        hi = Ul[i]
+        if prev_hi and at_hi[i]:
+            x = hi
+        else:
+            if i == 0:
+                c_i, p = [0.0] * len(Dl[0]), None
+            else:
+                x_prev = u[i - 1]
+                c_i, p = [dj * x_prev for dj in Dl[i - 1]], 1.0 / x_prev
+            x = _largest_rate(Dl[i], c_i, p, amax, hi)
         u[i] = x
-        c = [dj * x for dj in d]
-        p = 1.0 / x
+        prev_hi = x == hi
     return np.array(u, dtype=float)
 
 
