@@ -20,6 +20,7 @@ Units: m, rad, s; every pose in the arm base {B}.
 from __future__ import annotations
 
 import argparse
+import gc
 import multiprocessing
 import os
 import time
@@ -108,6 +109,9 @@ def _plan_regions(
     # Largest regions first, so the last one to start is a small one.
     order = sorted(inputs, key=lambda k: -len(inputs[k].points_B))
     _FORK_JOB = (fn, inputs, ctx)
+    # Objects that exist now are left out of the workers' garbage collections, which would
+    # otherwise touch (and so copy) every inherited page.
+    gc.freeze()
     try:
         ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
         try:
@@ -127,6 +131,7 @@ def _plan_regions(
         ex.shutdown(wait=True)
     finally:
         _FORK_JOB = None
+        gc.unfreeze()
     return {k: results[k] for k in inputs}
 
 
