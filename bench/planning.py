@@ -9,7 +9,8 @@ totals: planning time per method against the capture's acquisition time (the arm
 capture: first to last frame stamp), with the worker processes used; ours is also planned
 in-process (1 worker) as the same-run baseline of the parallel planner, and must give the same
 plan; then the peak memory, parent and worker processes (``RUSAGE_CHILDREN``: the largest
-finished child), against the 3 GB target.
+finished child), against the 3 GB target, and what the machine itself gives N processes at
+that moment (a pure-Python loop in N forked processes vs one: the ceiling of the speed-up).
 
 Head poses (x, y, z m of the head centre, yaw and pitch deg, see
 ``facewash.models.cell_config.head_pose``): four inside the arm's working band (the default, a
@@ -95,6 +96,27 @@ def _table(rows: list[list[str]]) -> str:
     lines = ["  ".join(h.rjust(w[i]) for i, h in enumerate(HEAD))]
     lines += ["  ".join(str(c).rjust(w[i]) for i, c in enumerate(r)) for r in rows]
     return "\n".join(lines)
+
+
+def _spin(n: int) -> float:
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(n):
+        s += i * i
+    return time.perf_counter() - t0
+
+
+def _machine_parallelism(procs: int, n: int = 3_000_000) -> float:
+    """Throughput of ``procs`` forked processes running a pure-Python loop at once, relative
+    to one process alone (1 = no parallelism available, ``procs`` = ideal)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    one = _spin(n)
+    ctx = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(procs, mp_context=ctx) as ex:
+        many = max(ex.map(_spin, [n] * procs))
+    return procs * one / many
 
 
 def _same_plan(a, b) -> bool:
@@ -249,6 +271,11 @@ def main() -> int:
         f"copy-on-write pages counted each time); target < {MEMORY_TARGET_MB:.0f} MB: "
         f"{'met' if total < MEMORY_TARGET_MB else 'NOT met'}"
     )
+    if nw > 1:  # after the memory figures: these children would count in RUSAGE_CHILDREN
+        print(
+            f"machine now: {nw} processes give {_machine_parallelism(nw):.2f}x the throughput "
+            "of one (pure-Python loop; the ceiling of the parallel planner's speed-up here)"
+        )
     if args.json:
         args.json.write_text(json.dumps({lbl: {k: v for k, v in r.items()} for lbl, r in runs}))
     return 0
