@@ -36,6 +36,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from facewash.planning.attitude import (
+    LadderCache,
     align_z,
     angle_between,
     bisect_weight,
@@ -470,11 +471,14 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
         # removed and the DP re-run; a waypoint left without rungs retries at lower alignment.
         checked = np.zeros((W, K), bool)
         cone_tried = np.zeros(W, bool)
+        dp_cache = LadderCache()  # the re-runs change a few layers: resume where they differ
         for _ in range(8 * W + 10):
             kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), 1))
             if len(kept) == 0:
                 break
-            choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
+            choice, _ = ladder_dp(
+                Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump, cache=dp_cache
+            )
             todo = [(i, k) for i, k in zip(kept, choice, strict=True) if k >= 0]
             todo = [(i, k) for i, k in todo if not checked[i, k]]
             if not todo:
@@ -499,7 +503,9 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
         kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), axis=1))
         if len(kept) == 0:
             return kept, np.zeros(0, int), weights, Qn, R0.copy(), R_ideal.copy(), tilted
-        choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
+        choice, _ = ladder_dp(
+            Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump, cache=dp_cache
+        )
         good = choice >= 0
         return kept[good], choice[good], weights, Qn, R0.copy(), R_ideal.copy(), tilted
 
