@@ -118,10 +118,11 @@ class ClearanceQueryError(ValueError):
     """A clearance query got a malformed joint vector / matrix (names the argument)."""
 
 
-def _joint_chain(cell) -> JointChain:
-    """The arm's revolute chain (joint_1 .. joint_6) from the Drake plant's own joint frames."""
+def _joint_chain(cell, plant_context) -> JointChain:
+    """The arm's revolute chain (joint_1 .. joint_6) from the Drake plant's own joint frames
+    (``plant_context``: any context of the plant; the first joint's parent is welded)."""
     plant = cell.plant
-    ctx = plant.CreateDefaultContext()
+    ctx = plant_context
     joints = [plant.GetJointByName(n, cell.arm) for n in JOINT_NAMES]
     for a, b in zip(joints[:-1], joints[1:], strict=True):
         if b.parent_body().index() != a.child_body().index():
@@ -251,7 +252,7 @@ class HeadSphereChecker:
         dims = [_shape_dims(inspector.GetShape(g)) for g in self._arm_ids]
         if any(d is None for d in dims):
             return None
-        chain = _joint_chain(cell)
+        chain = _joint_chain(cell, self.plant_context)
         links = [
             LINK_NAMES.index(r) - 1 if r.startswith("link_") else len(JOINT_NAMES) - 1
             for r in (self._role_of[g] for g in self._arm_ids)
