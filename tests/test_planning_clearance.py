@@ -259,3 +259,16 @@ def test_planner_system_plans_in_process_by_default(recon):
     assert got.info["workers"] == 1
     ref = plan_reconstruction(recon, regions, PlanConfig(), "ours", ["nasal"], workers=1)
     _same_plans(ref, got)
+
+
+def test_voxel_cells_equal_numpy_unique_rows():
+    from facewash.planning.head_model import _unique_cells
+
+    rng = np.random.default_rng(4)
+    for P in (rng.normal(size=(5000, 3)) * 0.1, rng.normal(size=(3, 3)), np.zeros((4, 3))):
+        key = np.floor(P / 0.012).astype(np.int64)
+        cells, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        c2, i2, n2 = _unique_cells(key)
+        np.testing.assert_array_equal(c2, cells)
+        np.testing.assert_array_equal(i2, inv.reshape(-1))
+        np.testing.assert_array_equal(n2, counts)

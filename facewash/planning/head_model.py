@@ -69,13 +69,28 @@ __all__ = ["voxel_centres", "ClearanceQueryError", "HeadSphereChecker", "HeadClo
 _PARKED_HEAD = make_pose(p=[0.0, 0.0, -20.0])  # the cell's stand-in head, out of the way
 
 
+def _unique_cells(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.unique(key, axis=0, return_inverse=True, return_counts=True)`` for integer cell
+    keys (N,3), through one scalar code per row that sorts like the rows (several times
+    faster; the same cells in the same lexicographic order)."""
+    if len(key) == 0:
+        return key.reshape(0, 3), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    lo = key.min(axis=0)
+    k = key - lo
+    n = k.max(axis=0) + 1
+    code = (k[:, 0] * n[1] + k[:, 1]) * n[2] + k[:, 2]
+    _, first, inv, counts = np.unique(
+        code, return_index=True, return_inverse=True, return_counts=True
+    )
+    return key[first], inv.reshape(-1), counts
+
+
 def voxel_centres(points_B: np.ndarray, voxel: float) -> np.ndarray:
     """Centroids (M,3) of the points (N,3) falling into each cubic voxel of edge ``voxel`` m."""
     P = np.asarray(points_B, dtype=float)
     P = P[np.all(np.isfinite(P), axis=1)]
     key = np.floor(P / voxel).astype(np.int64)
-    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
+    _, inv, counts = _unique_cells(key)
     out = np.zeros((len(counts), 3))
     np.add.at(out, inv, P)
     return out / counts[:, None]
@@ -89,8 +104,7 @@ def _patch_pieces(
     P = np.asarray(points_B, dtype=float)
     P = P[np.all(np.isfinite(P), axis=1)]
     key = np.floor(P / voxel).astype(np.int64)
-    cells, inv = np.unique(key, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
+    cells, inv, _ = _unique_cells(key)
     tree = cKDTree(P)
     out = []
     for ci in range(len(cells)):
