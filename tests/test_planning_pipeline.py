@@ -179,6 +179,8 @@ def test_unreachable_head_is_reported_region_by_region():
         rp = res.regions[name]
         assert not rp.valid
         assert any("unreachable" in f for f in rp.failures), rp.failures
+        # ... and why: out of the arm's reach, with what to change.
+        assert any("move the head closer" in f for f in rp.failures), rp.failures
 
 
 def test_simulated_arm_executes_a_region_in_the_diagram(planned, capture):

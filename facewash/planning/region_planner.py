@@ -346,6 +346,22 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
     psi = np.linspace(0.0, 2 * np.pi, K, endpoint=False)
     Rz = np.stack([rot_z(a) for a in psi])
 
+    def _reach_note() -> str:
+        d, side = reach_deficit(Pc, N, X_ET, cfg.max_tilt, return_side=True)
+        far, near = int(np.sum(side > 0)), int(np.sum(side < 0))
+        if far + near == 0:
+            return ""
+        where = []
+        if far:
+            where.append(f"{far} too far from the arm's shoulder (move the head closer)")
+        if near:
+            where.append(f"{near} too close to it (move the head away)")
+        return (
+            f" ({far + near} of {W} waypoints beyond the arm's reach at every attitude within "
+            f"{np.degrees(cfg.max_tilt):.0f} deg of the normal, the wrist centre up to "
+            f"{np.max(d) * 1e3:.0f} mm outside its band: {', '.join(where)})"
+        )
+
     def rungs(i: int, w: float) -> np.ndarray:
         Ri = slerp(R0[i], R_ideal[i], w) if w < 1.0 else R_ideal[i]
         return _poses(np.einsum("ij,kjl->kil", Ri, Rz), Pc[i])
@@ -390,7 +406,9 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
         }
         order = sorted(c2, key=c2.get, reverse=True)
         if c2[order[0]] == 0:
-            return _failed(inp, "ours", "unreachable: no IK solution at any waypoint", t0)
+            return _failed(
+                inp, "ours", "unreachable: no IK solution at any waypoint" + _reach_note(), t0
+            )
 
     def resolve(config):
         """Weights (bisection), rungs and the DP choice with lazy clearance, in ``config``."""
@@ -522,7 +540,10 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
     config, kept, choice, weights, Qn, R0_, Ri_, tilted = best
     if len(kept) == 0:
         return _failed(
-            inp, "ours", f"unreachable: none of {W} waypoints has a collision-free IK", t0
+            inp,
+            "ours",
+            f"unreachable: none of {W} waypoints has a collision-free IK" + _reach_note(),
+            t0,
         )
     q_knot = Qn[kept, choice]
     X_knot = np.stack(
