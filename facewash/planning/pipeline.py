@@ -443,12 +443,20 @@ def summary_table(result: PlanResult) -> str:
 def plan_from_cli(args: argparse.Namespace) -> int:
     """``facewash plan CAPTURE --out PLAN [--method ours|paper] [--regions a,b]``.
 
-    Returns 0 when every planned region is valid, 1 when the plan was written but is invalid
-    (see the summary for which regions and why)."""
+    ``args.workers`` (optional; absent or None: one process per CPU) sets the region planning
+    processes. Returns 0 when every planned region is valid, 1 when the plan was written but
+    is invalid (see the summary for which regions and why)."""
     names = None
     if getattr(args, "regions", None):
         names = [n.strip() for n in args.regions.split(",") if n.strip()]
-    result = plan(args.capture, args.out, PlanConfig(), method=args.method, regions=names)
+    result = plan(
+        args.capture,
+        args.out,
+        PlanConfig(),
+        method=args.method,
+        regions=names,
+        workers=getattr(args, "workers", None),
+    )
     print(summary_table(result))
     print(f"plan written to {result.out_dir}")
     return 0 if result.valid else 1
