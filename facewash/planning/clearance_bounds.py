@@ -151,6 +151,7 @@ class HeadPieces:
     normals: np.ndarray
     cluster_centres: np.ndarray
     cluster_radius: np.ndarray
+    cluster_box: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     members: np.ndarray
     ptr: np.ndarray
     head_centre: np.ndarray
@@ -192,15 +193,27 @@ class HeadPieces:
         K = len(counts)
         cc = np.empty((K, 3))
         cr = np.empty(K)
+        bc, ba, bh, bi = np.empty((K, 3)), np.empty((K, 3, 3)), np.empty((K, 3)), np.empty(K)
+        signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T  # (8,3)
         for k in range(K):
             mem = members[ptr[k] : ptr[k + 1]]
             lo = (cen[mem] - rad[mem, None]).min(axis=0)
             hi = (cen[mem] + rad[mem, None]).max(axis=0)
             cc[k] = 0.5 * (lo + hi)
             cr[k] = float(np.max(np.linalg.norm(cen[mem] - cc[k], axis=1) + rad[mem]))
+            corners = cen[mem, None] + np.einsum("mij,cj->mci", axes[mem] * half[mem, None], signs)
+            corners = corners.reshape(-1, 3)
+            m = corners.mean(axis=0)
+            _, A = np.linalg.eigh(np.cov((corners - m).T))
+            t = (corners - m) @ A
+            tlo, thi = t.min(axis=0), t.max(axis=0)
+            bc[k], ba[k], bh[k] = m + A @ (0.5 * (tlo + thi)), A, 0.5 * (thi - tlo)
+            bi[k] = float(infl[mem].max())
         hc = cc.mean(axis=0)
         hr = float(np.max(np.linalg.norm(cc - hc, axis=1) + cr))
-        return HeadPieces(cen, axes, half, infl, rad, normals, cc, cr, members, ptr, hc, hr)
+        return HeadPieces(
+            cen, axes, half, infl, rad, normals, cc, cr, (bc, ba, bh, bi), members, ptr, hc, hr
+        )
 
 
 def _axial_extent(kind: int, half: tuple) -> float:
@@ -354,6 +367,16 @@ def candidate_pairs(
         return empty
     f = sel[si]
     d = _sphere_bound(C[k], pieces.cluster_radius[k], c_G[f], ax_G[f], h_G[f], r_G[f], e_G[f])
+    # ... and the cluster's box along the geometry's axis (the arm's extent there: e_G).
+    bc, ba, bh, bi = (v[k] for v in pieces.cluster_box)
+    u = ax_G[f] * np.where(np.einsum("mi,mi->m", bc - c_G[f], ax_G[f]) >= 0.0, 1.0, -1.0)[:, None]
+    b = (
+        np.einsum("mi,mi->m", u, bc - c_G[f])
+        - np.sum(np.abs(np.einsum("mij,mi->mj", ba, u)) * bh, axis=1)
+        - bi
+        - e_G[f]
+    )
+    d = np.maximum(d, b)
     keep = d < cut
     si, k = si[keep], k[keep]
     if len(si) == 0:
