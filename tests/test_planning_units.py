@@ -312,6 +312,10 @@ def test_slerp_and_slerp_batch_are_scipy_slerp():
     assert np.array_equal(slerp_batch(R0, R1, w), one)  # row i == slerp(R0[i], R1[i], w[i])
     with pytest.raises(ValueError, match="slerp_batch"):
         slerp_batch(R0, R1[:3], w)
+    with pytest.raises(ValueError, match="NaN"):  # as scipy's Slerp refuses a NaN time
+        slerp(R0[0], R1[0], float("nan"))
+    with pytest.raises(ValueError, match="NaN"):
+        slerp_batch(R0[:2], R1[:2], np.array([0.5, np.nan]))
 
 
 def test_timing_pass_equals_the_numpy_formulation():

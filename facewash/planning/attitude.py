@@ -151,6 +151,8 @@ def slerp(R0: np.ndarray, R1: np.ndarray, w: float) -> np.ndarray:
         return R0.copy()
     if w >= 1.0:
         return R1.copy()
+    if w != w:
+        raise ValueError("slerp: the weight w is NaN")
     return _slerp_rows(np.asarray(R0, dtype=float)[None], np.asarray(R1, dtype=float)[None], [w])[0]
 
 
@@ -164,6 +166,8 @@ def slerp_batch(R0: np.ndarray, R1: np.ndarray, w: np.ndarray) -> np.ndarray:
         raise ValueError(
             f"slerp_batch: expected (N,3,3), (N,3,3), (N,), got {R0.shape}, {R1.shape}, {w.shape}"
         )
+    if np.isnan(w).any():
+        raise ValueError(f"slerp_batch: NaN weights at rows {np.flatnonzero(np.isnan(w))[:5]}")
     out = np.where((w <= 0.0)[:, None, None], R0, R1)
     mid = np.flatnonzero((w > 0.0) & (w < 1.0))
     if len(mid):
