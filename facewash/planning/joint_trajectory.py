@@ -43,7 +43,8 @@ def unwrap_j6(
         if not ok:
             continue
         if prev is not None:
-            k = round((col[i] - prev) / two_pi)
+            r = (col[i] - prev) / two_pi
+            k = round(r) if abs(r) < 1e300 else 0  # (an overflowing step is left alone)
             if k != 0:
                 cand = col[i] - two_pi * k
                 if lo <= cand <= hi:
