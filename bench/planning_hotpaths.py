@@ -214,11 +214,23 @@ def _old_seg_dist(p, a, b):
     return np.linalg.norm(d, axis=2)
 
 
-def _old_incidence(A, Pc, radius):
+def _old_greedy_cover(A, Pc, covered, radius):
+    """The previous gap-fill greedy: ball query per centre over all cleanable points."""
     near_A = cKDTree(Pc).query_ball_point(A, radius)
     rows = np.repeat(np.arange(len(A)), [len(nb) for nb in near_A])
     cols = np.concatenate([np.asarray(nb, dtype=int) for nb in near_A]) if len(rows) else rows
-    return csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(A), len(Pc)))
+    M = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(A), len(Pc)))
+    chosen = []
+    for _ in range(80):
+        if np.mean(covered) >= 0.995:
+            break
+        gain = M @ (~covered).astype(float)
+        k = int(np.argmax(gain))
+        if gain[k] < 2:
+            break
+        chosen.append(k)
+        covered[near_A[k]] = True
+    return chosen
 
 
 def _old_time_parameterize(*args):
@@ -285,11 +297,6 @@ def _lazy_sequence(Qw: np.ndarray, n: int, rng: np.random.Generator) -> list[np.
             Q[i, ok[rng.integers(0, len(ok))]] = np.nan
         seq.append(Q)
     return seq
-
-
-def _new_incidence(A, Pc, radius):
-    pairs = cKDTree(A).sparse_distance_matrix(cKDTree(Pc), radius, output_type="ndarray")
-    return csr_matrix((np.ones(len(pairs)), (pairs["i"], pairs["j"])), shape=(len(A), len(Pc)))
 
 
 def _old_ik_flange_batch(X_BE, config, q_lower=Q_LOWER, q_upper=Q_UPPER, q_seed=None):
@@ -449,6 +456,9 @@ def main() -> None:
     pts = rng.uniform([-0.07, -0.08, -0.01], [0.07, 0.06, 0.01], (3000, 3))
     cloud = rng.uniform([-0.03, -0.03, -0.001], [0.03, 0.03, 0.001], (5000, 3))  # ~1.4 pts/mm2
     cand = cloud[rng.choice(len(cloud), 2000, replace=False)]
+    hit = np.ones(len(cloud), bool)  # what a raster covers already: all but a few patches
+    for c in cloud[rng.choice(len(cloud), 6, replace=False)]:
+        hit &= np.linalg.norm(cloud - c, axis=1) > 0.008
     amax = 0.999 * 3.0
     # Region-planner patterns: W waypoints, initial attitudes tilted off the ideal ones.
     X_ET = PlanConfig().tool.X_ET()
@@ -592,11 +602,11 @@ def main() -> None:
             lambda: [waypoints._seg_dist(pts, V, np.roll(V, -1, axis=0)) for V in polys],
         ),
         (
-            "waypoints gap-fill incidence",
-            "2000 centres x 5000 pts",
+            "waypoints gap-fill greedy",
+            "2000 centres x 5000 points",
             1,
-            lambda: _old_incidence(cand, cloud, 0.0095).toarray(),
-            lambda: _new_incidence(cand, cloud, 0.0095).toarray(),
+            lambda: _old_greedy_cover(cand, cloud, hit.copy(), 0.0095),
+            lambda: waypoints._greedy_cover(cand, cloud, hit.copy(), 0.0095),
         ),
     ]
     print(

@@ -298,25 +298,7 @@ def _fill_gaps(P, W, pieces, keepouts, cloud_B, r, margin, fr, proj, step, spaci
     covered = np.zeros(len(Pc), bool)
     if len(W):
         covered = _within(cKDTree(W), Pc, 0.95 * r)
-    # Incidence matrix: candidate centre a covers a cleanable point the raster missed (within
-    # 0.95 r). Covered points never count again, so only the missed ones are columns; the pairs
-    # come straight from the two trees (the same pairs as a ball query per centre).
-    missed = np.flatnonzero(~covered)
-    extra: list[np.ndarray] = []
-    if np.mean(covered) < 0.995:
-        pairs = cKDTree(A).sparse_distance_matrix(
-            cKDTree(Pc[missed]), 0.95 * r, output_type="ndarray"
-        )
-        M = csr_matrix((np.ones(len(pairs)), (pairs["i"], pairs["j"])), shape=(len(A), len(missed)))
-        for _ in range(80):
-            if np.mean(covered) >= 0.995:
-                break
-            gain = M @ (~covered[missed]).astype(float)
-            k = int(np.argmax(gain))
-            if gain[k] < 2:
-                break
-            extra.append(A[k])
-            covered[missed[M.indices[M.indptr[k] : M.indptr[k + 1]]]] = True
+    extra = [A[k] for k in _greedy_cover(A, Pc, covered, 0.95 * r)]
     if not extra:
         return W, pieces
     # Nearest-first tour from the raster's end.
@@ -349,6 +331,32 @@ def _fill_gaps(P, W, pieces, keepouts, cloud_B, r, margin, fr, proj, step, spaci
         pcs.append(piece)
         prev = e
     return np.vstack(pts), np.asarray(pcs, dtype=int)
+
+
+def _greedy_cover(A: np.ndarray, Pc: np.ndarray, covered: np.ndarray, radius: float) -> list:
+    """Greedy set cover: indices into the candidate centres ``A`` (M,3), each covering the most
+    points of ``Pc`` (N,3) not yet ``covered`` (N,) bool (updated in place) within ``radius``
+    (m), until 99.5% are covered, a centre would add fewer than 2, or 80 centres are taken.
+
+    Covered points never count again, so only the missed ones are columns of the incidence
+    matrix; its pairs come straight from the two trees (the same pairs as a ball query per
+    centre). Ties go to the first centre."""
+    chosen: list[int] = []
+    if np.mean(covered) >= 0.995:
+        return chosen
+    missed = np.flatnonzero(~covered)
+    pairs = cKDTree(A).sparse_distance_matrix(cKDTree(Pc[missed]), radius, output_type="ndarray")
+    M = csr_matrix((np.ones(len(pairs)), (pairs["i"], pairs["j"])), shape=(len(A), len(missed)))
+    for _ in range(80):
+        if np.mean(covered) >= 0.995:
+            break
+        gain = M @ (~covered[missed]).astype(float)
+        k = int(np.argmax(gain))
+        if gain[k] < 2:
+            break
+        chosen.append(k)
+        covered[missed[M.indices[M.indptr[k] : M.indptr[k + 1]]]] = True
+    return chosen
 
 
 def _join(a, b, fr: RegionFrame, proj: _CloudProjector, keepouts, need: float, step: float):
