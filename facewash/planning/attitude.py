@@ -17,7 +17,10 @@ the skin, so the ideal attitude has ``z_T = -n`` for the outward surface normal 
 Speed: the rotation conversions call scipy's compiled rotation kernels directly (the same
 kernels ``scipy.spatial.transform.Rotation`` runs, without its per-call array-API overhead),
 so the results are the ones ``Rotation`` / ``Slerp`` give, at a fraction of the cost;
-:func:`slerp_batch` interpolates many pairs in one call.
+:func:`slerp_batch` interpolates many pairs in one call and :func:`bisect_weights` bisects
+many waypoints with one feasibility call per step. :func:`ladder_dp` computes all edge costs in
+one batch; with a :class:`LadderCache` a re-run on a ladder changed from some layer on resumes
+there. All of these give exactly the results of the one-at-a-time formulations.
 """
 
 from __future__ import annotations
