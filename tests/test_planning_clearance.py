@@ -272,3 +272,22 @@ def test_voxel_cells_equal_numpy_unique_rows():
         np.testing.assert_array_equal(c2, cells)
         np.testing.assert_array_equal(i2, inv.reshape(-1))
         np.testing.assert_array_equal(n2, counts)
+
+
+def _blas_threads() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [int(i["num_threads"]) for i in threadpool_info()]
+
+
+def test_workers_run_single_threaded_blas():
+    """The region workers' initializer leaves one BLAS/OpenMP thread per worker."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from facewash.planning.pipeline import _single_threaded_worker
+
+    ctx = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(1, mp_context=ctx, initializer=_single_threaded_worker) as ex:
+        inside = ex.submit(_blas_threads).result()
+    assert inside and all(n == 1 for n in inside), inside

@@ -12,8 +12,9 @@ in ``workers`` processes (default: one per core, at most one per region): the co
 KD-tree, the Drake clearance checker, which does not pickle) is built once in the parent and
 the workers are forked from it; each worker returns its :class:`RegionPlan` by pickling. The
 plans are the same as in-process ones (same samples and metrics; only ``planning_time``
-differs) and come back in the regions' order. ``workers=1``, or a platform without the "fork"
-start method, plans in-process.
+differs) and come back in the regions' order. Each worker limits its BLAS / OpenMP thread
+pools to one thread (``threadpoolctl``). ``workers=1``, or a platform without the "fork" start
+method, plans in-process.
 Units: m, rad, s; every pose in the arm base {B}.
 """
 
@@ -76,6 +77,16 @@ def _note(e: BaseException, key: str, where: str) -> None:
         e.add_note(f"while planning cleaning region {key!r} ({where})")
 
 
+def _single_threaded_worker() -> None:
+    """Worker initializer: BLAS / OpenMP pools of one thread (the workers already fill the
+    CPUs; N workers x N BLAS threads would oversubscribe them)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional at run time; pyproject installs it
+        return
+    threadpool_limits(1)
+
+
 def _plan_forked(key: str) -> RegionPlan:
     """Worker body: plan one region with the job inherited from the parent."""
     if _FORK_JOB is None:  # only reachable if the pool was not forked from plan_reconstruction
@@ -113,7 +124,11 @@ def _plan_regions(
     # otherwise touch (and so copy) every inherited page.
     gc.freeze()
     try:
-        ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+        ex = ProcessPoolExecutor(
+            workers,
+            mp_context=multiprocessing.get_context("fork"),
+            initializer=_single_threaded_worker,
+        )
         try:
             futures = {ex.submit(_plan_forked, key): key for key in order}  # forks here
             pending = set(futures)
