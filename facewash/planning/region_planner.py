@@ -562,8 +562,9 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
     # is then reported), but nothing unexecutable is kept.
     pieces_dropped = []
     fail_count: dict[int, int] = {}
+    memo: dict = {}  # segments unchanged between the rebuilds are not built again
     for _ in range(max(6, len(np.unique(pieces)))):
-        builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B, inp.keepouts_B)
+        builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B, inp.keepouts_B, memo=memo)
         traj = builder.build(X_knot, q_knot, pieces, N[kept], P[kept])
         if not builder.failing_pieces or len(np.unique(pieces)) <= 1:
             break

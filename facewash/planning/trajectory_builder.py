@@ -20,6 +20,7 @@ invalid, never silently "fixed").
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,8 +104,13 @@ class TrajectoryBuilder:
         R_init: np.ndarray,
         view_dir_B: np.ndarray,
         keepouts_B: list[np.ndarray] | None = None,
+        memo: dict | None = None,
     ):
         self.ctx = ctx
+        # Results of segments already built in this configuration (``memo``, shared between
+        # the rebuilds of one region after pieces were left out): a segment's samples, repair
+        # and split depend on its own knots only, so a rebuild reuses them unchanged.
+        self.memo = memo
         # Keep-out polygons (M,3) in {B}: contact samples whose brush edge comes within
         # keepout_margin of one fail like a collision (the spline between two knots that
         # keep the margin can cut the corner of a keep-out zone).
@@ -136,6 +142,26 @@ class TrajectoryBuilder:
             out[ok] = self.ctx.checker.check_path(Q[ok], self.cfg.clearance + 0.002)
         return out
 
+    def _clear_transit(self, Q: np.ndarray) -> np.ndarray:
+        """:meth:`_clear` for a transit, which is kept only if every row passes: gives up at
+        the first failure (a row without IK, or one below the clearance; every row then reads
+        ``-inf``), checking every 16th row first. Rows of a passing transit get exactly the
+        values of :meth:`_clear` (a transit through the head has most of its rows deep in it,
+        and those are the expensive queries)."""
+        n = len(Q)
+        fail = np.full(n, -np.inf)
+        if n == 0 or not np.all(np.isfinite(Q)):
+            return fail
+        coarse = np.arange(0, n, 16)
+        out = np.full(n, np.nan)
+        out[coarse] = self._clear(Q[coarse])
+        if np.any(out[coarse] < self.cfg.clearance):
+            return fail
+        rest = np.flatnonzero(np.isnan(out))
+        if len(rest):
+            out[rest] = self._clear(Q[rest])
+        return fail if np.any(out < self.cfg.clearance) else out
+
     def _keepout_ok(self, p_B: np.ndarray) -> np.ndarray:
         """(N,) True where a brush centre (N,3) keeps its edge ``keepout_margin`` (less 0.5 mm
         of the 1 mm verification tolerance) from every keep-out zone."""
@@ -151,6 +177,19 @@ class TrajectoryBuilder:
 
     def _lift_height(self, X: np.ndarray, q: np.ndarray, h_max: float) -> float:
         """Largest lift (m, <= h_max, >= 5 mm) back along the tool axis that stays feasible."""
+        if self.memo is None:
+            return self._lift_height_search(X, q, h_max)
+        key = ("lift", np.asarray(X).tobytes(), np.asarray(q).tobytes(), float(h_max))
+        if key not in self.memo:
+            n0 = len(self.stats["lifts_reduced"])
+            h = self._lift_height_search(X, q, h_max)
+            self.memo[key] = (h, self.stats["lifts_reduced"][n0:])
+            return h
+        h, noted = self.memo[key]
+        self.stats["lifts_reduced"] += list(noted)
+        return h
+
+    def _lift_height_search(self, X: np.ndarray, q: np.ndarray, h_max: float) -> float:
         for h in np.linspace(h_max, min(0.005, h_max), 6):
             n = max(2, int(np.ceil(h / 0.002)) + 1)
             line = np.stack([self._lifted(X, x) for x in np.linspace(0.0, h, n)])
@@ -194,7 +233,7 @@ class TrajectoryBuilder:
             u = np.sort(np.concatenate([u, 0.5 * (u[:-1][over] + u[1:][over])]))
         flags = config_flags_batch(Q)
         bad = np.any(flags != np.asarray(self.config), axis=1)
-        sg.clear = self._clear(Q)
+        sg.clear = self._clear_transit(Q)
         bad |= sg.clear < cfg.clearance
         # The pose knots become FK of the joint ends (identical up to round-off).
         sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = X, Q, bad, u, np.array([0.0, 1.0])
@@ -303,7 +342,7 @@ class TrajectoryBuilder:
             jump = ~(step <= cfg.max_joint_step)
             bad[:-1] |= jump
             bad[1:] |= jump
-        clear = self._clear(Q)
+        clear = self._clear_transit(Q) if sg.kind == "transit" else self._clear(Q)
         bad |= clear < cfg.clearance
         if sg.contact:
             bad |= ~self._keepout_ok(X[:, :3, 3])
@@ -461,6 +500,61 @@ class TrajectoryBuilder:
         self.stats["contact_splits"] = self.stats.get("contact_splits", 0) + len(cut)
         return out
 
+    def _process(self, sg: _Segment) -> list[_Segment]:
+        """Sample a segment; repair a failing contact segment until it passes, stops changing
+        or ``repair_iterations`` are spent; as a last resort inside a piece, lift off over the
+        knot intervals that still fail (a hop replaces them) rather than leave the whole piece
+        out. Returns the segment, or the parts it was cut into, all sampled."""
+        cfg = self.cfg
+        used = 0
+        for it in range(cfg.repair_iterations + 1):
+            if sg.dirty:
+                self._sample(sg)
+            if it == cfg.repair_iterations or not (sg.contact and np.any(sg.bad)):
+                break
+            if not self._repair(sg):
+                break
+            used = it + 1
+        self.stats["iterations"] = max(self.stats["iterations"], used)
+        parts = self._split_failing(sg)
+        for part in parts:
+            if part.dirty:
+                self._sample(part)
+        return parts
+
+    def _processed(self, sg: _Segment) -> list[_Segment]:
+        """:meth:`_process`, through the memo when there is one (same parts, same counts)."""
+        if self.memo is None:
+            return self._process(sg)
+        key = (
+            sg.kind,
+            sg.contact,
+            sg.pieces,
+            np.stack(sg.knots).tobytes(),
+            np.stack(sg.q).tobytes(),
+        )
+        hit = self.memo.get(key)
+        if hit is None:
+            before = {k: (len(v) if isinstance(v, list) else v) for k, v in self.stats.items()}
+            parts = self._process(sg)
+            delta = {}
+            for k, v in self.stats.items():
+                if k == "iterations":
+                    continue
+                if isinstance(v, list):
+                    delta[k] = v[before.get(k, 0) :]
+                elif v != before.get(k, 0):
+                    delta[k] = v - before.get(k, 0)
+            self.memo[key] = (copy.deepcopy(parts), delta)
+            return parts
+        parts, delta = hit
+        for k, v in delta.items():
+            if isinstance(v, list):
+                self.stats[k] = self.stats.get(k, []) + list(v)
+            else:
+                self.stats[k] = self.stats.get(k, 0) + v
+        return copy.deepcopy(parts)
+
     # ------------------------------------------------------------------ build
     def build(
         self,
@@ -508,26 +602,7 @@ class TrajectoryBuilder:
             )
         )
 
-        for it in range(cfg.repair_iterations + 1):
-            self.stats["iterations"] = it
-            for sg in segs:
-                if sg.dirty:
-                    self._sample(sg)
-            if it == cfg.repair_iterations:
-                break
-            changed = False
-            for sg in segs:
-                if sg.contact and np.any(sg.bad):
-                    changed |= self._repair(sg)
-            if not changed:
-                break
-        # Last resort inside a piece: lift off over the knot intervals that still fail (a hop
-        # replaces them) rather than leave the whole piece out.
-        if any(sg.contact and np.any(sg.bad) for sg in segs):
-            segs = [part for sg in segs for part in self._split_failing(sg)]
-            for sg in segs:
-                if sg.dirty:
-                    self._sample(sg)
+        segs = [part for sg in segs for part in self._processed(sg)]
         X = np.concatenate([sg.X if i == 0 else sg.X[1:] for i, sg in enumerate(segs)])
         Q = np.concatenate([sg.Q if i == 0 else sg.Q[1:] for i, sg in enumerate(segs)])
         # Segments were solved separately: keep J6 on one turn across their junctions (the
