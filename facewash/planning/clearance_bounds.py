@@ -10,16 +10,18 @@ farther, so only the candidates need an exact Drake query
 
 The bounds (all rigorous lower bounds of the signed distance, positive or negative):
 
-* bounding spheres: ``|c_G - c_P| - R_G - R_P``;
+* bounding volumes: each arm geometry lies in a capsule (core segment + radius) and within its
+  axial extent along the segment's axis; a piece or a cluster of pieces in a sphere;
 * separating directions: for any unit ``u``, ``min_{b in P} u.b - max_{a in G} u.a`` (support
-  functions; for two convex sets the signed distance is the maximum of this over ``u``). Two
+  functions; for two convex sets the signed distance is the maximum of this over ``u``). Three
   directions are tried per pair: from the closest point of the geometry's core segment towards
-  the piece centre, the piece's normal and the geometry's axis. The arm supports are exact
-  (cylinder, capsule, box, sphere, ellipsoid); a piece is bounded by the oriented box of its hull
-  vertices (PCA axes), grown by its inflation radius (sphere pieces).
+  the piece centre, the piece's normal and the geometry's axis (the last one for clusters too).
+  The arm supports are exact (cylinder, capsule, box, sphere, ellipsoid); a piece is bounded by
+  the oriented box of its hull vertices (PCA axes), grown by its inflation radius (sphere
+  pieces), a cluster by the box around its pieces' boxes.
 
 The pairs are culled hierarchically (the head's bounding sphere, clusters of pieces, pieces)
-before the separating-direction bounds, so the cost follows the number of nearby pairs.
+before the per-pair directions, so the cost follows the number of nearby pairs.
 
 Joint chain poses come from the Drake plant's own joint frames (see
 ``facewash.planning.head_model``, which builds the chain and checks this numpy FK against
