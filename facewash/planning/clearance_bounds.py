@@ -383,10 +383,19 @@ def candidate_pairs(
     si, k = si[keep], k[keep]
     if len(si) == 0:
         return empty
-    # 3. ... vs the member pieces' spheres.
+    # 3. ... vs the member pieces: their spheres, and along the geometry's axis each piece's
+    #    box inside a flat cylinder (axis the piece normal, radius its in-plane half diagonal).
     s, p = _expand(sel[si], k, pieces)
     cp = pieces.centres[p]
-    lb = _sphere_bound(cp, pieces.radius[p], c_G[s], ax_G[s], h_G[s], r_G[s], e_G[s])
+    a, ax = c_G[s], ax_G[s]
+    d = cp - a
+    along = np.einsum("mi,mi->m", d, ax)
+    t = np.clip(along, -h_G[s], h_G[s])
+    lb = np.linalg.norm(d - t[:, None] * ax, axis=1) - r_G[s] - pieces.radius[p]
+    cn = np.abs(np.einsum("mi,mi->m", pieces.normals[p], ax))
+    hp = pieces.half[p]
+    ext = hp[:, 0] * cn + np.hypot(hp[:, 1], hp[:, 2]) * np.sqrt(np.maximum(0.0, 1.0 - cn * cn))
+    lb = np.maximum(lb, np.abs(along) - e_G[s] - ext - pieces.inflate[p])
     keep = lb < cut
     s, p, lb, cp = s[keep], p[keep], lb[keep], cp[keep]
     if len(s) == 0:
