@@ -291,3 +291,19 @@ def test_workers_run_single_threaded_blas():
     with ProcessPoolExecutor(1, mp_context=ctx, initializer=_single_threaded_worker) as ex:
         inside = ex.submit(_blas_threads).result()
     assert inside and all(n == 1 for n in inside), inside
+
+
+def _plan_in_daemon(recon) -> int:
+    from facewash.regions.pipeline import segment
+
+    res = plan_reconstruction(recon, segment(recon), PlanConfig(), "ours", ["nasal", "forehead"])
+    return res.info["workers"]
+
+
+def test_a_daemonic_caller_plans_in_process(recon):
+    """Inside a multiprocessing.Pool worker (daemonic: may not fork children) the default
+    falls back to in-process planning instead of failing."""
+    import multiprocessing
+
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        assert pool.apply(_plan_in_daemon, (recon,)) == 1

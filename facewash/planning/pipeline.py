@@ -13,8 +13,8 @@ KD-tree, the Drake clearance checker, which does not pickle) is built once in th
 the workers are forked from it; each worker returns its :class:`RegionPlan` by pickling. The
 plans are the same as in-process ones (same samples and metrics; only ``planning_time``
 differs) and come back in the regions' order. Each worker limits its BLAS / OpenMP thread
-pools to one thread (``threadpoolctl``). ``workers=1``, or a platform without the "fork" start
-method, plans in-process.
+pools to one thread (``threadpoolctl``). ``workers=1``, a platform without the "fork" start
+method, or a caller that is itself a daemonic worker process plans in-process.
 Units: m, rad, s; every pose in the arm base {B}.
 """
 
@@ -253,6 +253,8 @@ def plan_reconstruction(
     n = default_workers(len(inputs)) if workers is None else max(1, min(int(workers), len(inputs)))
     if n > 1 and "fork" not in multiprocessing.get_all_start_methods():
         n = 1  # the checker's Drake objects cannot be sent to spawned workers
+    if n > 1 and multiprocessing.current_process().daemon:
+        n = 1  # e.g. inside a multiprocessing.Pool worker, which may not have children
     bar = None
     if progress:
         from tqdm import tqdm
