@@ -441,11 +441,10 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
                 R = np.einsum("dij,kjl->dkil", Rc, Rz).reshape(-1, 3, 3)
                 Qc = node_q_in(i, 0.0, config, _poses(R, Pc[i])).reshape(len(Rc), K, 6)
                 ok = np.isfinite(Qc[:, :, 0])
-                if need_clear:
-                    for d in np.flatnonzero(np.any(ok, axis=1)):
-                        ks = np.flatnonzero(ok[d])
-                        c = ctx.checker.check_path(Qc[d, ks], cfg.clearance + 0.002)
-                        ok[d, ks[c < cfg.clearance + 0.001]] = False
+                if need_clear and np.any(ok):
+                    ds, ks = np.nonzero(ok)  # every direction's feasible rungs in one query
+                    c = ctx.checker.check_path(Qc[ds, ks], cfg.clearance + 0.002)
+                    ok[ds[c < cfg.clearance + 0.001], ks[c < cfg.clearance + 0.001]] = False
                 if not np.any(ok):
                     continue
                 d = int(np.argmax(np.sum(ok, axis=1)))
