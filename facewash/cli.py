@@ -15,6 +15,17 @@ class CliError(Exception):
     """An error to report to the user as one clear line (exit code 2)."""
 
 
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
+    return value
+
+
 # --------------------------------------------------------------------------- demo (viz)
 def _add_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="simulate -> plan -> report on the built-in head")
@@ -105,6 +116,12 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--method", choices=["ours", "paper"], default="ours")
     p.add_argument("--regions", type=str, default=None, help="comma-separated cleaning regions")
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        help="region planning processes (default: one per CPU; 1 = in this process)",
+    )
     p.set_defaults(func=_cmd_plan)
 
 
