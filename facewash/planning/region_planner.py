@@ -49,15 +49,13 @@ from facewash.planning.attitude import (
     tilt_cone,
 )
 from facewash.planning.config import PlanConfig
-from facewash.planning.joint_trajectory import ALL_CONFIGS
+from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch
 from facewash.planning.normals import estimate_normals
 from facewash.planning.reach import reach_deficit
 from facewash.planning.result import RegionPlan
 from facewash.planning.trajectory_builder import TrajectoryBuilder
 from facewash.planning.waypoints import coverage_path
-from facewash.robot.kinematics import config_flags_batch, ik_flange_batch
-from facewash.robot.rm65 import Q_LOWER, Q_UPPER
-from facewash.robot.transforms import invert, make_pose
+from facewash.robot.transforms import make_pose
 
 __all__ = [
     "RegionInput",
@@ -144,13 +142,7 @@ def ik_nodes(
 ) -> np.ndarray:
     """IK (K,6) of tool poses (K,4,4) in ``config``; NaN rows where unreachable, outside the
     limits shrunk by ``limit_margin`` (rad) or landing on another configuration."""
-    lo, hi = Q_LOWER + limit_margin, Q_UPPER - limit_margin
-    Q = ik_flange_batch(X_BT @ invert(X_ET), tuple(config), lo, hi, q_seed=q_seed)
-    ok = np.all(np.isfinite(Q), axis=1)
-    if np.any(ok):
-        fl = config_flags_batch(np.where(ok[:, None], Q, 0.0))
-        Q[ok & np.any(fl != np.asarray(config), axis=1)] = np.nan
-    return Q
+    return ik_in_config_batch(X_BT, X_ET, config, q_seed, limit_margin)
 
 
 @dataclass

@@ -27,15 +27,14 @@ import numpy as np
 
 from facewash.planning.attitude import align_z, bisect_weight, rot_z, slerp, tilt_cone
 from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
-from facewash.planning.joint_trajectory import unwrap_j6
+from facewash.planning.joint_trajectory import ik_in_config_batch, unwrap_j6
 from facewash.planning.normals import estimate_normals
 from facewash.planning.result import RegionPlan
 from facewash.planning.timing import time_parameterize
 from facewash.planning.verify import region_metrics, verify_region
 from facewash.planning.waypoints import cleanable_mask, keepout_distance
-from facewash.robot.kinematics import config_flags_batch, fk_flange_batch, ik_flange_batch
-from facewash.robot.rm65 import Q_LOWER, Q_UPPER, QD_MAX
-from facewash.robot.transforms import invert
+from facewash.robot.kinematics import config_flags_batch, fk_flange_batch
+from facewash.robot.rm65 import QD_MAX
 
 __all__ = ["Trajectory", "TrajectoryBuilder", "ik_in_config"]
 
@@ -50,18 +49,9 @@ def ik_in_config(
 ) -> np.ndarray:
     """IK (N,6) rad of tool poses (N,4,4) in ``config``; NaN rows where unreachable, outside the
     limits shrunk by ``limit_margin`` (rad), landing on another configuration, or (with
-    ``singularity_margin`` > 0) with |q5| or |q3| below it (wrist / elbow singularity)."""
-    lo, hi = Q_LOWER + limit_margin, Q_UPPER - limit_margin
-    Q = ik_flange_batch(np.asarray(X_BT) @ invert(X_ET), tuple(config), lo, hi, q_seed=q_seed)
-    ok = np.all(np.isfinite(Q), axis=1)
-    if np.any(ok):
-        fl = config_flags_batch(np.where(ok[:, None], Q, 0.0))
-        Q[ok & np.any(fl != np.asarray(config), axis=1)] = np.nan
-    if singularity_margin > 0:
-        with np.errstate(invalid="ignore"):
-            sing = (np.abs(Q[:, 4]) < singularity_margin) | (np.abs(Q[:, 2]) < singularity_margin)
-        Q[sing] = np.nan
-    return Q
+    ``singularity_margin`` > 0) with |q5| or |q3| below it (wrist / elbow singularity).
+    (:func:`facewash.planning.joint_trajectory.ik_in_config_batch` on N poses.)"""
+    return ik_in_config_batch(X_BT, X_ET, config, q_seed, limit_margin, singularity_margin)
 
 
 @dataclass
