@@ -33,6 +33,8 @@ Joint vectors ``q`` in rad, poses 4x4 in {B}.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from pydrake.geometry import (
     Box,
@@ -96,29 +98,50 @@ def voxel_centres(points_B: np.ndarray, voxel: float) -> np.ndarray:
     return out / counts[:, None]
 
 
+def _cell_points(
+    P: np.ndarray, cells: np.ndarray, voxel: float, overlap: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The points of each grown cell ``[k voxel - overlap, (k + 1) voxel + overlap]`` (m, {B}):
+    ``(idx, starts)``, cell ``ci`` holds ``P[idx[starts[ci]:starts[ci + 1]]]``, in the order of
+    one ``cKDTree.query_ball_point`` per cell (one batched query, one vectorised box test)."""
+    lo = cells * voxel - overlap
+    hi = (cells + 1) * voxel + overlap
+    lists = cKDTree(P).query_ball_point(
+        0.5 * (lo + hi), 0.5 * np.sqrt(3) * (voxel + 2 * overlap), return_sorted=False
+    )
+    sizes = np.fromiter(map(len, lists), np.int64, len(lists))
+    idx = np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(sizes.sum()))
+    owner = np.repeat(np.arange(len(cells)), sizes)
+    Q = P[idx]
+    inside = np.all((Q >= lo[owner]) & (Q <= hi[owner]), axis=1)
+    idx, owner = idx[inside], owner[inside]
+    return idx, np.searchsorted(owner, np.arange(len(cells) + 1))
+
+
 def _patch_pieces(
     points_B: np.ndarray, voxel: float, overlap: float, thickness: float
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """(centre (3,), hull vertices (M,3)) of each convex piece in {B} (see the module
-    docstring)."""
+    docstring). The point selection and the normals' ``eigh`` are batched over all cells;
+    the means and covariances stay per cell (numpy's per-array summation order, so the pieces
+    are bit-identical to a per-cell loop), the hulls are one ``ConvexHull`` per cell."""
     P = np.asarray(points_B, dtype=float)
     P = P[np.all(np.isfinite(P), axis=1)]
     key = np.floor(P / voxel).astype(np.int64)
-    cells, inv, _ = _unique_cells(key)
-    tree = cKDTree(P)
-    out = []
-    for ci in range(len(cells)):
-        lo = cells[ci] * voxel - overlap
-        hi = (cells[ci] + 1) * voxel + overlap
-        centre = 0.5 * (lo + hi)
-        idx = tree.query_ball_point(centre, 0.5 * np.sqrt(3) * (voxel + 2 * overlap))
-        Q = P[idx]
-        Q = Q[np.all((Q >= lo) & (Q <= hi), axis=1)]
-        if len(Q) < 3:
-            continue
+    cells, _, _ = _unique_cells(key)
+    idx, starts = _cell_points(P, cells, voxel, overlap)
+    Qs, cs, covs = [], [], []
+    for ci in np.flatnonzero(np.diff(starts) >= 3):
+        Q = P[idx[starts[ci] : starts[ci + 1]]]
         c = Q.mean(axis=0)
-        w, V = np.linalg.eigh(np.cov((Q - c).T) if len(Q) > 3 else np.eye(3))
-        n = V[:, 0]
+        Qs.append(Q)
+        cs.append(c)
+        covs.append(np.cov((Q - c).T) if len(Q) > 3 else np.eye(3))
+    if not Qs:
+        return []
+    normals = np.linalg.eigh(np.stack(covs))[1][:, :, 0]  # same vectors as per-matrix calls
+    out = []
+    for Q, c, n in zip(Qs, cs, normals, strict=True):
         pts = np.vstack([Q + 0.5 * thickness * n, Q - 0.5 * thickness * n])
         try:
             pts = pts[ConvexHull(pts).vertices]  # only the hull's vertices matter
