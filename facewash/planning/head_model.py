@@ -238,35 +238,45 @@ class HeadSphereChecker:
         cell = add_cell(builder, cfg)
         sg = cell.scene_graph
         src = sg.RegisterSource("head_spheres")
-        self._sphere_ids = []
+        # The pieces live in this checker's context only (registered after
+        # CreateDefaultContext): the model copy of hundreds of convex pieces made the context
+        # creation cost ~0.25 s; the geometry and the queries are the same. A context made
+        # anew from ``self.diagram`` holds the cell only; ``sg.model_inspector()`` does not
+        # know the pieces (the query object's inspector does).
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self.sg_context = sg.GetMyMutableContextFromRoot(self.context)
+        W = sg.world_frame_id()
+
+        def anchored(X_BG: RigidTransform, shape, name: str):
+            g = GeometryInstance(X_BG, shape, name)
+            g.set_proximity_properties(ProximityProperties())
+            return sg.RegisterGeometry(self.sg_context, src, W, g)
+
         if representation == "spheres":
             shape = Sphere(self.radius)
-            for i, c in enumerate(self.centres_B):
-                gid = sg.RegisterAnchoredGeometry(
-                    src, GeometryInstance(RigidTransform(c), shape, f"head_sphere_{i}")
-                )
-                sg.AssignRole(src, gid, ProximityProperties())
-                self._sphere_ids.append(gid)
+            self._sphere_ids = [
+                anchored(RigidTransform(c), shape, f"head_sphere_{i}")
+                for i, c in enumerate(self.centres_B)
+            ]
             piece_vertices = [c[None, :] for c in self.centres_B]
             inflate = np.full(len(self.centres_B), self.radius)
         else:
             self.pieces = _patch_pieces(points_B, voxel, overlap, thickness)
-            for i, (c, pts) in enumerate(self.pieces):
-                shape = Convex((pts - c).T.copy(), f"head_piece_{i}")
-                gid = sg.RegisterAnchoredGeometry(
-                    src, GeometryInstance(RigidTransform(c), shape, f"head_piece_{i}")
+            self._sphere_ids = [
+                anchored(
+                    RigidTransform(c),
+                    Convex((pts - c).T.copy(), f"head_piece_{i}"),
+                    f"head_piece_{i}",
                 )
-                sg.AssignRole(src, gid, ProximityProperties())
-                self._sphere_ids.append(gid)
+                for i, (c, pts) in enumerate(self.pieces)
+            ]
             piece_vertices = [pts for _, pts in self.pieces]
             inflate = np.zeros(len(self.pieces))
         if not self._sphere_ids:
             raise ValueError("HeadSphereChecker: the face cloud gave no head pieces")
-        self.diagram = builder.Build()
-        self.context = self.diagram.CreateDefaultContext()
         self.cell = cell
         self.plant_context = cell.plant.GetMyMutableContextFromRoot(self.context)
-        self.sg_context = sg.GetMyMutableContextFromRoot(self.context)
         keep = [g for g, r in cell.roles.items() if r in CLEARANCE_ROLES and r != "base_link"]
         self._role_of = dict(cell.roles)
         everything = GeometrySet(list(cell.roles.keys()))
