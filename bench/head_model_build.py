@@ -1,0 +1,196 @@
+"""Build time of the planner's head model (:class:`facewash.planning.head_model.HeadSphereChecker`)
+against the previous build, same cloud, same run.
+
+Baseline (implemented here): the convex pieces by a per-cell loop (one ``query_ball_point``,
+mean, covariance, ``eigh`` and ``ConvexHull`` per cell), registered in the SceneGraph *model*
+(``RegisterAnchoredGeometry`` + ``AssignRole``) before ``Build``/``CreateDefaultContext``, so the
+context copies them. Current: :func:`facewash.planning.head_model._patch_pieces` (batched point
+selection and ``eigh``) and the pieces registered in the checker's context only.
+
+Rows: the pieces alone, the Drake part alone (pieces given), and baseline build vs the whole
+current constructor (which also builds the numpy bounds, ~0.07 s that the baseline row leaves
+out, so that row understates the gain). Both set the same collision filters. ``same``:
+the pieces are bit-identical (centres, vertex arrays, order) / Drake's all-pairs minimum
+clearance on 100 random rows (0.3 m cut-off) is identical between the baseline diagram and
+``check_path_drake``.
+Min (and median) over ``--rounds`` alternating rounds.
+
+Run: ``.venv/bin/python bench/head_model_build.py [--capture DIR] [--frames 12] [--rounds 5]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import (
+    CollisionFilterDeclaration,
+    Convex,
+    GeometryInstance,
+    GeometrySet,
+    ProximityProperties,
+)
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import DiagramBuilder
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+from facewash.models.cell import CLEARANCE_ROLES, add_cell
+from facewash.models.cell_config import CellConfig
+from facewash.planning import head_model
+from facewash.planning.config import PlanConfig
+from facewash.robot.rm65 import Q_LOWER, Q_UPPER
+from facewash.robot.tool import CameraMount
+
+
+def baseline_pieces(P: np.ndarray, voxel: float, overlap: float, thickness: float) -> list:
+    """The per-cell loop (the previous ``_patch_pieces``)."""
+    P = P[np.all(np.isfinite(P), axis=1)]
+    cells, _, _ = head_model._unique_cells(np.floor(P / voxel).astype(np.int64))
+    tree = cKDTree(P)
+    out = []
+    for cell in cells:
+        lo, hi = cell * voxel - overlap, (cell + 1) * voxel + overlap
+        Q = P[tree.query_ball_point(0.5 * (lo + hi), 0.5 * np.sqrt(3) * (voxel + 2 * overlap))]
+        Q = Q[np.all((Q >= lo) & (Q <= hi), axis=1)]
+        if len(Q) < 3:
+            continue
+        c = Q.mean(axis=0)
+        n = np.linalg.eigh(np.cov((Q - c).T) if len(Q) > 3 else np.eye(3))[1][:, 0]
+        pts = np.vstack([Q + 0.5 * thickness * n, Q - 0.5 * thickness * n])
+        try:
+            out.append((c, pts[ConvexHull(pts).vertices]))
+        except QhullError:
+            continue
+    return out
+
+
+def baseline_drake(pieces: list, cfg: CellConfig):
+    """Model-side registration, then Build + CreateDefaultContext; filters as the checker's."""
+    builder = DiagramBuilder()
+    cell = add_cell(builder, cfg)
+    sg = cell.scene_graph
+    src = sg.RegisterSource("head_spheres")
+    ids = []
+    for i, (c, pts) in enumerate(pieces):
+        shape = Convex((pts - c).T.copy(), f"head_piece_{i}")
+        gid = sg.RegisterAnchoredGeometry(
+            src, GeometryInstance(RigidTransform(c), shape, f"head_piece_{i}")
+        )
+        sg.AssignRole(src, gid, ProximityProperties())
+        ids.append(gid)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    sg_context = sg.GetMyMutableContextFromRoot(context)
+    keep = {g for g, r in cell.roles.items() if r in CLEARANCE_ROLES and r != "base_link"}
+    decl = (
+        CollisionFilterDeclaration()
+        .ExcludeWithin(GeometrySet(list(cell.roles)))
+        .ExcludeBetween(GeometrySet(ids), GeometrySet([g for g in cell.roles if g not in keep]))
+    )
+    sg.collision_filter_manager(sg_context).Apply(decl)
+    return cell, context, sg_context
+
+
+def current_drake(pieces: list, cfg: CellConfig):
+    """The checker's Drake part on given pieces: Build + context, then context-side pieces."""
+    builder = DiagramBuilder()
+    cell = add_cell(builder, cfg)
+    sg = cell.scene_graph
+    src = sg.RegisterSource("head_spheres")
+    context = builder.Build().CreateDefaultContext()
+    sg_context = sg.GetMyMutableContextFromRoot(context)
+    for i, (c, pts) in enumerate(pieces):
+        g = GeometryInstance(
+            RigidTransform(c), Convex((pts - c).T.copy(), f"head_piece_{i}"), f"head_piece_{i}"
+        )
+        g.set_proximity_properties(ProximityProperties())
+        sg.RegisterGeometry(sg_context, src, sg.world_frame_id(), g)
+    return context
+
+
+def _timed(fn, *a):
+    t = time.perf_counter()
+    out = fn(*a)
+    return time.perf_counter() - t, out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--capture", type=Path, default=None, help="capture dir (default: simulate)")
+    ap.add_argument("--frames", type=int, default=12, help="frames of the simulated capture")
+    ap.add_argument("--rounds", type=int, default=5)
+    args = ap.parse_args(argv)
+    from facewash.io.capture import load_capture
+    from facewash.perception.pipeline import reconstruct
+
+    capture = args.capture
+    if capture is None:
+        from facewash.sim.simulate import SimConfig, simulate_capture
+
+        tmp = Path(tempfile.mkdtemp(prefix="facewash_bench_head_model_"))
+        capture = simulate_capture(
+            tmp / "cap", SimConfig(seed=0, n_frames=args.frames), progress=False
+        )
+    cap = load_capture(capture)
+    recon = reconstruct(cap)
+    P = np.asarray(recon.points_B, dtype=float)
+    X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
+    pcfg = PlanConfig()
+    v, ov, th = pcfg.head_voxel, 0.002, 0.001
+    cfg = CellConfig(X_BH=head_model._PARKED_HEAD, head_ellipsoid=(0.01, 0.01, 0.01))
+    cfg.tool = pcfg.tool
+    cfg.camera = CameraMount(X_EC=X_EC)
+
+    rows = {k: ([], []) for k in ("pieces", "Drake registration + context", "whole build")}
+    for _ in range(args.rounds):
+        tb, ref = _timed(baseline_pieces, P, v, ov, th)
+        tc, got = _timed(head_model._patch_pieces, P, v, ov, th)
+        rows["pieces"][0].append(tb)
+        rows["pieces"][1].append(tc)
+        tb, _ = _timed(baseline_drake, ref, cfg)
+        tc, _ = _timed(current_drake, ref, cfg)
+        rows["Drake registration + context"][0].append(tb)
+        rows["Drake registration + context"][1].append(tc)
+        t0 = time.perf_counter()
+        base = baseline_drake(baseline_pieces(P, v, ov, th), cfg)
+        tb = time.perf_counter() - t0
+        tc, chk = _timed(head_model.HeadSphereChecker, P, pcfg.tool, X_EC, v)
+        rows["whole build"][0].append(tb)
+        rows["whole build"][1].append(tc)
+    same_pieces = len(ref) == len(got) and all(
+        np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+        for a, b in zip(ref, got, strict=True)
+    )
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(Q_LOWER, Q_UPPER, (100, 6))
+    cell, ctx, sg_ctx = base
+    md = 0.3  # m: a wide cut-off so that most rows have pairs to compare
+    d_base = np.full(len(Q), np.inf)
+    for i, q in enumerate(Q):
+        cell.set_q(cell.plant.GetMyMutableContextFromRoot(ctx), q)
+        qo = cell.scene_graph.get_query_output_port().Eval(sg_ctx)
+        for p in qo.ComputeSignedDistancePairwiseClosestPoints(md):
+            d_base[i] = min(d_base[i], p.distance)
+    same_d = np.array_equal(d_base, chk.check_path_drake(Q, md))
+    print(
+        f"\nHead model build: {len(P)} points, {len(got)} pieces (voxel {v * 1e3:.0f} mm), "
+        f"min (median) of {args.rounds} rounds"
+    )
+    hdr = f"{'stage':<32}{'baseline s':>16}{'current s':>16}{'speed-up':>10}  same"
+    print(hdr)
+    print("-" * len(hdr))
+    for name, (b, c) in rows.items():
+        same = same_pieces if name == "pieces" else same_d
+        print(
+            f"{name:<32}{min(b):>7.3f} ({np.median(b):.3f}){min(c):>7.3f} ({np.median(c):.3f})"
+            f"{min(b) / min(c):>10.2f}  {'yes' if same else 'NO'}"
+        )
+    print(f"({int(np.isfinite(d_base).sum())} of {len(Q)} random rows within {md * 1e3:.0f} mm)")
+    return 0 if same_pieces and same_d else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
