@@ -47,6 +47,7 @@ def sim(faults=(), **kw) -> ArmSimServer:
 
 
 FAST = ExecuteConfig(completion_margin=1.0, reply_timeout=1.0)
+NO_VIA = ExecuteConfig(completion_margin=1.0, reply_timeout=1.0, via_poses=())
 
 
 def check_log_complete(report, server: ArmSimServer) -> list[dict]:
@@ -251,17 +252,19 @@ def _ellipsoid_cloud(n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
     return p_H @ R.T + p, n_H @ R.T
 
 
-@pytest.mark.parametrize("head", ["T_base_head", "face.ply"])
-def test_transfer_through_the_head_is_refused_before_any_motion(tmp_path: Path, head) -> None:
+# Both ends clear the default head by > 2 cm, the joint-space line between them does not.
+Q_FROM = np.deg2rad([46.62, -68.34, -36.31, -98.69, -118.83, -171.02])
+Q_TO = np.deg2rad([27.62, -3.12, -56.01, -33.69, -84.67, -230.48])
+
+
+def _crossing_plan(tmp_path: Path, head: str) -> Path:
+    """A one-region plan starting at Q_TO with the head known from ``head``."""
     import open3d as o3d
 
     from facewash.models.cell_config import default_X_BH
 
-    # both ends clear the default head by > 2 cm, the joint-space line between them does not
-    q_from = np.deg2rad([46.62, -68.34, -36.31, -98.69, -118.83, -171.02])
-    q_to = np.deg2rad([27.62, -3.12, -56.01, -33.69, -84.67, -230.48])
     t = np.linspace(0.0, 0.4, 9)
-    q = q_to + 0.05 * (t / 0.4)[:, None] * np.array([0, -1, 1, 0, 0, 0])
+    q = Q_TO + 0.05 * (t / 0.4)[:, None] * np.array([0, -1, 1, 0, 0, 0])
     p = write_joint_plan(tmp_path / "plan", {"forehead": (t, q)}, X_ET)
     meta = json.loads((p / "plan.json").read_text())
     if head == "T_base_head":
@@ -274,20 +277,58 @@ def test_transfer_through_the_head_is_refused_before_any_motion(tmp_path: Path, 
         meta["files"]["face.ply"] = sha256_file(p / "face.ply")
         meta["head_model"] = {"voxel": 0.02, "sphere_radius": 0.015}  # coarse: fast to build
     (p / "plan.json").write_text(json.dumps(meta))
-    cfg = ArmSimConfig(q_initial=q_from, speed_factor=10.0)
+    return p
+
+
+@pytest.mark.parametrize("head", ["T_base_head", "face.ply"])
+def test_transfer_through_the_head_is_refused_before_any_motion(tmp_path: Path, head) -> None:
+    p = _crossing_plan(tmp_path, head)
+    cfg = ArmSimConfig(q_initial=Q_FROM, speed_factor=10.0)
     with ArmSimServer("127.0.0.1", 0, cfg).start() as server:
-        dry = execute_plan(p, *server.address, config=FAST)
-        report = execute_plan(p, *server.address, move=True, config=FAST)
+        dry = execute_plan(p, *server.address, config=NO_VIA)
+        report = execute_plan(p, *server.address, move=True, config=NO_VIA)
         moves = [m for m in server.received if m["command"].startswith("move")]
     for r in (dry, report):
         assert not r.ok and "TransferBlocked" in r.message and "from the head" in r.message
-        assert r.regions[0].approach_clearance < FAST.transfer_clearance
+        assert r.regions[0].approach_clearance < NO_VIA.transfer_clearance
     assert not moves
     # the same plan starting from where the region begins is fine (and checked)
-    cfg = ArmSimConfig(q_initial=q_to, speed_factor=10.0)
+    cfg = ArmSimConfig(q_initial=Q_TO, speed_factor=10.0)
     with ArmSimServer("127.0.0.1", 0, cfg).start() as server:
-        ok = execute_plan(p, *server.address, config=FAST)
+        ok = execute_plan(p, *server.address, config=NO_VIA)
     assert ok.ok and not ok.warnings and ok.regions[0].approach_clearance > 0.01
+
+
+def test_a_crossing_approach_goes_through_the_upright_arm(tmp_path: Path) -> None:
+    """With the default via poses the same approach is flown in checked legs: the arm lifts
+    upright, turns there, and comes down to the region; the arm really goes there (movej to
+    the via poses first)."""
+    from facewash.hardware.execute import transfer_checker, transfer_clearances
+    from facewash.hardware.plan_file import load_plan
+
+    p = _crossing_plan(tmp_path, "T_base_head")
+    checker, _ = transfer_checker(load_plan(p))
+    direct = transfer_clearances(checker, [(Q_FROM, Q_TO)])[0]
+    assert direct < FAST.transfer_clearance  # the direct movej would cross the head
+    cfg = ArmSimConfig(q_initial=Q_FROM, speed_factor=10.0)
+    with ArmSimServer("127.0.0.1", 0, cfg).start() as server:
+        report = execute_plan(p, *server.address, move=True, config=FAST)
+        moves = [m for m in server.received if m["command"] == "movej"]
+    assert report.ok, report.summary()
+    rep = report.regions[0]
+    assert rep.approach_via is not None and rep.executed
+    via = list(rep.approach_via)
+    path = [Q_FROM, *via, Q_TO]
+    legs = transfer_clearances(checker, list(zip(path[:-1], path[1:], strict=True)))
+    assert min(legs) >= FAST.transfer_clearance
+    assert rep.approach_clearance == pytest.approx(min(legs))
+    # the controller got the via movejs, then the approach to the region's first sample
+    joints = [joints_from_wire(m["joint"]) for m in moves]
+    assert len(joints) >= len(via) + 1
+    for k, v in enumerate(via):
+        assert np.allclose(joints[k], v, atol=1e-4)
+    assert np.allclose(joints[len(via)], Q_TO, atol=1e-4)
+    assert "pose(s) clear of the head" in report.summary()
 
 
 def test_unknown_head_pose_is_reported_as_a_warning(plan_dir: Path) -> None:

@@ -53,6 +53,7 @@ __all__ = [
     "TransferBlocked",
     "transfer_clearances",
     "transfer_checker",
+    "approach_via_candidates",
     "resample_joints",
     "execute_plan",
     "execute_from_cli",
@@ -101,7 +102,11 @@ class ExecuteConfig:
     movej to after the last region; ``tool_name``: tool frame name set on the controller;
     ``power_on``: power the arm if it is off (only with move=True); ``transfer_clearance``
     (m): link/housing/camera-to-head clearance required along every movej between regions
-    (checked every ``transfer_check_step`` rad of joint motion, when the head pose is known).
+    (checked every ``transfer_check_step`` rad of joint motion, when the head pose is known);
+    ``via_poses``: joint poses (rad) an approach may pass through when the direct movej to a
+    region would cross the head (after lifting the arm upright with its own base and wrist
+    angles, see :func:`approach_via_candidates`; every leg is checked the same way; default:
+    the upright arm); ``()`` disables them and the lift (``q_safe`` is still tried).
     """
 
     period: float = 0.01
@@ -128,6 +133,7 @@ class ExecuteConfig:
     udp_push_cycle: float = 0.005
     udp_push_max_age: float = 0.1
     transfer_check_step: float = 0.02
+    via_poses: tuple[tuple[float, ...], ...] = ((0.0, 0.0, 0.0, 0.0, 0.0, 0.0),)
 
     def __post_init__(self) -> None:
         def bad(name: str, rule: str) -> ExecuteConfigError:
@@ -184,6 +190,12 @@ class ExecuteConfig:
                 raise bad("q_safe", "outside the RM65 joint limits")
         if not isinstance(self.tool_name, str) or not self.tool_name:
             raise bad("tool_name", "a non-empty name")
+        for v in self.via_poses:
+            q = np.asarray(v, dtype=float)
+            if q.shape != (6,) or not np.all(np.isfinite(q)):
+                raise bad("via_poses", "joint poses of 6 finite angles (rad)")
+            if np.any(q < rm65.Q_LOWER) or np.any(q > rm65.Q_UPPER):
+                raise bad("via_poses", "a pose outside the RM65 joint limits")
 
 
 @dataclass
@@ -197,6 +209,7 @@ class RegionReport:
     approach_joint_distance: float
     approach_time_estimate: float
     approach_clearance: float = float("nan")
+    approach_via: np.ndarray | None = None  # (K,6) rad: poses the approach movej goes through
     executed: bool = False
     max_tracking_error: float = float("nan")
     t_measured: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -228,7 +241,12 @@ class ExecutionReport:
             lines.append(
                 f"  {r.name}: {r.samples} samples, {r.duration:.2f} s, {r.frames} frames, "
                 f"approach {np.rad2deg(r.approach_joint_distance):.1f} deg "
-                f"(~{r.approach_time_estimate:.1f} s"
+                + (
+                    f"via {len(r.approach_via)} pose(s) clear of the head "
+                    if r.approach_via is not None
+                    else ""
+                )
+                + f"(~{r.approach_time_estimate:.1f} s"
                 + (
                     f", clearance {r.approach_clearance * 1000:.0f} mm)"
                     if np.isfinite(r.approach_clearance)
@@ -274,6 +292,25 @@ def transfer_clearances(
     for qa, qb in transfers:
         n = max(2, int(np.ceil(np.max(np.abs(qb - qa)) / step)) + 1)
         out.append(float(np.min(checker.check_path(np.linspace(qa, qb, n)))))
+    return out
+
+
+def approach_via_candidates(
+    q_from: np.ndarray, q_to: np.ndarray, cfg: ExecuteConfig
+) -> list[list[np.ndarray]]:
+    """Via pose sequences (rad) to try, in order, for a movej ``q_from`` -> ``q_to`` that would
+    cross the head: first lift the arm upright with the start's base and wrist angles, turn
+    there to the end's, and lower (joints 2 and 3 at 0: upper arm and forearm vertical, far
+    above a head in the cell); then each of ``cfg.via_poses``; then ``cfg.q_safe``. With
+    ``cfg.via_poses == ()`` only ``cfg.q_safe`` (if set) is tried."""
+    qa, qb = np.asarray(q_from, dtype=float), np.asarray(q_to, dtype=float)
+    lift_a, lift_b = qa.copy(), qb.copy()
+    lift_a[1:3] = 0.0
+    lift_b[1:3] = 0.0
+    out = [[lift_a, lift_b]] if cfg.via_poses else []
+    out += [[np.asarray(v, dtype=float)] for v in cfg.via_poses]
+    if cfg.q_safe is not None:
+        out.append([np.asarray(cfg.q_safe, dtype=float)])
     return out
 
 
@@ -704,6 +741,33 @@ def execute_plan(
             for rep, c_min in zip(report.regions, clear, strict=False):
                 rep.approach_clearance = c_min
             log.note("transfer_clearances", clearances=clear, head=head_source)
+            # An approach that would cross the head goes through via poses instead, when every
+            # leg keeps the clearance.
+            for i, rep in enumerate(report.regions):
+                if clear[i] >= cfg.transfer_clearance:
+                    continue
+                qa, qb = transfers[i]
+                for via in approach_via_candidates(qa, qb, cfg):
+                    path = [qa, *via, qb]
+                    legs = transfer_clearances(
+                        checker,
+                        list(zip(path[:-1], path[1:], strict=True)),
+                        cfg.transfer_check_step,
+                    )
+                    if min(legs) >= cfg.transfer_clearance:
+                        rep.approach_via, rep.approach_clearance = np.stack(via), min(legs)
+                        rep.approach_time_estimate = sum(
+                            _movej_time(b - a, cfg.approach_speed)
+                            for a, b in zip(path[:-1], path[1:], strict=True)
+                        )
+                        clear[i] = min(legs)
+                        log.note(
+                            "approach_via",
+                            region=rep.name,
+                            via=np.stack(via).tolist(),
+                            clearances=legs,
+                        )
+                        break
             bad = [i for i, c_min in enumerate(clear) if c_min < cfg.transfer_clearance]
             if bad:
                 i = bad[0]
@@ -725,6 +789,8 @@ def execute_plan(
             return report
         c.define_tool_frame(cfg.tool_name, plan.X_ET, payload_kg=cfg.tool_payload_kg)
         for rep in report.regions:
+            for v in rep.approach_via if rep.approach_via is not None else []:
+                sess.movej(v, cfg.approach_speed, f"{rep.name}: via movej")
             sess.run_region(plan.trajectories[rep.name], rep)
         if cfg.q_safe is not None:
             sess.movej(np.asarray(cfg.q_safe, dtype=float), cfg.retreat_speed, "safe pose movej")
