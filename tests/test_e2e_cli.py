@@ -77,6 +77,13 @@ needs_planner = pytest.mark.skipif(
 ENV = dict(os.environ, PYTHONUNBUFFERED="1", TQDM_DISABLE="1", PYTHONFAULTHANDLER="1")
 
 
+def sigint_default() -> None:
+    """Popen preexec_fn: the child starts with SIGINT at its default, so Python installs its
+    KeyboardInterrupt handler even when this test run inherited an ignored SIGINT (e.g. a
+    background job of a non-interactive shell); the Ctrl-C flow is what the tests check."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run(*args: str | Path, timeout: float = 900) -> subprocess.CompletedProcess:
     """Run the installed ``facewash`` console script; never raises on a non-zero exit."""
     return subprocess.run(
@@ -216,6 +223,7 @@ def arm_sim(work: Path) -> Iterator[str]:
             stdout=out,
             stderr=err,
             env=ENV,
+            preexec_fn=sigint_default,
         )
     try:
         deadline = time.monotonic() + 60
@@ -572,6 +580,7 @@ def test_ctrl_c_during_execute_stops_the_arm(plan_dir: Path, arm_sim: str, work:
             stdout=fo,
             stderr=fe,
             env=ENV,
+            preexec_fn=sigint_default,
         )
     try:
         deadline = time.monotonic() + 120

@@ -27,6 +27,8 @@ def test_arm_sim_and_execute_from_the_command_line(tmp_path: Path, capsys) -> No
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # SIGINT at its default in the child even if this run inherited it ignored
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         line = proc.stdout.readline()

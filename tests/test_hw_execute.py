@@ -206,6 +206,9 @@ def test_ctrl_c_stops_the_arm_and_logs(plan_dir: Path) -> None:
                 time.sleep(0.005)
 
         th = threading.Thread(target=ctrl_c_once_streaming, daemon=True)
+        # Python's own Ctrl-C handler, even if this run inherited SIGINT ignored (a background
+        # job of a non-interactive shell): what is tested is how execute takes the interrupt.
+        old = signal.signal(signal.SIGINT, signal.default_int_handler)
         th.start()
         try:
             with pytest.raises(KeyboardInterrupt):
@@ -213,6 +216,7 @@ def test_ctrl_c_stops_the_arm_and_logs(plan_dir: Path) -> None:
         finally:
             done.set()
             th.join()
+            signal.signal(signal.SIGINT, old)
         stops = server.commands("set_arm_stop")
         moving = server.moving
         n_canfd = len(server.commands("movej_canfd"))
