@@ -28,7 +28,6 @@ import numpy as np
 from facewash.planning.attitude import align_z, bisect_weight, slerp
 from facewash.planning.interpolation import fit_spline, sample_path
 from facewash.planning.joint_trajectory import ALL_CONFIGS
-from facewash.planning.normals import estimate_normals
 from facewash.planning.region_planner import PlanContext, RegionInput, _failed
 from facewash.planning.result import RegionPlan
 from facewash.planning.trajectory_builder import Trajectory, TrajectoryBuilder, ik_in_config
@@ -67,16 +66,7 @@ def plan_region_paper(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     P = landmark_path(inp.landmarks_B, pts)
     if len(P) < 2:
         return _failed(inp, "paper", f"only {len(P)} landmarks in the region", t0)
-    N, _ = estimate_normals(
-        ctx.cloud_B,
-        P,
-        inp.view_dir_B,
-        cfg.normal_k,
-        cfg.normal_r0,
-        cfg.normal_dr,
-        cfg.normal_rmax,
-        tree=ctx.tree,
-    )
+    N = ctx.normals(P, inp.view_dir_B)
     Pc = P - cfg.press_depth * N
     R_init = np.asarray(inp.R_init, dtype=float)
     if inp.config_hint is not None:

@@ -150,6 +150,15 @@ def _plan_regions(
     return {k: results[k] for k in inputs}
 
 
+def _check_region_names(names: list[str], known: list[str]) -> None:
+    """Raise :class:`PlanningError` naming the ``--regions`` entries not in ``known``."""
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise PlanningError(
+            f"--regions: unknown cleaning region(s) {', '.join(unknown)}; known: {', '.join(known)}"
+        )
+
+
 def _anchor_for(view: str | None, anchors: dict) -> str:
     for v in (view or "").split("+"):
         if v in anchors:
@@ -220,12 +229,7 @@ def plan_reconstruction(
         raise PlanningError(f"method {method!r}: expected one of {', '.join(METHODS)}")
     inputs = region_inputs(recon, regions, capture)
     if names is not None:
-        unknown = [n for n in names if n not in inputs]
-        if unknown:
-            raise PlanningError(
-                f"--regions: unknown cleaning region(s) {', '.join(unknown)}; "
-                f"known: {', '.join(inputs)}"
-            )
+        _check_region_names(names, list(inputs))
         inputs = {n: inputs[n] for n in names}
     t0 = time.perf_counter()
     if checker is None:
@@ -392,12 +396,7 @@ def plan(
     if regions is not None:
         from facewash.regions.definitions import CLEANING_MEMBERS
 
-        unknown = [n for n in regions if n not in CLEANING_MEMBERS]
-        if unknown:
-            raise PlanningError(
-                f"--regions: unknown cleaning region(s) {', '.join(unknown)}; "
-                f"known: {', '.join(CLEANING_MEMBERS)}"
-            )
+        _check_region_names(regions, list(CLEANING_MEMBERS))
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     cap = capture_dir if isinstance(capture_dir, Capture) else load_capture(capture_dir)

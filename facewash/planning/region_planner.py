@@ -64,6 +64,7 @@ __all__ = [
     "ik_nodes",
     "DropReport",
     "explain_dropped",
+    "reach_phrase",
 ]
 
 
@@ -105,6 +106,24 @@ class PlanContext:
         if self.tree is None:
             self.tree = cKDTree(self.cloud_B)
 
+    def normals(self, points_B: np.ndarray, view_dir_B: np.ndarray) -> np.ndarray:
+        """Outward unit normals (M,3) of the cloud at ``points_B`` (M,3), {B}: the growing-ball
+        PCA of :func:`facewash.planning.normals.estimate_normals` with the config's
+        ``normal_k``, ``normal_r0``, ``normal_dr``, ``normal_rmax``, oriented against the viewing
+        direction ``view_dir_B`` (3,)."""
+        c = self.cfg
+        N, _ = estimate_normals(
+            self.cloud_B,
+            points_B,
+            view_dir_B,
+            c.normal_k,
+            c.normal_r0,
+            c.normal_dr,
+            c.normal_rmax,
+            tree=self.tree,
+        )
+        return N
+
 
 def smooth_along_pieces(
     N: np.ndarray, P: np.ndarray, piece: np.ndarray, sigma: float
@@ -145,6 +164,26 @@ def ik_nodes(
     return ik_in_config_batch(X_BT, X_ET, config, q_seed, limit_margin)
 
 
+def reach_phrase(beyond: int, too_far: int, deficit_max: float, max_tilt: float) -> str:
+    """What a user reads about ``beyond`` waypoints proven out of reach (``too_far`` of them
+    past the stretched arm, the rest inside the elbow's fold limit; the worst wrist-centre
+    deficit ``deficit_max`` m; the tilt cone ``max_tilt`` rad) and which way to move the head."""
+    near = beyond - too_far
+    where = (
+        "too far from the arm's shoulder or turned away from it: move the head closer "
+        "or turn this side towards the arm"
+        if near == 0
+        else "too close to the arm's shoulder (the elbow cannot fold further): move the head away"
+        if too_far == 0
+        else f"{too_far} too far, {near} too close to the arm's shoulder"
+    )
+    return (
+        f"{beyond} beyond the arm's reach at every attitude within "
+        f"{np.degrees(max_tilt):.0f} deg of the normal (the wrist centre up to "
+        f"{deficit_max * 1e3:.0f} mm outside its band; {where})"
+    )
+
+
 @dataclass
 class DropReport:
     """Why waypoints were left out of a region's plan (counts, and the worst reach deficit)."""
@@ -174,22 +213,9 @@ class DropReport:
         """One sentence for a user: what was dropped, why, and what to change."""
         n = self.beyond_reach + self.blocked + self.no_ik + self.in_dropped_pieces
         parts = []
-        tilt = f"{np.degrees(self.max_tilt):.0f} deg"
         if self.beyond_reach:
-            near = self.beyond_reach - self.too_far
-            where = (
-                "too far from the arm's shoulder or turned away from it: move the head closer "
-                "or turn this side towards the arm"
-                if near == 0
-                else "too close to the arm's shoulder (the elbow cannot fold further): move "
-                "the head away"
-                if self.too_far == 0
-                else f"{self.too_far} too far, {near} too close to the arm's shoulder"
-            )
             parts.append(
-                f"{self.beyond_reach} beyond the arm's reach at every attitude within {tilt} "
-                f"of the normal (the wrist centre up to {self.reach_deficit_max * 1e3:.0f} mm "
-                f"outside its band; {where})"
+                reach_phrase(self.beyond_reach, self.too_far, self.reach_deficit_max, self.max_tilt)
             )
         if self.blocked:
             parts.append(
@@ -316,16 +342,7 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
     if len(cp.points_B) == 0:
         return _failed(inp, "ours", "no waypoint clear of the keep-out zones", t0)
     P = cp.points_B
-    N, _ = estimate_normals(
-        ctx.cloud_B,
-        P,
-        inp.view_dir_B,
-        cfg.normal_k,
-        cfg.normal_r0,
-        cfg.normal_dr,
-        cfg.normal_rmax,
-        tree=ctx.tree,
-    )
+    N = ctx.normals(P, inp.view_dir_B)
     N = smooth_along_pieces(N, P, cp.piece, cfg.normal_smoothing)
     Pc = P - cfg.press_depth * N
     R_init = np.asarray(inp.R_init, dtype=float)
@@ -340,31 +357,29 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
 
     def _reach_note() -> str:
         d, side = reach_deficit(Pc, N, X_ET, cfg.max_tilt, return_side=True)
-        far, near = int(np.sum(side > 0)), int(np.sum(side < 0))
-        if far + near == 0:
+        n = int(np.sum(side != 0))
+        if n == 0:
             return ""
-        where = []
-        if far:
-            where.append(f"{far} too far from the arm's shoulder (move the head closer)")
-        if near:
-            where.append(f"{near} too close to it (move the head away)")
-        return (
-            f" ({far + near} of {W} waypoints beyond the arm's reach at every attitude within "
-            f"{np.degrees(cfg.max_tilt):.0f} deg of the normal, the wrist centre up to "
-            f"{np.max(d) * 1e3:.0f} mm outside its band: {', '.join(where)})"
-        )
+        phrase = reach_phrase(n, int(np.sum(side > 0)), float(np.max(d)), cfg.max_tilt)
+        return f" ({n} of {W} waypoints: {phrase})"
 
     def rungs(i: int, w: float) -> np.ndarray:
         Ri = slerp(R0[i], R_ideal[i], w) if w < 1.0 else R_ideal[i]
         return _poses(np.einsum("ij,kjl->kil", Ri, Rz), Pc[i])
 
-    def node_q_in(i: int, w: float, config, X: np.ndarray | None = None) -> np.ndarray:
-        Q = ik_nodes(rungs(i, w) if X is None else X, X_ET, config, limit_margin=cfg.limit_margin)
-        sing = (np.abs(Q[:, 4]) < cfg.singularity_margin) | (
-            np.abs(Q[:, 2]) < cfg.singularity_margin
+    def q_of(X: np.ndarray, config) -> np.ndarray:
+        """IK of rung poses X (...,4,4) in ``config`` within the limit and singularity
+        margins (NaN rows where not)."""
+        return ik_in_config_batch(
+            X,
+            X_ET,
+            config,
+            limit_margin=cfg.limit_margin,
+            singularity_margin=cfg.singularity_margin,
         )
-        Q[sing] = np.nan
-        return Q
+
+    def node_q_in(i: int, w: float, config, X: np.ndarray | None = None) -> np.ndarray:
+        return q_of(rungs(i, w) if X is None else X, config)
 
     def nodes_q(idx: np.ndarray, w: np.ndarray, config) -> np.ndarray:
         """(M,K,6) rungs' IK of waypoints ``idx`` at weights ``w`` (M,) in one batch (row for
@@ -374,7 +389,7 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
         X = np.broadcast_to(np.eye(4), (len(idx) * K, 4, 4)).copy()
         X[:, :3, :3] = np.einsum("mij,kjl->mkil", Ri, Rz).reshape(-1, 3, 3)
         X[:, :3, 3] = np.repeat(Pc[idx], K, axis=0)
-        return node_q_in(0, 0.0, config, X).reshape(len(idx), K, 6)
+        return q_of(X, config).reshape(len(idx), K, 6)
 
     # Region configuration: most waypoints with a feasible ideal rung (within the margins),
     # then the least joint motion along the ladder (forced jumps, e.g. J4 wrapping past its
@@ -431,7 +446,7 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
             for tilt in tilts:
                 Rc = tilt_cone(R_init, -N[i], float(tilt), cfg.tilt_dirs)
                 R = np.einsum("dij,kjl->dkil", Rc, Rz).reshape(-1, 3, 3)
-                Qc = node_q_in(i, 0.0, config, _poses(R, Pc[i])).reshape(len(Rc), K, 6)
+                Qc = q_of(_poses(R, Pc[i]), config).reshape(len(Rc), K, 6)
                 ok = np.isfinite(Qc[:, :, 0])
                 if need_clear and np.any(ok):
                     ds, ks = np.nonzero(ok)  # every direction's feasible rungs in one query
@@ -597,7 +612,7 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
             Pc,
             N,
             R_init,
-            lambda i, R: np.any(np.isfinite(node_q_in(i, 0.0, config, _poses(R, Pc[i]))[:, 0])),
+            lambda i, R: np.any(np.isfinite(q_of(_poses(R, Pc[i]), config)[:, 0])),
             Rz,
             cfg,
         )

@@ -28,7 +28,6 @@ import numpy as np
 from facewash.planning.attitude import align_z, bisect_weight, rot_z, slerp, tilt_cone
 from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
 from facewash.planning.joint_trajectory import ik_in_config_batch, unwrap_j6
-from facewash.planning.normals import estimate_normals
 from facewash.planning.result import RegionPlan
 from facewash.planning.timing import time_parameterize
 from facewash.planning.verify import region_metrics, verify_region
@@ -350,17 +349,7 @@ class TrajectoryBuilder:
         n0 = ctx.cloud_normals_B[i]
         # Drop the midpoint onto the local surface, then press.
         p = p + ((ctx.cloud_B[i] - p) @ n0) * n0
-        n, _ = estimate_normals(
-            ctx.cloud_B,
-            p[None],
-            self.view,
-            cfg.normal_k,
-            cfg.normal_r0,
-            cfg.normal_dr,
-            cfg.normal_rmax,
-            tree=ctx.tree,
-        )
-        n = n[0]
+        n = ctx.normals(p[None], self.view)[0]
         pc = p - cfg.press_depth * n
         if not self._keepout_ok(pc[None])[0]:
             return None  # the midpoint is too near a keep-out: drop a knot instead
