@@ -69,6 +69,14 @@ class _Segment:
     s_knots: np.ndarray | None = None
 
 
+def _contact(knots: list[np.ndarray], q: list[np.ndarray], pieces: tuple) -> _Segment:
+    """A contact segment through ``knots`` (4,4 poses) with their joints; a single knot is a
+    touch-down (the knot twice)."""
+    if len(knots) == 1:
+        knots, q = knots * 2, q * 2
+    return _Segment(list(knots), list(q), True, "contact", pieces)
+
+
 @dataclass
 class Trajectory:
     """Concatenated samples: poses (N,4,4), joints (N,6) (NaN = failed), contact (N,) bool,
@@ -271,8 +279,9 @@ class TrajectoryBuilder:
         qa, qb = sg.q[0], sg.q[-1]
         best_bad = int(np.sum(sg.bad))
         tries = 0
-        for Xv in self._via_poses(a, b):
-            qv = self._ik(Xv[None], 0.5 * (qa + qb), margins=True)[0]
+        vias = self._via_poses(a, b)
+        Qv = self._ik(np.stack(vias), 0.5 * (qa + qb), margins=True)  # every via in one call
+        for Xv, qv in zip(vias, Qv, strict=True):
             if not np.all(np.isfinite(qv)) or self._clear(qv[None])[0] < self.cfg.clearance:
                 continue
             tries += 1
@@ -469,13 +478,11 @@ class TrajectoryBuilder:
         out: list[_Segment] = []
         pc = sg.pieces
         for r, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
-            knots, q = sg.knots[lo:hi], sg.q[lo:hi]
-            if len(knots) == 1:
-                knots, q = knots * 2, q * 2
+            run = _contact(sg.knots[lo:hi], sg.q[lo:hi], pc)
             if r > 0:
                 prev = out[-1]
-                out += self._hop(prev.knots[-1], prev.q[-1], knots[0], q[0], pc * 2)
-            out.append(_Segment(list(knots), list(q), True, "contact", pc))
+                out += self._hop(prev.knots[-1], prev.q[-1], run.knots[0], run.q[0], pc * 2)
+            out.append(run)
         self.stats["contact_splits"] = self.stats.get("contact_splits", 0) + len(cut)
         return out
 
@@ -561,11 +568,7 @@ class TrajectoryBuilder:
         for j in range(1, n + 1):
             if j == n or pieces[j] != pieces[j - 1]:
                 pc = (int(pieces[start]),)
-                segs.append(
-                    _Segment(list(X_knot[start:j]), list(q_knot[start:j]), True, "contact", pc)
-                    if j - start >= 2
-                    else _Segment([X_knot[start]] * 2, [q_knot[start]] * 2, True, "contact", pc)
-                )
+                segs.append(_contact(list(X_knot[start:j]), list(q_knot[start:j]), pc))
                 if j < n:
                     pab = (int(pieces[j - 1]), int(pieces[j]))
                     segs += self._hop(X_knot[j - 1], q_knot[j - 1], X_knot[j], q_knot[j], pab)
