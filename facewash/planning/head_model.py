@@ -378,11 +378,21 @@ class HeadSphereChecker:
                     out[i] = p.distance
         return out
 
-    def check_path(self, Q: np.ndarray, max_distance: float | None = None) -> np.ndarray:
+    def check_path(
+        self,
+        Q: np.ndarray,
+        max_distance: float | None = None,
+        fail_below: float | None = None,
+    ) -> np.ndarray:
         """Minimum clearance (m) at each row of ``Q`` (N,6) rad: Drake's signed distance over
         the (link_1..link_6, housing, camera) x head-piece pairs where it is <= ``max_distance``
         (m, default the checker's), ``inf`` beyond; rows with NaN give ``-inf``. A small
         ``max_distance`` (just above the clearance bound) makes a pass/fail check cheaper.
+
+        ``fail_below`` (m, optional) makes it a pass/fail check: a row stops at the first
+        Drake pair distance below it and reports that distance (below ``fail_below``, not
+        necessarily the row's minimum); rows at or above ``fail_below`` get their exact
+        values as without it.
 
         Equal to :meth:`check_path_drake`: only the pairs that the bounds of
         :mod:`facewash.planning.clearance_bounds` cannot place beyond ``max_distance +
@@ -392,6 +402,7 @@ class HeadSphereChecker:
         md = self.max_distance if max_distance is None else float(max_distance)
         if not self.fast or self._bounds is None:
             return self.check_path_drake(Q, md)
+        stop = -np.inf if fail_below is None else float(fail_below)
         out = np.full(len(Q), np.inf)
         finite = np.all(np.isfinite(Q), axis=1)
         out[~finite] = -np.inf
@@ -418,6 +429,8 @@ class HeadSphereChecker:
                 ).distance
                 if d < best:
                     best = d
+                    if best < stop:
+                        break
             if best <= md:
                 out[i] = best
         return out
