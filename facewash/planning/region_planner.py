@@ -16,9 +16,10 @@ Frames: everything in the arm base {B}; tool {T} z into the skin; m, rad, s.
    towards the ideal is bisected (largest weight with a feasible rung). Where no anchor
    attitude reaches a waypoint at all (or every rung of it collides), tilted attitudes on
    cones around the normal (up to ``max_tilt``, smallest tilt first) become the initial
-   attitude of the bisection instead of dropping the waypoint. Dynamic programming
-   over the ladder picks the rungs with the least joint motion; rungs it picks are checked for
-   link clearance (Drake) and a colliding one is removed and the DP re-run. The configuration
+   attitude of the bisection instead of dropping the waypoint. Every rung is checked for
+   link clearance (Drake, one batched pass/fail query); a waypoint whose rungs all collide
+   retries at lower alignment, then on the tilt cone. Dynamic programming over the clear
+   rungs picks the ones with the least joint motion. The configuration
    is the one with the most reachable waypoints and the cheapest ladder (up to three are
    tried when waypoints drop out).
 4-6. Splines, joint trajectory, repair, timing and verification:
@@ -36,7 +37,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from facewash.planning.attitude import (
-    LadderCache,
     align_z,
     angle_between,
     bisect_weight,
@@ -249,11 +249,13 @@ def explain_dropped(
 ) -> DropReport:
     """Classify dropped waypoints: ``dropped`` (indices into the waypoints ``Pc`` (W,3) with
     outward normals ``N`` (W,3), {B}) that no collision-free attitude was found for, and
-    ``in_pieces`` those lost with a raster piece. ``reachable(i, R)`` says whether attitude
-    ``R`` (3,3) (then every free rotation ``Rz`` (K,3,3) about the brush axis) has an IK
-    solution at waypoint i in the region's configuration. Beyond reach is proven in closed form
-    (:func:`facewash.planning.reach.reach_deficit`); the rest is "blocked" when an attitude of
-    the tilt cone reaches (so the clearance failed), else "no IK"."""
+    ``in_pieces`` those lost with a raster piece. ``reachable(i, R)`` says whether any of the
+    attitudes ``R`` (M,3,3) has an IK solution at waypoint i in the region's configuration;
+    it is asked once per waypoint with every candidate attitude (the ideal one and the tilt
+    cone's) turned by every free rotation ``Rz`` (K,3,3) about the brush axis. Beyond reach
+    is proven in closed form (:func:`facewash.planning.reach.reach_deficit`); the rest is
+    "blocked" when an attitude of the tilt cone reaches (so the clearance failed), else
+    "no IK"."""
     dropped = np.asarray(dropped, dtype=int)
     X_ET = cfg.tool.X_ET()
     deficit, side = (
@@ -265,10 +267,11 @@ def explain_dropped(
     blocked = no_ik = 0
     tilts = np.linspace(0.0, cfg.max_tilt, cfg.tilt_steps + 1)
     for i in dropped[~far]:
-        cands = [align_z(R_init, -N[i])] + [
-            R for t in tilts[1:] for R in tilt_cone(R_init, -N[i], float(t), cfg.tilt_dirs)
-        ]
-        if any(reachable(int(i), R) for R in cands):
+        cands = np.concatenate(
+            [align_z(R_init, -N[i])[None]]
+            + [tilt_cone(R_init, -N[i], float(t), cfg.tilt_dirs) for t in tilts[1:]]
+        )
+        if reachable(int(i), np.einsum("cij,kjl->ckil", cands, Rz).reshape(-1, 3, 3)):
             blocked += 1
         else:
             no_ik += 1
@@ -417,6 +420,33 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
                 inp, "ours", "unreachable: no IK solution at any waypoint" + _reach_note(), t0
             )
 
+    def _check_all_rungs(Qn, weights, checked, cone_tried, node_q, cone_start) -> None:
+        """Remove (NaN) every rung of ``Qn`` (W,K,6) closer to the head than the clearance
+        (+1 mm); a waypoint left without rungs retries at a Slerp weight 0.25 lower, and at
+        weight 0 on the tilt cone with clear rungs (once). ``checked`` (W,K) marks the rungs
+        asked (updated in place, like ``weights`` and ``cone_tried``)."""
+        thr = cfg.clearance + 0.001
+        for _ in range(8 * W + 10):
+            live = np.isfinite(weights)[:, None] & np.isfinite(Qn[:, :, 0]) & ~checked
+            ii, kk = np.nonzero(live)
+            if len(ii) == 0:
+                break
+            clear = ctx.checker.check_path(Qn[ii, kk], cfg.clearance + 0.002, fail_below=thr)
+            checked[ii, kk] = True
+            hit = clear < thr
+            Qn[ii[hit], kk[hit]] = np.nan
+            for i in np.unique(ii[hit]).tolist():
+                if np.any(np.isfinite(Qn[i, :, 0])):
+                    continue
+                if weights[i] > 0.0:
+                    weights[i] = max(0.0, weights[i] - 0.25)
+                    Qn[i] = node_q(i, weights[i])
+                    checked[i] = False
+                elif not cone_tried[i]:
+                    cone_tried[i] = True
+                    if cone_start(i, need_clear=True):
+                        checked[i] = np.isfinite(Qn[i, :, 0])
+
     def resolve(config):
         """Weights (bisection), rungs and the DP choice with lazy clearance, in ``config``."""
 
@@ -450,7 +480,9 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
                 ok = np.isfinite(Qc[:, :, 0])
                 if need_clear and np.any(ok):
                     ds, ks = np.nonzero(ok)  # every direction's feasible rungs in one query
-                    c = ctx.checker.check_path(Qc[ds, ks], cfg.clearance + 0.002)
+                    c = ctx.checker.check_path(
+                        Qc[ds, ks], cfg.clearance + 0.002, fail_below=cfg.clearance + 0.001
+                    )
                     ok[ds[c < cfg.clearance + 0.001], ks[c < cfg.clearance + 0.001]] = False
                 if not np.any(ok):
                     continue
@@ -491,45 +523,17 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
             todo = todo[~got]
         for i in todo:
             cone_start(int(i), need_clear=False)
-        # Ladder DP; clearance is checked lazily on the chosen rungs: a colliding rung is
-        # removed and the DP re-run; a waypoint left without rungs retries at lower alignment.
         checked = np.zeros((W, K), bool)
         cone_tried = np.zeros(W, bool)
-        dp_cache = LadderCache()  # the re-runs change a few layers: resume where they differ
-        for _ in range(8 * W + 10):
-            kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), 1))
-            if len(kept) == 0:
-                break
-            choice, _ = ladder_dp(
-                Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump, cache=dp_cache
-            )
-            todo = [(i, k) for i, k in zip(kept, choice, strict=True) if k >= 0]
-            todo = [(i, k) for i, k in todo if not checked[i, k]]
-            if not todo:
-                break
-            clear = ctx.checker.check_path(
-                np.stack([Qn[i, k] for i, k in todo]), cfg.clearance + 0.002
-            )
-            for (i, k), c in zip(todo, clear, strict=True):
-                checked[i, k] = True
-                if c < cfg.clearance + 0.001:
-                    Qn[i, k] = np.nan
-                    if not np.any(np.isfinite(Qn[i, :, 0])) and weights[i] > 0.0:
-                        weights[i] = max(0.0, weights[i] - 0.25)
-                        Qn[i] = node_q(i, weights[i])
-                        checked[i] = False
-                    elif not np.any(np.isfinite(Qn[i, :, 0])) and not cone_tried[i]:
-                        # Every rung collides even at the initial attitude: tilted attitudes
-                        # whose rungs keep the clearance (checked here, once per waypoint).
-                        cone_tried[i] = True
-                        if cone_start(i, need_clear=True):
-                            checked[i] = np.isfinite(Qn[i, :, 0])
+        # Clearance of every rung (one batched pass/fail query, then again for the rungs that
+        # replaced colliding ones), then one ladder DP over the clear rungs: the same choice
+        # as a lazy DP that checks only the rungs it picks (its optimum over a superset uses
+        # clear rungs only), and nearly every rung got checked that way anyway.
+        _check_all_rungs(Qn, weights, checked, cone_tried, node_q, cone_start)
         kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), axis=1))
         if len(kept) == 0:
             return kept, np.zeros(0, int), weights, Qn, R0.copy(), R_ideal.copy(), tilted
-        choice, _ = ladder_dp(
-            Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump, cache=dp_cache
-        )
+        choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
         good = choice >= 0
         return kept[good], choice[good], weights, Qn, R0.copy(), R_ideal.copy(), tilted
 
@@ -612,7 +616,7 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
             Pc,
             N,
             R_init,
-            lambda i, R: np.any(np.isfinite(q_of(_poses(R, Pc[i]), config)[:, 0])),
+            lambda i, R: bool(np.any(np.isfinite(q_of(_poses(R, Pc[i]), config)[:, 0]))),
             Rz,
             cfg,
         )
