@@ -81,12 +81,12 @@ def planner_rows(capture: Path | None, regions: list[str], frames: int) -> None:
     calls: list[tuple[str, np.ndarray, float | None]] = []
     fast = chk.check_path
 
-    def recording(Q, max_distance=None):
+    def recording(Q, max_distance=None, fail_below=None):
         import traceback
 
         caller = traceback.extract_stack(limit=2)[0]
         calls.append((Path(caller.filename).stem, np.array(Q, dtype=float), max_distance))
-        return fast(Q, max_distance)
+        return fast(Q, max_distance, fail_below)
 
     chk.check_path = recording
     res = plan_reconstruction(recon, fr, cfg, "ours", regions, cap, X_EC, checker=chk, workers=1)
@@ -98,7 +98,7 @@ def planner_rows(capture: Path | None, regions: list[str], frames: int) -> None:
     groups[f"executed ({chk.max_distance * 1e3:.0f} mm)"] = [(Q_exec, None)]
     groups["executed (50 mm)"] = [(Q_exec, 0.05)]
     print(
-        f"\nPlanner head model: {len(chk._sphere_ids)} convex pieces (built in {t_build:.1f} s), "
+        f"\nPlanner head model: {chk.n_pieces} convex pieces (built in {t_build:.1f} s), "
         f"{len(calls)} recorded check_path calls planning {', '.join(regions)}"
     )
     hdr = (

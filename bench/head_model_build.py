@@ -7,12 +7,13 @@ mean, covariance, ``eigh`` and ``ConvexHull`` per cell), registered in the Scene
 context copies them. Current: :func:`facewash.planning.head_model._patch_pieces` (batched point
 selection and ``eigh``) and the pieces registered in the checker's context only.
 
-Rows: the pieces alone, the Drake part alone (pieces given), and baseline build vs the whole
-current constructor (which also builds the numpy bounds, ~0.07 s that the baseline row leaves
-out, so that row understates the gain). Both set the same collision filters. ``same``:
-the pieces are bit-identical (centres, vertex arrays, order) / Drake's all-pairs minimum
-clearance on 100 random rows (0.3 m cut-off) is identical between the baseline diagram and
-``check_path_drake``.
+Rows: the pieces alone; the Drake part alone (pieces given); the constructor, eager (the
+checker with every piece registered, ``ensure_all_registered()``, as the constructor did before
+the lazy registration) vs the lazy constructor (pieces registered by the first query that
+reaches them). Both set the same collision filters. ``same``: the pieces are bit-identical
+(centres, vertex arrays, order) / Drake's all-pairs minimum clearance on 100 random rows (0.3 m
+cut-off) of the baseline diagram equals the lazy checker's ``check_path`` (which registers only
+the pieces those rows reach), the eager one's, and ``check_path_drake`` after all are registered.
 Min (and median) over ``--rounds`` alternating rounds.
 
 Run: ``.venv/bin/python bench/head_model_build.py [--capture DIR] [--frames 12] [--rounds 5]``.
@@ -144,7 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg.tool = pcfg.tool
     cfg.camera = CameraMount(X_EC=X_EC)
 
-    rows = {k: ([], []) for k in ("pieces", "Drake registration + context", "whole build")}
+    names = ("pieces", "Drake registration + context", "constructor (eager -> lazy)")
+    rows = {k: ([], []) for k in names}
     for _ in range(args.rounds):
         tb, ref = _timed(baseline_pieces, P, v, ov, th)
         tc, got = _timed(head_model._patch_pieces, P, v, ov, th)
@@ -155,11 +157,13 @@ def main(argv: list[str] | None = None) -> int:
         rows["Drake registration + context"][0].append(tb)
         rows["Drake registration + context"][1].append(tc)
         t0 = time.perf_counter()
-        base = baseline_drake(baseline_pieces(P, v, ov, th), cfg)
+        eager = head_model.HeadSphereChecker(P, pcfg.tool, X_EC, v)
+        eager.ensure_all_registered()
         tb = time.perf_counter() - t0
         tc, chk = _timed(head_model.HeadSphereChecker, P, pcfg.tool, X_EC, v)
-        rows["whole build"][0].append(tb)
-        rows["whole build"][1].append(tc)
+        rows["constructor (eager -> lazy)"][0].append(tb)
+        rows["constructor (eager -> lazy)"][1].append(tc)
+    base = baseline_drake(ref, cfg)
     same_pieces = len(ref) == len(got) and all(
         np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
         for a, b in zip(ref, got, strict=True)
@@ -174,7 +178,15 @@ def main(argv: list[str] | None = None) -> int:
         qo = cell.scene_graph.get_query_output_port().Eval(sg_ctx)
         for p in qo.ComputeSignedDistancePairwiseClosestPoints(md):
             d_base[i] = min(d_base[i], p.distance)
-    same_d = np.array_equal(d_base, chk.check_path_drake(Q, md))
+    # At the default cut-off the lazy checker registers only the pieces these rows reach.
+    same_d = np.array_equal(chk.check_path(Q), eager.check_path(Q))
+    n_reached = chk.n_registered
+    t0 = time.perf_counter()
+    chk.ensure_all_registered()  # e.g. what an all-pairs query does first
+    t_rest = time.perf_counter() - t0
+    same_d = same_d and np.array_equal(d_base, chk.check_path(Q, md))
+    same_d = same_d and np.array_equal(d_base, eager.check_path(Q, md))
+    same_d = same_d and np.array_equal(d_base, chk.check_path_drake(Q, md))
     print(
         f"\nHead model build: {len(P)} points, {len(got)} pieces (voxel {v * 1e3:.0f} mm), "
         f"min (median) of {args.rounds} rounds"
@@ -189,6 +201,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{min(b) / min(c):>10.2f}  {'yes' if same else 'NO'}"
         )
     print(f"({int(np.isfinite(d_base).sum())} of {len(Q)} random rows within {md * 1e3:.0f} mm)")
+    print(
+        f"lazy: the random rows' check_path at {chk.max_distance * 1e3:.0f} mm registered "
+        f"{n_reached} of {chk.n_pieces} pieces; ensure_all_registered() then registered the "
+        f"other {chk.n_pieces - n_reached} in {t_rest:.3f} s"
+    )
     return 0 if same_pieces and same_d else 1
 
 

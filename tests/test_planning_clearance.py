@@ -48,9 +48,9 @@ def planner_calls(recon, checker):
     calls = []
     fast = checker.check_path
 
-    def recording(Q, max_distance=None):
+    def recording(Q, max_distance=None, fail_below=None):
         calls.append((np.array(Q, dtype=float), max_distance))
-        return fast(Q, max_distance)
+        return fast(Q, max_distance, fail_below)
 
     checker.check_path = recording
     try:
@@ -307,3 +307,78 @@ def test_a_daemonic_caller_plans_in_process(recon):
 
     with multiprocessing.get_context("fork").Pool(1) as pool:
         assert pool.apply(_plan_in_daemon, (recon,)) == 1
+
+
+# ---------------------------------------------------------------------- lazy head pieces
+def _lazy_in_child(chk, Q, md, conn) -> None:
+    """In a forked child: the lazy checker's values and how many pieces it registered."""
+    fast = chk.check_path(Q, md)
+    n = chk.n_registered
+    conn.send((fast, n, chk.check_path_drake(Q[:20], md), chk.n_registered))
+    conn.close()
+
+
+def test_lazy_registration_equals_an_eagerly_registered_checker(recon, planner_calls):
+    """The constructor registers no head piece with Drake; check_path registers only the pieces
+    its candidates name, and gives the values of a checker with every piece registered, for
+    every planner call; the all-pairs queries (distances, check_path_drake, _sphere_ids)
+    register the rest first and agree too."""
+    calls, rp = planner_calls
+    cfg = PlanConfig()
+    lazy = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
+    eager = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
+    eager.ensure_all_registered()
+    assert lazy.n_registered == 0 and lazy.n_pieces == eager.n_registered > 50
+    for Q, md in calls:
+        np.testing.assert_array_equal(lazy.check_path(Q, md), eager.check_path(Q, md))
+    assert 0 < lazy.n_registered < lazy.n_pieces, "the region should reach part of the head"
+    np.testing.assert_array_equal(lazy.check_path(rp.Q), eager.check_path(rp.Q))
+    part = lazy.n_registered
+    q = rp.Q[len(rp.Q) // 2]
+    assert lazy.distances(q) == eager.distances(q)  # an all-pairs query: the whole head
+    assert lazy.n_registered == lazy.n_pieces > part
+    Q = rp.Q[:: max(1, len(rp.Q) // 30)]
+    np.testing.assert_array_equal(lazy.check_path_drake(Q, 0.05), eager.check_path_drake(Q, 0.05))
+    assert len(lazy._sphere_ids) == lazy.n_pieces and None not in lazy._sphere_ids
+
+
+def test_lazy_registration_in_a_forked_worker(recon, planner_calls):
+    """A checker forked before any query registers the pieces it needs in the child only; the
+    child's values equal an eager checker's, and the parent stays unregistered."""
+    import multiprocessing
+
+    _, rp = planner_calls
+    cfg = PlanConfig()
+    lazy = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
+    eager = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
+    md = 0.03
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_lazy_in_child, args=(lazy, rp.Q, md, send))
+    child.start()
+    fast, n_fast, drake, n_all = recv.recv()
+    child.join(60)
+    assert child.exitcode == 0
+    np.testing.assert_array_equal(fast, eager.check_path(rp.Q, md))
+    np.testing.assert_array_equal(drake, eager.check_path_drake(rp.Q[:20], md))
+    assert np.any(np.isfinite(fast))
+    assert 0 < n_fast < lazy.n_pieces and n_all == lazy.n_pieces
+    assert lazy.n_registered == 0  # the child's registrations stay in the child
+
+
+def test_fail_below_stops_early_and_keeps_passing_rows_exact(checker, planner_calls):
+    """With ``fail_below`` a row below it reports a Drake distance below it (at least its
+    minimum; at some rows not the minimum: it stopped at the first pair below), and every row
+    at or above it gets exactly its all-pairs value."""
+    _, rp = planner_calls
+    rng = np.random.default_rng(11)
+    Q = np.vstack([rp.Q, rp.Q[rng.integers(0, len(rp.Q), 200)] + rng.normal(0, 0.2, (200, 6))])
+    md = 0.05
+    exact = checker.check_path_drake(Q, md)
+    fb = float(np.quantile(exact[np.isfinite(exact)], 0.5))
+    got = checker.check_path(Q, md, fail_below=fb)
+    passing = exact >= fb
+    assert passing.sum() > 20 and (~passing).sum() > 20
+    np.testing.assert_array_equal(got[passing], exact[passing])
+    assert np.all(got[~passing] < fb) and np.all(got[~passing] >= exact[~passing])
+    assert np.any(got[~passing] > exact[~passing]), "no failing row stopped before its minimum"

@@ -201,6 +201,13 @@ class HeadSphereChecker:
     cannot certify farther than the cut-off (same results as :meth:`check_path_drake`, the
     all-pairs query, several times faster); ``bound_tol`` (m) the margin by which a certified
     pair must clear the cut-off.
+
+    The head pieces are registered with Drake lazily: the constructor builds them and their
+    numpy bounds only; :meth:`check_path` registers (once) the pieces its candidate pairs name,
+    and the all-pairs queries (:meth:`check_path_drake`, :meth:`distances`,
+    :meth:`min_clearance`) call :meth:`ensure_all_registered` first. A process forked after the
+    constructor (the planner's region workers) thus registers only the pieces near its own
+    regions. :attr:`n_pieces` counts the pieces without registering them.
     """
 
     def __init__(
@@ -246,49 +253,88 @@ class HeadSphereChecker:
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()
         self.sg_context = sg.GetMyMutableContextFromRoot(self.context)
-        W = sg.world_frame_id()
-
-        def anchored(X_BG: RigidTransform, shape, name: str):
-            g = GeometryInstance(X_BG, shape, name)
-            g.set_proximity_properties(ProximityProperties())
-            return sg.RegisterGeometry(self.sg_context, src, W, g)
-
+        self._src = src
+        self.cell = cell
+        self.plant_context = cell.plant.GetMyMutableContextFromRoot(self.context)
         if representation == "spheres":
-            shape = Sphere(self.radius)
-            self._sphere_ids = [
-                anchored(RigidTransform(c), shape, f"head_sphere_{i}")
-                for i, c in enumerate(self.centres_B)
-            ]
+            self._piece_centres = list(self.centres_B)
             piece_vertices = [c[None, :] for c in self.centres_B]
             inflate = np.full(len(self.centres_B), self.radius)
         else:
             self.pieces = _patch_pieces(points_B, voxel, overlap, thickness)
-            self._sphere_ids = [
-                anchored(
-                    RigidTransform(c),
-                    Convex((pts - c).T.copy(), f"head_piece_{i}"),
-                    f"head_piece_{i}",
-                )
-                for i, (c, pts) in enumerate(self.pieces)
-            ]
+            self._piece_centres = [c for c, _ in self.pieces]
             piece_vertices = [pts for _, pts in self.pieces]
             inflate = np.zeros(len(self.pieces))
-        if not self._sphere_ids:
+        if not self._piece_centres:
             raise ValueError("HeadSphereChecker: the face cloud gave no head pieces")
-        self.cell = cell
-        self.plant_context = cell.plant.GetMyMutableContextFromRoot(self.context)
         keep = [g for g, r in cell.roles.items() if r in CLEARANCE_ROLES and r != "base_link"]
         self._role_of = dict(cell.roles)
+        self._not_kept = GeometrySet([g for g in cell.roles if g not in set(keep)])
         everything = GeometrySet(list(cell.roles.keys()))
-        not_kept = GeometrySet([g for g in cell.roles if g not in set(keep)])
-        spheres = GeometrySet(self._sphere_ids)
-        decl = (
-            CollisionFilterDeclaration().ExcludeWithin(everything).ExcludeBetween(spheres, not_kept)
+        sg.collision_filter_manager(self.sg_context).Apply(
+            CollisionFilterDeclaration().ExcludeWithin(everything)
         )
-        sg.collision_filter_manager(self.sg_context).Apply(decl)
-        self._sphere_set = set(self._sphere_ids)
         self._arm_ids = keep
+        # The pieces are registered lazily (see :meth:`register_pieces`): Drake's
+        # RegisterGeometry of a Convex costs ~1.3 ms a piece, and a region's queries only
+        # reach a fraction of the head. GeometryId per piece index (None: not yet registered).
+        self._piece_ids: list = [None] * len(self._piece_centres)
+        self._registered = np.zeros(len(self._piece_centres), dtype=bool)
+        self._sphere_set: set = set()
         self._bounds = self._make_bounds(piece_vertices, inflate)
+
+    # ------------------------------------------------------------------ lazy head pieces
+    @property
+    def n_pieces(self) -> int:
+        """Number of head pieces (convex patches or spheres) in the model; does not register
+        them with Drake."""
+        return len(self._piece_centres)
+
+    @property
+    def n_registered(self) -> int:
+        """Number of head pieces registered with Drake so far (see :meth:`register_pieces`)."""
+        return int(np.count_nonzero(self._registered))
+
+    def register_pieces(self, idx: np.ndarray) -> None:
+        """Register the head pieces ``idx`` (piece indices, any order, repeats allowed) that
+        are not registered yet with Drake, anchored in {B} in this checker's context, and
+        exclude them from the non-clearance geometries (brush, base, the parked stand-in
+        head) as the eager build did. Pieces are registered once; the GeometryIds are kept
+        per piece index."""
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        new = np.unique(idx[~self._registered[idx]]) if len(idx) else idx
+        if len(new) == 0:
+            return
+        sg = self.cell.scene_graph
+        W = sg.world_frame_id()
+        ids = []
+        for i in new.tolist():
+            c = self._piece_centres[i]
+            if self.representation == "spheres":
+                shape, name = Sphere(self.radius), f"head_sphere_{i}"
+            else:
+                name = f"head_piece_{i}"
+                shape = Convex((self.pieces[i][1] - c).T.copy(), name)
+            g = GeometryInstance(RigidTransform(c), shape, name)
+            g.set_proximity_properties(ProximityProperties())
+            gid = sg.RegisterGeometry(self.sg_context, self._src, W, g)
+            self._piece_ids[i] = gid
+            ids.append(gid)
+        self._registered[new] = True
+        self._sphere_set.update(ids)
+        decl = CollisionFilterDeclaration().ExcludeBetween(GeometrySet(ids), self._not_kept)
+        sg.collision_filter_manager(self.sg_context).Apply(decl)
+
+    def ensure_all_registered(self) -> None:
+        """Register every pending head piece (the all-pairs queries need the whole head)."""
+        if not self._registered.all():
+            self.register_pieces(np.flatnonzero(~self._registered))
+
+    @property
+    def _sphere_ids(self) -> list:
+        """GeometryIds of all head pieces, by piece index (registers the pending ones)."""
+        self.ensure_all_registered()
+        return self._piece_ids
 
     # ------------------------------------------------------------------ fast-path set-up
     def _make_bounds(self, piece_vertices, inflate):
@@ -342,6 +388,7 @@ class HeadSphereChecker:
         return a
 
     def _pairs(self, q: np.ndarray, max_distance: float | None = None):
+        self.ensure_all_registered()
         self.cell.set_q(self.plant_context, q)
         qo = self.cell.scene_graph.get_query_output_port().Eval(self.sg_context)
         md = self.max_distance if max_distance is None else max_distance
@@ -368,6 +415,7 @@ class HeadSphereChecker:
     def check_path_drake(self, Q: np.ndarray, max_distance: float | None = None) -> np.ndarray:
         """:meth:`check_path` by Drake's all-pairs query on every row (the reference; slow)."""
         Q = self._check_q(Q, "Q", 2)
+        self.ensure_all_registered()
         out = np.full(len(Q), np.inf)
         for i, q in enumerate(Q):
             if not np.all(np.isfinite(q)):
@@ -411,9 +459,10 @@ class HeadSphereChecker:
         rows, g, p, lb = candidate_pairs(chain, shapes, pieces, Q[ok], md, self.bound_tol)
         if len(rows) == 0:
             return out
+        self.register_pieces(p)  # only the pieces the bounds could not rule out
         starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
         ends = np.r_[starts[1:], len(rows)]
-        arm_ids, piece_ids = self._arm_ids, self._sphere_ids
+        arm_ids, piece_ids = self._arm_ids, self._piece_ids
         port = self.cell.scene_graph.get_query_output_port()
         g_l, p_l, lb_l = g.tolist(), p.tolist(), (lb - self.bound_tol).tolist()
         for s, e in zip(starts.tolist(), ends.tolist(), strict=True):

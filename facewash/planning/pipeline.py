@@ -274,7 +274,7 @@ def plan_reconstruction(
         method=method,
         info={
             "head_model_time": t_model,
-            "head_geometries": int(len(checker._sphere_ids)),
+            "head_geometries": int(checker.n_pieces),
             "workers": n,
         },
     )
