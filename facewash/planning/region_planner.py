@@ -39,7 +39,6 @@ from scipy.spatial import cKDTree
 from facewash.planning.attitude import (
     align_z,
     angle_between,
-    bisect_weight,
     bisect_weights,
     clamp_tilt,
     ladder_dp,
@@ -420,38 +419,8 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
                 inp, "ours", "unreachable: no IK solution at any waypoint" + _reach_note(), t0
             )
 
-    def _check_all_rungs(Qn, weights, checked, cone_tried, node_q, cone_start) -> None:
-        """Remove (NaN) every rung of ``Qn`` (W,K,6) closer to the head than the clearance
-        (+1 mm); a waypoint left without rungs retries at a Slerp weight 0.25 lower, and at
-        weight 0 on the tilt cone with clear rungs (once). ``checked`` (W,K) marks the rungs
-        asked (updated in place, like ``weights`` and ``cone_tried``)."""
-        thr = cfg.clearance + 0.001
-        for _ in range(8 * W + 10):
-            live = np.isfinite(weights)[:, None] & np.isfinite(Qn[:, :, 0]) & ~checked
-            ii, kk = np.nonzero(live)
-            if len(ii) == 0:
-                break
-            clear = ctx.checker.check_path(Qn[ii, kk], cfg.clearance + 0.002, fail_below=thr)
-            checked[ii, kk] = True
-            hit = clear < thr
-            Qn[ii[hit], kk[hit]] = np.nan
-            for i in np.unique(ii[hit]).tolist():
-                if np.any(np.isfinite(Qn[i, :, 0])):
-                    continue
-                if weights[i] > 0.0:
-                    weights[i] = max(0.0, weights[i] - 0.25)
-                    Qn[i] = node_q(i, weights[i])
-                    checked[i] = False
-                elif not cone_tried[i]:
-                    cone_tried[i] = True
-                    if cone_start(i, need_clear=True):
-                        checked[i] = np.isfinite(Qn[i, :, 0])
-
     def resolve(config):
-        """Weights (bisection), rungs and the DP choice with lazy clearance, in ``config``."""
-
-        def node_q(i: int, w: float) -> np.ndarray:
-            return node_q_in(i, w, config)
+        """Weights (bisection), clear rungs and the DP choice, in ``config``."""
 
         weights = np.full(W, np.nan)
         Qn = np.full((W, K, 6), np.nan)
@@ -459,46 +428,96 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
         R_ideal[:] = np.stack([align_z(R_init, -n) for n in N])
         tilted = np.zeros(W, bool)  # initial attitude from the tilt cone, not an anchor view
 
-        def bisect_from(i: int, R_start: np.ndarray) -> float | None:
-            # Initial attitude R_start (within max_tilt), ideal = R_start turned onto -n.
-            R0[i] = R_start
-            R_ideal[i] = align_z(R_start, -N[i])
-            return bisect_weight(
-                lambda w: bool(np.any(np.isfinite(node_q(i, w)[:, 0]))), cfg.bisect_eps
-            )
-
-        def cone_start(i: int, need_clear: bool) -> bool:
-            """Tilted initial attitudes around the normal (smallest tilt first) when no anchor
-            view's attitude reaches waypoint i (or, with ``need_clear``, none of its rungs is
-            clear of the head): the direction with the most feasible (clear) rungs, then the
-            bisection towards the ideal. Sets weights[i], Qn[i]; False if none."""
+        def cone_starts(idx: np.ndarray, need_clear: bool) -> np.ndarray:
+            """Tilted initial attitudes around the normal (smallest tilt first) for waypoints
+            ``idx`` that no anchor view's attitude reaches (or, with ``need_clear``, whose
+            rungs all collide): per waypoint the direction with the most feasible (clear)
+            rungs, then the bisection towards the ideal (without it for ``need_clear``: the
+            clear rungs are those of the cone attitude itself). Sets weights, Qn, R0, R_ideal
+            and tilted of each waypoint found; returns (len(idx),) bool. All waypoints go
+            through one tilt at a time in one IK batch and one clearance query (each one's
+            result is what it would get alone)."""
+            idx = np.asarray(idx, dtype=int)
+            found = np.zeros(len(idx), bool)
             tilts = np.linspace(cfg.max_tilt / cfg.tilt_steps, cfg.max_tilt, cfg.tilt_steps)
+            D = cfg.tilt_dirs
+            thr = cfg.clearance + 0.001
             for tilt in tilts:
-                Rc = tilt_cone(R_init, -N[i], float(tilt), cfg.tilt_dirs)
-                R = np.einsum("dij,kjl->dkil", Rc, Rz).reshape(-1, 3, 3)
-                Qc = q_of(_poses(R, Pc[i]), config).reshape(len(Rc), K, 6)
-                ok = np.isfinite(Qc[:, :, 0])
+                loc = np.flatnonzero(~found)
+                if len(loc) == 0:
+                    break
+                ii = idx[loc]
+                Rc = np.stack([tilt_cone(R_init, -N[i], float(tilt), D) for i in ii])
+                X = np.broadcast_to(np.eye(4), (len(ii) * D * K, 4, 4)).copy()
+                X[:, :3, :3] = np.einsum("mdij,kjl->mdkil", Rc, Rz).reshape(-1, 3, 3)
+                X[:, :3, 3] = np.repeat(Pc[ii], D * K, axis=0)
+                Qc = q_of(X, config).reshape(len(ii), D, K, 6)
+                ok = np.isfinite(Qc[..., 0])
                 if need_clear and np.any(ok):
-                    ds, ks = np.nonzero(ok)  # every direction's feasible rungs in one query
+                    ms, ds, ks = np.nonzero(ok)  # every feasible rung in one query
                     c = ctx.checker.check_path(
-                        Qc[ds, ks], cfg.clearance + 0.002, fail_below=cfg.clearance + 0.001
+                        Qc[ms, ds, ks], cfg.clearance + 0.002, fail_below=thr
                     )
-                    ok[ds[c < cfg.clearance + 0.001], ks[c < cfg.clearance + 0.001]] = False
-                if not np.any(ok):
+                    bad = c < thr
+                    ok[ms[bad], ds[bad], ks[bad]] = False
+                has = np.flatnonzero(np.any(ok, axis=(1, 2)))
+                if len(has) == 0:
                     continue
-                d = int(np.argmax(np.sum(ok, axis=1)))
-                w = bisect_from(i, Rc[d])
-                if w is None:  # cannot happen (w = 0 is feasible), kept for safety
-                    continue
-                if need_clear and w > 0.0:
-                    w = 0.0  # the clear rungs were found at the cone attitude itself
-                weights[i] = w
-                Qn[i] = node_q(i, w)
+                hi = ii[has]
+                d = np.argmax(np.sum(ok[has], axis=2), axis=1)
+                R0[hi] = Rc[has, d]
+                R_ideal[hi] = np.stack([align_z(R0[i], -N[i]) for i in hi])
                 if need_clear:
-                    Qn[i][~ok[d]] = np.nan
-                tilted[i] = True
-                return True
-            return False
+                    w = np.zeros(len(hi))
+                else:
+                    w = bisect_weights(
+                        lambda j, ww, hi=hi: np.any(
+                            np.isfinite(nodes_q(hi[j], ww, config)[:, :, 0]), axis=1
+                        ),
+                        len(hi),
+                        cfg.bisect_eps,
+                    )
+                    good = np.isfinite(w)  # always (w = 0 is feasible), kept for safety
+                    has, hi, d, w = has[good], hi[good], d[good], w[good]
+                if len(hi) == 0:
+                    continue
+                weights[hi] = w
+                Qn[hi] = nodes_q(hi, w, config)
+                if need_clear:
+                    Qn[hi] = np.where(ok[has, d][..., None], Qn[hi], np.nan)
+                tilted[hi] = True
+                found[loc[has]] = True
+            return found
+
+        def check_all_rungs() -> None:
+            """Remove (NaN) every rung closer to the head than the clearance (+1 mm), in one
+            batched pass/fail query per round; a waypoint left without rungs retries at a
+            Slerp weight 0.25 lower, then (once) at weight 0 on the tilt cone with clear
+            rungs, and its new rungs are checked in the next round."""
+            checked = np.zeros((W, K), bool)
+            cone_tried = np.zeros(W, bool)
+            thr = cfg.clearance + 0.001
+            for _ in range(8 * W + 10):
+                live = np.isfinite(weights)[:, None] & np.isfinite(Qn[:, :, 0]) & ~checked
+                ii, kk = np.nonzero(live)
+                if len(ii) == 0:
+                    break
+                clear = ctx.checker.check_path(Qn[ii, kk], cfg.clearance + 0.002, fail_below=thr)
+                checked[ii, kk] = True
+                hit = clear < thr
+                Qn[ii[hit], kk[hit]] = np.nan
+                hit_i = np.unique(ii[hit])
+                empty = hit_i[~np.any(np.isfinite(Qn[hit_i, :, 0]), axis=1)]
+                lower = empty[weights[empty] > 0.0]
+                if len(lower):
+                    weights[lower] = np.maximum(0.0, weights[lower] - 0.25)
+                    Qn[lower] = nodes_q(lower, weights[lower], config)
+                    checked[lower] = False
+                cone = empty[(weights[empty] <= 0.0) & ~cone_tried[empty]]
+                if len(cone):
+                    cone_tried[cone] = True
+                    got = cone[cone_starts(cone, need_clear=True)]
+                    checked[got] = np.isfinite(Qn[got, :, 0])
 
         # The anchor views' attitudes first (all waypoints bisect at once), then the tilt cone
         # for the waypoints none of them reaches.
@@ -521,15 +540,12 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
                 weights[todo[got]] = w[got]
                 Qn[todo[got]] = nodes_q(todo[got], w[got], config)
             todo = todo[~got]
-        for i in todo:
-            cone_start(int(i), need_clear=False)
-        checked = np.zeros((W, K), bool)
-        cone_tried = np.zeros(W, bool)
+        cone_starts(todo, need_clear=False)
         # Clearance of every rung (one batched pass/fail query, then again for the rungs that
         # replaced colliding ones), then one ladder DP over the clear rungs: the same choice
         # as a lazy DP that checks only the rungs it picks (its optimum over a superset uses
         # clear rungs only), and nearly every rung got checked that way anyway.
-        _check_all_rungs(Qn, weights, checked, cone_tried, node_q, cone_start)
+        check_all_rungs()
         kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), axis=1))
         if len(kept) == 0:
             return kept, np.zeros(0, int), weights, Qn, R0.copy(), R_ideal.copy(), tilted
