@@ -233,6 +233,87 @@ def _old_greedy_cover(A, Pc, covered, radius):
     return chosen
 
 
+def _old_keepout_distance(p_B, polygons_B):
+    """The previous keep-out distance: every polygon's edges for every point."""
+    p = np.atleast_2d(np.asarray(p_B, dtype=float))
+    out = np.full(len(p), np.inf)
+    for poly in polygons_B:
+        V, V_next, fr, path = waypoints._polygon(poly)[:4]
+        if len(V) < 2:
+            continue
+        d = waypoints._seg_dist(p, V, V_next).min(axis=1)
+        if fr is not None:
+            uvh_p = fr.to_uvh(p)
+            inside = path.contains_points(uvh_p[:, :2])
+            inside &= np.abs(uvh_p[:, 2]) < 0.025
+            d = np.where(inside, 0.0, d)
+        out = np.minimum(out, d)
+    return out
+
+
+def _old_within(tree, p, radius):
+    d, _ = tree.query(p, distance_upper_bound=radius * (1.0 + 1e-9) + 1e-300)
+    return d <= radius
+
+
+def _old_projector_call(self, uv):
+    """The previous cloud projector: one np.median per sample."""
+    h = np.full(len(uv), np.nan)
+    if self.tree is None:
+        return h, np.zeros(len(uv), bool)
+    for i, nb in enumerate(self.tree.query_ball_point(uv, self.radius)):
+        if len(nb) >= 3:
+            hh = self.uvh[nb, 2]
+            top = hh[hh >= hh.max() - 0.004]
+            h[i] = float(np.median(top))
+    return h, np.isfinite(h)
+
+
+def _old_first_of_each_voxel(key):
+    _, first = np.unique(key, axis=0, return_index=True)
+    return np.sort(first)
+
+
+def _clear_waypoint_caches() -> None:
+    for cache in (waypoints._ALLOWED_CACHE, waypoints._CLEAN_CACHE, waypoints._TREE_CACHE):
+        cache.clear()
+
+
+def _coverage_paths(regions, *args):
+    """coverage_path on each region (a fresh plan: the allowed-centre and cleanable-mask caches
+    start empty, then serve the later regions as they do in a plan)."""
+    _clear_waypoint_caches()
+    out = []
+    for P in regions:
+        c = waypoints.coverage_path(P, *args)
+        out.append((c.points_B, c.piece, c.dropped_keepout))
+    return out
+
+
+def _old_coverage_paths(regions, *args):
+    """_coverage_paths with the previous keep-out test, nearest-point test, cloud projector and
+    voxel thinning swapped in."""
+    saved = (
+        waypoints._keepout_clear,
+        waypoints._within,
+        waypoints._CloudProjector.__call__,
+        waypoints._first_of_each_voxel,
+    )
+    waypoints._keepout_clear = lambda p, polys, need: _old_keepout_distance(p, polys) >= need
+    waypoints._within = _old_within
+    waypoints._CloudProjector.__call__ = _old_projector_call
+    waypoints._first_of_each_voxel = _old_first_of_each_voxel
+    try:
+        return _coverage_paths(regions, *args)
+    finally:
+        (
+            waypoints._keepout_clear,
+            waypoints._within,
+            waypoints._CloudProjector.__call__,
+            waypoints._first_of_each_voxel,
+        ) = saved
+
+
 def _old_time_parameterize(*args):
     """time_parameterize with the previous forward/backward pass swapped in."""
     new_pass = timing._pass
@@ -460,6 +541,33 @@ def main() -> None:
     for c in cloud[rng.choice(len(cloud), 6, replace=False)]:
         hit &= np.linalg.norm(cloud - c, axis=1) > 0.008
     amax = 0.999 * 3.0
+    # A face-like patch (sphere cap of 0.1 m radius, ~1 point/mm2) with keep-out rings on it,
+    # three regions on it and the default raster parameters.
+    xy = rng.uniform([-0.07, -0.09], [0.07, 0.07], (22000, 2))
+    face = np.column_stack([xy, -(xy**2).sum(axis=1) / 0.2])
+
+    def on_face(P):
+        return np.column_stack([P[:, :2], -(P[:, :2] ** 2).sum(axis=1) / 0.2])
+
+    face_polys = [on_face(q) for q in polys]
+    boxes = [
+        ([-0.05, 0.035], [0.05, 0.07]),
+        ([-0.07, -0.03], [-0.02, 0.03]),
+        ([0.0, 0.0], [0.06, 0.04]),
+    ]
+    regions = [
+        face[np.all((face[:, :2] >= lo_) & (face[:, :2] <= hi_), axis=1)] for lo_, hi_ in boxes
+    ]
+    pc = PlanConfig()
+    cov_args = (
+        face_polys,
+        pc.tool.brush_radius,
+        pc.line_spacing,
+        pc.waypoint_step,
+        pc.keepout_margin,
+        face,
+        np.array([0.0, 0.0, 1.0]),
+    )
     # Region-planner patterns: W waypoints, initial attitudes tilted off the ideal ones.
     X_ET = PlanConfig().tool.X_ET()
     XT = X @ X_ET
@@ -600,6 +708,20 @@ def main() -> None:
             5,
             lambda: [_old_seg_dist(pts, V, np.roll(V, -1, axis=0)) for V in polys],
             lambda: [waypoints._seg_dist(pts, V, np.roll(V, -1, axis=0)) for V in polys],
+        ),
+        (
+            "waypoints.keepout_distance",
+            f"{len(face)} pts x 5 rings",
+            1,
+            lambda: _old_keepout_distance(face, face_polys),
+            lambda: waypoints.keepout_distance(face, face_polys),
+        ),
+        (
+            "waypoints.coverage_path",
+            f"3 regions, {len(face)}-pt cloud",
+            3,
+            lambda: _old_coverage_paths(regions, *cov_args),
+            lambda: _coverage_paths(regions, *cov_args),
         ),
         (
             "waypoints gap-fill greedy",

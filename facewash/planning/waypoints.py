@@ -15,6 +15,7 @@ when the straight join stays clear, otherwise the caller lifts the brush (a hop)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 from matplotlib.path import Path as MplPath
@@ -109,38 +110,94 @@ def keepout_distance(p_B: np.ndarray, polygons_B: list[np.ndarray]) -> np.ndarra
     Distance to a polygon = 3D distance to its edges; a point whose projection onto the
     polygon's best-fit plane falls inside the polygon (and lies within 25 mm of that plane)
     counts as inside (distance 0). No polygons: ``inf`` everywhere.
+
+    A polygon's edges are measured only for the points its bounding ball could be nearest
+    to (lower bound below the smallest upper bound over all polygons); the others cannot
+    change the minimum, so the distances are those of measuring every pair.
     """
     p = np.atleast_2d(np.asarray(p_B, dtype=float))
     out = np.full(len(p), np.inf)
-    for poly in polygons_B:
-        V, V_next, fr, path = _polygon(poly)
-        if len(V) < 2:
-            continue
-        d = _seg_dist(p, V, V_next).min(axis=1)
-        if fr is not None:
-            uvh_p = fr.to_uvh(p)
-            inside = path.contains_points(uvh_p[:, :2])
-            inside &= np.abs(uvh_p[:, 2]) < 0.025
-            d = np.where(inside, 0.0, d)
-        out = np.minimum(out, d)
+    polys = [q for q in (_polygon(poly) for poly in polygons_B) if len(q[0]) >= 2]
+    if not polys or len(p) == 0:
+        return out
+    diffs = [p - q[4] for q in polys]
+    rhos = [np.sqrt(np.einsum("ij,ij->i", d, d)) for d in diffs]
+    # min over polygons of (distance to the ball centre + ball radius) bounds the answer
+    ub = np.min([r + q[5] for r, q in zip(rhos, polys, strict=True)], axis=0) + _SLACK
+    for q, diff, rho in zip(polys, diffs, rhos, strict=True):
+        idx = np.flatnonzero(~(_lower_bound(rho, q) > ub))
+        if len(idx):
+            out[idx] = np.minimum(out[idx], _polygon_distance(p, diff, idx, q))
     return out
+
+
+def _keepout_clear(p_B: np.ndarray, polygons_B: list[np.ndarray], need: float) -> np.ndarray:
+    """(N,) bool: ``keepout_distance(p_B, polygons_B) >= need`` (the same mask), measuring a
+    polygon only for the points within ``need`` of its bounding ball (or possibly inside it)."""
+    p = np.atleast_2d(np.asarray(p_B, dtype=float))
+    ok = np.ones(len(p), bool)
+    for poly in polygons_B:
+        q = _polygon(poly)
+        if len(q[0]) < 2:
+            continue
+        diff = p - q[4]
+        rho = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        idx = np.flatnonzero(~(_lower_bound(rho, q) >= need))
+        if len(idx):
+            ok[idx] &= _polygon_distance(p, diff, idx, q) >= need
+    return ok
+
+
+# Absolute slack (m) on the bounding-ball bounds: far above the round-off of the distances
+# (~1e-17 m at face scale), far below anything a keep-out test resolves.
+_SLACK = 1e-9
+
+
+def _lower_bound(rho: np.ndarray, q: tuple) -> np.ndarray:
+    """A lower bound (m) of a polygon's keep-out distance for points at ``rho`` (N,) from its
+    bounding-ball centre: 0 where the point may be inside (within the inside slab's ball),
+    else the distance to the ball of its edges, less the slack."""
+    lb = rho - q[5] - _SLACK
+    if q[2] is not None:
+        lb[rho <= q[6] + _SLACK] = 0.0
+    return lb
+
+
+def _polygon_distance(p: np.ndarray, diff: np.ndarray, idx: np.ndarray, q: tuple) -> np.ndarray:
+    """One polygon's keep-out distance (m) for the points ``p[idx]`` (edges, 0 inside), with
+    ``diff = p - centre`` of all points: the (u, v, h) of the inside test come from the
+    full array (the product of the whole array, as before the bounds)."""
+    V, V_next, fr, path = q[:4]
+    d = _seg_dist(p[idx], V, V_next).min(axis=1)
+    if fr is not None:
+        uvh_p = (diff @ fr.E)[idx]
+        inside = path.contains_points(uvh_p[:, :2])
+        inside &= np.abs(uvh_p[:, 2]) < 0.025
+        d = np.where(inside, 0.0, d)
+    return d
 
 
 def _polygon(poly: np.ndarray) -> tuple:
     """A keep-out polygon's finite vertices V, V rolled by one (the edge ends), its best-fit
-    frame and its outline in that frame's (u, v) (None, None below 3 vertices). Cached per
-    polygon array (the same keep-outs are asked about for every raster line); an entry is used
-    only while the array still holds the values it was computed from."""
+    frame and its outline in that frame's (u, v) (None, None below 3 vertices), then the centre
+    of its bounding ball (the frame's origin), that ball's radius (every edge inside it) and the
+    radius of the ball holding its inside slab (the outline's ball, 25 mm off the plane). Cached
+    per polygon array (the same keep-outs are asked about for every raster line); an entry is
+    used only while the array still holds the values it was computed from."""
     for entry in _POLY_CACHE:
         if entry[0] is poly and np.array_equal(entry[1], poly, equal_nan=True):
             return entry[2]
     V = np.asarray(poly, dtype=float)
     V = V[np.all(np.isfinite(V), axis=1)]
     fr = path = None
+    c = V.mean(axis=0) if len(V) else np.zeros(3)
     if len(V) >= 3:
         fr = region_frame(V)
+        c = fr.c
         path = MplPath(fr.to_uvh(V)[:, :2])
-    out = (V, np.roll(V, -1, axis=0), fr, path)
+    r_edge = float(np.max(np.linalg.norm(V - c, axis=1))) if len(V) else 0.0
+    r_in = float(np.hypot(r_edge, 0.025))
+    out = (V, np.roll(V, -1, axis=0), fr, path, c, r_edge, r_in)
     _POLY_CACHE.insert(0, (poly, np.array(poly, dtype=float, copy=True), out))
     del _POLY_CACHE[64:]
     return out
@@ -156,30 +213,58 @@ class _CloudProjector:
     def __init__(self, cloud_B: np.ndarray, fr: RegionFrame, box: np.ndarray, radius: float):
         uvh = fr.to_uvh(cloud_B)
         lo, hi = box
-        sel = np.all((uvh[:, :2] >= lo) & (uvh[:, :2] <= hi), axis=1)
+        u, v = uvh[:, 0], uvh[:, 1]
+        sel = (u >= lo[0]) & (u <= hi[0]) & (v >= lo[1]) & (v <= hi[1])
         self.uvh = uvh[sel]
         self.radius = radius
         self.tree = cKDTree(self.uvh[:, :2]) if len(self.uvh) else None
 
     def __call__(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Heights h (M,) and a support flag (M,) bool (cloud points found under the sample)."""
+        """Heights h (M,) and a support flag (M,) bool (cloud points found under the sample).
+
+        Each sample with at least 3 cloud points around it gets the median height of those
+        within 4 mm of their highest (the outer layer only: a far side is ignored). All
+        samples at once: the neighbours' heights in one array, maxima per sample, the kept
+        heights sorted per sample, the median the middle one (odd) or the mean of the middle
+        two (even), as ``np.median`` computes it."""
         h = np.full(len(uv), np.nan)
         if self.tree is None:
             return h, np.zeros(len(uv), bool)
-        for i, nb in enumerate(self.tree.query_ball_point(uv, self.radius)):
-            if len(nb) >= 3:
-                hh = self.uvh[nb, 2]
-                top = hh[hh >= hh.max() - 0.004]  # the outer layer only (ignore a far side)
-                h[i] = float(np.median(top))
+        nbs = self.tree.query_ball_point(uv, self.radius)
+        lens = np.fromiter(map(len, nbs), dtype=np.intp, count=len(nbs))
+        rows = np.flatnonzero(lens >= 3)
+        if len(rows):
+            m = lens[rows]
+            idx = np.fromiter(chain.from_iterable(nbs[i] for i in rows), np.intp, int(m.sum()))
+            g = np.repeat(np.arange(len(rows)), m)
+            hh = self.uvh[idx, 2]
+            top = np.maximum.reduceat(hh, np.cumsum(m) - m)  # NaN if a height is NaN
+            keep = hh >= (top - 0.004)[g]
+            gk, vk = g[keep], hh[keep]
+            vs = vk[np.lexsort((vk, gk))]
+            cnt = np.bincount(gk, minlength=len(rows))
+            has = cnt > 0  # none kept: a NaN height (np.median of nothing: NaN)
+            mid = (np.cumsum(cnt) - cnt + cnt // 2)[has]
+            odd = (cnt[has] % 2) == 1
+            lower = vs[np.where(odd, mid, mid - 1)]
+            h[rows[has]] = np.where(odd, vs[mid], (lower + vs[mid]) / 2.0)
         return h, np.isfinite(h)
 
 
 def _within(tree: cKDTree, p: np.ndarray, radius: float) -> np.ndarray:
     """(N,) bool: the nearest tree point is within ``radius`` (m) of each point p (N,d), i.e.
     ``tree.query(p)[0] <= radius``; the search is bounded just above the radius (neighbours
-    beyond it come back as inf), which gives the same mask faster."""
-    d, _ = tree.query(p, distance_upper_bound=radius * (1.0 + 1e-9) + 1e-300)
-    return d <= radius
+    beyond it come back as inf), which gives the same mask faster.
+    Points outside the tree's bounding box grown by the radius are not searched for (their
+    nearest point is farther)."""
+    p = np.asarray(p, dtype=float)
+    out = np.zeros(len(p), bool)
+    lo, hi = tree.mins - (radius + _SLACK), tree.maxes + (radius + _SLACK)
+    idx = np.flatnonzero(np.all((p >= lo) & (p <= hi), axis=1))
+    if len(idx):
+        d, _ = tree.query(p[idx], distance_upper_bound=radius * (1.0 + 1e-9) + 1e-300)
+        out[idx] = d <= radius
+    return out
 
 
 def _tree_of(C: np.ndarray) -> cKDTree:
@@ -252,8 +337,7 @@ def coverage_path(
         h, on = proj(uv)
         on &= relevant
         p = fr.to_B(np.column_stack([uv, np.nan_to_num(h)]))
-        kd = keepout_distance(p, keepouts_B) if keepouts_B else np.full(len(p), np.inf)
-        ok = on & (kd >= need)
+        ok = on & _keepout_clear(p, keepouts_B, need) if keepouts_B else on.copy()
         dropped += int(np.sum(on & ~ok))
         idx = np.flatnonzero(ok)
         if len(idx) == 0:
@@ -371,7 +455,7 @@ def _join(a, b, fr: RegionFrame, proj: _CloudProjector, keepouts, need: float, s
     if not np.all(on):
         return None
     q = fr.to_B(np.column_stack([uv, h]))
-    if keepouts and np.any(keepout_distance(q, keepouts) < need):
+    if keepouts and not np.all(_keepout_clear(q, keepouts, need)):
         return None
     return q
 
@@ -406,7 +490,7 @@ def cleanable_mask(
     if len(C) == 0:
         return np.zeros(len(P), bool)
     near = _within(_tree_of(C), P, brush_radius)
-    out = near & (keepout_distance(P, keepouts_B) >= margin)
+    out = near & _keepout_clear(P, keepouts_B, margin)
     # The region's mask is asked for by the gap fill and again by the metrics.
     _CLEAN_CACHE.insert(0, (P, cloud_B, list(keepouts_B), key, P.copy(), out.copy()))
     del _CLEAN_CACHE[4:]
@@ -429,14 +513,30 @@ def allowed_centres(
         ):
             return out
     P = np.asarray(cloud_B, dtype=float)
-    key = np.floor(P / voxel).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
-    C = P[np.sort(first)]
+    C = P[_first_of_each_voxel(np.floor(P / voxel).astype(np.int64))]
     if keepouts_B:
-        C = C[keepout_distance(C, keepouts_B) >= need]
+        C = C[_keepout_clear(C, keepouts_B, need)]
     _ALLOWED_CACHE.insert(0, (cloud_B, list(keepouts_B), need, voxel, C))
     del _ALLOWED_CACHE[4:]
     return C
+
+
+def _first_of_each_voxel(key: np.ndarray) -> np.ndarray:
+    """Ascending indices of the first row of each distinct integer row of ``key`` (N,3): what
+    ``np.sort(np.unique(key, axis=0, return_index=True)[1])`` gives (the stable sort there
+    keeps first occurrences). The rows are packed into one int64 each when their span allows
+    (a 1-D sort instead of a lexicographic one on rows)."""
+    if len(key) == 0:
+        return np.zeros(0, dtype=np.intp)
+    k0 = key.min(axis=0)
+    span = [int(a) - int(b) + 1 for a, b in zip(key.max(axis=0), k0, strict=True)]
+    if span[0] * span[1] * span[2] >= 2**62:
+        _, first = np.unique(key, axis=0, return_index=True)
+        return np.sort(first)
+    k = key - k0
+    flat = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
+    _, first = np.unique(flat, return_index=True)
+    return np.sort(first)
 
 
 # Recent allowed-centre sets, keyed by the identity of the cloud and keep-out arrays (the same
