@@ -374,11 +374,20 @@ class TrajectoryBuilder:
             return bool(np.any(np.isfinite(self._ik(X, q_ref, margins=True)[:, 0])))
 
         if not reach(R_start):
+            # The first cone attitude (smallest tilt first) with a feasible rung: every
+            # candidate's rungs in one IK batch.
             tilts = np.linspace(cfg.max_tilt / cfg.tilt_steps, cfg.max_tilt, cfg.tilt_steps)
-            cands = (R for t in tilts for R in tilt_cone(self.R_init, -n, float(t), cfg.tilt_dirs))
-            R_start = next((R for R in cands if reach(R)), None)
-            if R_start is None:
+            cands = np.concatenate(
+                [tilt_cone(self.R_init, -n, float(t), cfg.tilt_dirs) for t in tilts]
+            )
+            K = len(self.Rz)
+            X = np.broadcast_to(np.eye(4), (len(cands) * K, 4, 4)).copy()
+            X[:, :3, :3] = np.einsum("cij,kjl->ckil", cands, self.Rz).reshape(-1, 3, 3)
+            X[:, :3, 3] = pc
+            ok = np.any(np.isfinite(self._ik(X, q_ref, margins=True)[:, 0].reshape(-1, K)), 1)
+            if not np.any(ok):
                 return None
+            R_start = cands[int(np.argmax(ok))]
         R_ideal = align_z(R_start, -n)
 
         def rungs(w: float):
