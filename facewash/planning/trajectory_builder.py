@@ -131,12 +131,16 @@ class TrajectoryBuilder:
             )
         return ik_in_config(X, self.X_ET, self.config, q_seed)
 
-    def _clear(self, Q: np.ndarray) -> np.ndarray:
-        """Clearance (m) per row, exact up to clearance + 2 mm (``inf`` beyond: a pass)."""
+    def _clear(self, Q: np.ndarray, fail_below: float | None = None) -> np.ndarray:
+        """Clearance (m) per row, exact up to clearance + 2 mm (``inf`` beyond: a pass).
+        ``fail_below`` (m): a pass/fail check, rows below it get some value below it (see
+        the checker's ``check_path``); rows at or above it stay exact."""
         out = np.full(len(Q), -np.inf)
         ok = np.all(np.isfinite(Q), axis=1)
         if np.any(ok):
-            out[ok] = self.ctx.checker.check_path(Q[ok], self.cfg.clearance + 0.002)
+            out[ok] = self.ctx.checker.check_path(
+                Q[ok], self.cfg.clearance + 0.002, fail_below=fail_below
+            )
         return out
 
     def _clear_transit(self, Q: np.ndarray) -> np.ndarray:
@@ -151,12 +155,13 @@ class TrajectoryBuilder:
             return fail
         coarse = np.arange(0, n, 16)
         out = np.full(n, np.nan)
-        out[coarse] = self._clear(Q[coarse])
-        if np.any(out[coarse] < self.cfg.clearance):
+        c = self.cfg.clearance  # a row below it fails the transit: pass/fail queries
+        out[coarse] = self._clear(Q[coarse], fail_below=c)
+        if np.any(out[coarse] < c):
             return fail
         rest = np.flatnonzero(np.isnan(out))
         if len(rest):
-            out[rest] = self._clear(Q[rest])
+            out[rest] = self._clear(Q[rest], fail_below=c)
         return fail if np.any(out < self.cfg.clearance) else out
 
     def _keepout_ok(self, p_B: np.ndarray) -> np.ndarray:
@@ -195,7 +200,8 @@ class TrajectoryBuilder:
                 continue
             if np.max(np.abs(np.diff(Q, axis=0))) > 4 * self.cfg.max_joint_step:
                 continue
-            if np.min(self._clear(Q)) < self.cfg.clearance + 0.001:
+            thr = self.cfg.clearance + 0.001
+            if np.min(self._clear(Q, fail_below=thr)) < thr:
                 continue
             if h < h_max:
                 self.stats["lifts_reduced"].append(round(float(h), 4))
@@ -282,7 +288,8 @@ class TrajectoryBuilder:
         vias = self._via_poses(a, b)
         Qv = self._ik(np.stack(vias), 0.5 * (qa + qb), margins=True)  # every via in one call
         for Xv, qv in zip(vias, Qv, strict=True):
-            if not np.all(np.isfinite(qv)) or self._clear(qv[None])[0] < self.cfg.clearance:
+            c = self.cfg.clearance
+            if not np.all(np.isfinite(qv)) or self._clear(qv[None], fail_below=c)[0] < c:
                 continue
             tries += 1
             legs = [
@@ -411,7 +418,8 @@ class TrajectoryBuilder:
         for k in np.argsort(d):
             if not np.isfinite(d[k]) or d[k] > 2 * cfg.dp_max_jump:
                 break
-            if self._clear(Q[k : k + 1])[0] >= cfg.clearance + 0.001:
+            thr = cfg.clearance + 0.001
+            if self._clear(Q[k : k + 1], fail_below=thr)[0] >= thr:
                 return X[k], Q[k]
         return None
 
