@@ -281,6 +281,7 @@ class HeadSphereChecker:
         self._piece_ids: list = [None] * len(self._piece_centres)
         self._registered = np.zeros(len(self._piece_centres), dtype=bool)
         self._sphere_set: set = set()
+        self._unfiltered: list = []  # registered, collision filter not applied yet
         self._bounds = self._make_bounds(piece_vertices, inflate)
 
     # ------------------------------------------------------------------ lazy head pieces
@@ -303,27 +304,38 @@ class HeadSphereChecker:
         per piece index."""
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
         new = np.unique(idx[~self._registered[idx]]) if len(idx) else idx
-        if len(new) == 0:
-            return
-        sg = self.cell.scene_graph
-        W = sg.world_frame_id()
-        ids = []
         for i in new.tolist():
-            c = self._piece_centres[i]
-            if self.representation == "spheres":
-                shape, name = Sphere(self.radius), f"head_sphere_{i}"
-            else:
-                name = f"head_piece_{i}"
-                shape = Convex((self.pieces[i][1] - c).T.copy(), name)
-            g = GeometryInstance(RigidTransform(c), shape, name)
-            g.set_proximity_properties(ProximityProperties())
-            gid = sg.RegisterGeometry(self.sg_context, self._src, W, g)
-            self._piece_ids[i] = gid
-            ids.append(gid)
-        self._registered[new] = True
-        self._sphere_set.update(ids)
+            self._register_one(i)
+        self._apply_pending_filters()
+
+    def _register_one(self, i: int):
+        """Register head piece ``i`` with Drake (its collision filter is applied later, by
+        :meth:`_apply_pending_filters`); returns its GeometryId."""
+        sg = self.cell.scene_graph
+        c = self._piece_centres[i]
+        if self.representation == "spheres":
+            shape, name = Sphere(self.radius), f"head_sphere_{i}"
+        else:
+            name = f"head_piece_{i}"
+            shape = Convex((self.pieces[i][1] - c).T.copy(), name)
+        g = GeometryInstance(RigidTransform(c), shape, name)
+        g.set_proximity_properties(ProximityProperties())
+        gid = sg.RegisterGeometry(self.sg_context, self._src, sg.world_frame_id(), g)
+        self._piece_ids[i] = gid
+        self._registered[i] = True
+        self._sphere_set.add(gid)
+        self._unfiltered.append(gid)
+        return gid
+
+    def _apply_pending_filters(self) -> None:
+        """Exclude the pieces registered since the last call from the non-clearance
+        geometries (brush, base, the parked stand-in head), as the eager build did (only
+        the all-pairs queries depend on it; explicit pair queries do not)."""
+        if not self._unfiltered:
+            return
+        ids, self._unfiltered = self._unfiltered, []
         decl = CollisionFilterDeclaration().ExcludeBetween(GeometrySet(ids), self._not_kept)
-        sg.collision_filter_manager(self.sg_context).Apply(decl)
+        self.cell.scene_graph.collision_filter_manager(self.sg_context).Apply(decl)
 
     def ensure_all_registered(self) -> None:
         """Register every pending head piece (the all-pairs queries need the whole head)."""
@@ -445,7 +457,8 @@ class HeadSphereChecker:
         Equal to :meth:`check_path_drake`: only the pairs that the bounds of
         :mod:`facewash.planning.clearance_bounds` cannot place beyond ``max_distance +
         bound_tol`` are asked (``ComputeSignedDistancePairClosestPoints``), nearest bound
-        first, stopping once the next bound exceeds the smallest distance found."""
+        first, stopping once the next bound exceeds the smallest distance found. A head piece
+        is registered with Drake the first time a pair query needs it."""
         Q = self._check_q(Q, "Q", 2)
         md = self.max_distance if max_distance is None else float(max_distance)
         if not self.fast or self._bounds is None:
@@ -459,7 +472,6 @@ class HeadSphereChecker:
         rows, g, p, lb = candidate_pairs(chain, shapes, pieces, Q[ok], md, self.bound_tol)
         if len(rows) == 0:
             return out
-        self.register_pieces(p)  # only the pieces the bounds could not rule out
         starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
         ends = np.r_[starts[1:], len(rows)]
         arm_ids, piece_ids = self._arm_ids, self._piece_ids
@@ -473,15 +485,18 @@ class HeadSphereChecker:
             for j in range(s, e):
                 if lb_l[j] >= best:
                     break
-                d = qo.ComputeSignedDistancePairClosestPoints(
-                    arm_ids[g_l[j]], piece_ids[p_l[j]]
-                ).distance
+                pid = piece_ids[p_l[j]]
+                if pid is None:  # only the pieces actually asked about are registered
+                    pid = self._register_one(p_l[j])
+                    qo = port.Eval(self.sg_context)
+                d = qo.ComputeSignedDistancePairClosestPoints(arm_ids[g_l[j]], pid).distance
                 if d < best:
                     best = d
                     if best < stop:
                         break
             if best <= md:
                 out[i] = best
+        self._apply_pending_filters()
         return out
 
 
