@@ -314,14 +314,79 @@ def _old_coverage_paths(regions, *args):
         ) = saved
 
 
-def _old_time_parameterize(*args):
-    """time_parameterize with the previous forward/backward pass swapped in."""
-    new_pass = timing._pass
-    timing._pass = _old_pass
-    try:
-        return timing.time_parameterize(*args)
-    finally:
-        timing._pass = new_pass
+def _prev_pass(D, U, amax):
+    """The forward pass before the fixed-point sweep: the at-limit pre-check on arrays, then a
+    sequential scan with _largest_rate on python floats."""
+    Da = np.asarray(D, dtype=float)
+    Ua = np.asarray(U, dtype=float)
+    n = len(Ua)
+    if n == 0:
+        return np.zeros(0)
+    tau = np.empty(n)
+    tau[0] = 1.0 / Ua[0]
+    tau[1:] = 0.5 * (1.0 / Ua[:-1] + 1.0 / Ua[1:])
+    lim = amax * tau * (1 + 1e-9) + 1e-15
+    c = np.zeros_like(Da)
+    c[1:] = Da[:-1] * Ua[:-1, None]
+    at_hi = np.all(np.abs(Da * Ua[:, None] - c) <= lim[:, None], axis=1).tolist()
+    Dl = Da.tolist()
+    Ul = Ua.tolist()
+    amax = float(amax)
+    u = [0.0] * n
+    prev_hi = True
+    for i in range(n):
+        hi = Ul[i]
+        if prev_hi and at_hi[i]:
+            x = hi
+        else:
+            if i == 0:
+                c_i, p = [0.0] * len(Dl[0]), None
+            else:
+                x_prev = u[i - 1]
+                c_i, p = [dj * x_prev for dj in Dl[i - 1]], 1.0 / x_prev
+            x = timing._largest_rate(Dl[i], c_i, p, amax, hi)
+        u[i] = x
+        prev_hi = x == hi
+    return np.array(u, dtype=float)
+
+
+def _old_time_parameterize(
+    Q, X_BT, qd_max, qdd_max, tcp_speed, tcp_rot_speed, max_iter=500, pass_fn=_old_pass
+):
+    """time_parameterize as it was before the fixed-point sweep, with a given forward pass
+    (``_old_pass``: the first one; ``_prev_pass``: the at-limit pre-check)."""
+    Q = np.asarray(Q, dtype=float)
+    n = len(Q)
+    if n < 2:
+        return np.zeros(n)
+    D = np.diff(Q, axis=0)
+    dq = np.abs(D)
+    dp = np.linalg.norm(np.diff(X_BT[:, :3, 3], axis=0), axis=1)
+    R = X_BT[:, :3, :3]
+    rel = np.einsum("nji,njk->nik", R[:-1], R[1:])
+    dth = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    dt = np.max(dq / np.asarray(qd_max)[None, :], axis=1)
+    dt = np.maximum(dt, dp / tcp_speed)
+    dt = np.maximum(dt, dth / tcp_rot_speed)
+    dt = np.maximum(dt, 1e-4)
+    U = 1.0 / dt
+    a = 0.999 * qdd_max
+    uf = pass_fn(D, U, a)
+    ub = pass_fn(-D[::-1], U[::-1], a)[::-1]
+    dt = 1.0 / np.minimum(uf, ub)
+    for _ in range(max_iter):
+        t = np.concatenate([[0.0], np.cumsum(dt)])
+        _, acc = timing.finite_differences(t, Q)
+        amax = np.max(np.abs(acc), axis=1)
+        over = amax > qdd_max * (1 - 1e-9)
+        if not np.any(over):
+            break
+        f = np.sqrt(np.maximum(amax / qdd_max, 1.0)) * 1.02
+        grow = np.ones(n - 1)
+        grow = np.maximum(grow, np.where(over[:-1], f[:-1], 1.0))
+        grow = np.maximum(grow, np.where(over[1:], f[1:], 1.0))
+        dt = dt * grow
+    return np.concatenate([[0.0], np.cumsum(dt)])
 
 
 def _node_q_loop(slerp_f, ik_f, R0, R1, p, Rz, w, X_ET, lo, hi):
@@ -541,6 +606,14 @@ def main() -> None:
     for c in cloud[rng.choice(len(cloud), 6, replace=False)]:
         hit &= np.linalg.norm(cloud - c, axis=1) > 0.008
     amax = 0.999 * 3.0
+    # A path that is fast in places and stops in others (the raster's lines, lifts and turns):
+    # acceleration-limited ramps of many lengths, as in the planner's paths.
+    speed = np.repeat(rng.choice([0.05, 0.3, 1.0, 3.0], 30), n_path // 30)
+    speed = np.convolve(speed, np.ones(15) / 15, mode="same")[: n_path - 1]
+    D_ramp = np.diff(Qp, axis=0)
+    U_ramp = speed / np.max(np.abs(D_ramp) / QD_MAX, axis=1) * 0.5
+    Qr = Qp[0] + np.concatenate([[np.zeros(6)], np.cumsum(D_ramp * speed[:, None], axis=0)])
+    Xr = kin.fk_flange_batch(Qr)
     # A face-like patch (sphere cap of 0.1 m radius, ~1 point/mm2) with keep-out rings on it,
     # three regions on it and the default raster parameters.
     xy = rng.uniform([-0.07, -0.09], [0.07, 0.07], (22000, 2))
@@ -694,6 +767,20 @@ def main() -> None:
             1,
             lambda: _old_time_parameterize(Qp, Xp, QD_MAX, 3.0, 0.05, 0.5),
             lambda: timing.time_parameterize(Qp, Xp, QD_MAX, 3.0, 0.05, 0.5),
+        ),
+        (
+            "timing._pass vs at-limit scan",
+            f"N={n_path}, ramps",
+            1,
+            lambda: _prev_pass(D_ramp, U_ramp, amax),
+            lambda: timing._pass(D_ramp, U_ramp, amax),
+        ),
+        (
+            "time_parameterize vs at-limit",
+            f"N={n_path}, ramps",
+            1,
+            lambda: _old_time_parameterize(Qr, Xr, QD_MAX, 3.0, 0.05, 0.5, pass_fn=_prev_pass),
+            lambda: timing.time_parameterize(Qr, Xr, QD_MAX, 3.0, 0.05, 0.5),
         ),
         (
             "joint_trajectory.unwrap_j6",

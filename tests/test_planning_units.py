@@ -490,3 +490,72 @@ def test_ladder_cache_reuses_unchanged_layers_with_the_same_result():
         assert np.array_equal(got[0], ref[0]), it
         assert got[1] == ref[1] or (np.isinf(got[1]) and np.isinf(ref[1])), it
     assert 0 < cache.layers_reused < cache.layers_total  # the cache was actually used
+
+
+def test_timing_sweep_equals_the_sequential_scan_however_it_is_split(monkeypatch):
+    """The fixed-point sweep of _passes (array rounds, then a python tail) gives the rates of
+    the plain sequential scan with _largest_rate, bit for bit: all-array, all-python and the
+    default split; two sequences laid end to end are the two passes on their own."""
+    from facewash.planning import timing
+
+    def scan(D, U, amax):
+        u, x_prev = np.zeros(len(U)), None
+        for i in range(len(U)):
+            if x_prev is None:
+                c, p = [0.0] * 6, None
+            else:
+                c, p = [dj * x_prev for dj in D[i - 1].tolist()], 1.0 / x_prev
+            u[i] = x_prev = timing._largest_rate(D[i].tolist(), c, p, amax, float(U[i]))
+        return u
+
+    rng = np.random.default_rng(11)
+    n = 1500
+    D = np.cumsum(rng.normal(scale=2e-3, size=(n, 6)), axis=0) * rng.random((n, 1))
+    D[100:110] = 0.0  # standing still
+    D[200:205, 2] = 0.0  # one joint still (its bounds are linear in the rate)
+    U = rng.uniform(5.0, 400.0, n)
+    U[300:340] = 2000.0  # a fast stretch: long acceleration-limited ramps
+    ref_f, ref_b = scan(D, U, 2.5), scan(-D[::-1], U[::-1], 2.5)
+    start = np.zeros(2 * n, bool)
+    start[n] = True
+    for below in (0, 10**9, timing._SCALAR_BELOW):
+        monkeypatch.setattr(timing, "_SCALAR_BELOW", below)
+        assert np.array_equal(timing._pass(D, U, 2.5), ref_f)
+        both = timing._passes(np.vstack([D, -D[::-1]]), np.concatenate([U, U[::-1]]), start, 2.5)
+        assert np.array_equal(both[:n], ref_f) and np.array_equal(both[n:], ref_b)
+    assert np.sum(ref_f < U) > 100  # the case is acceleration-limited in many places
+
+
+def test_timing_rates_batch_equals_largest_rate_row_by_row():
+    """_rates_batch on hand-made rows: from rest, at the limit already, still joints, a
+    reversal, tiny and large steps - each row what _largest_rate gives."""
+    from facewash.planning import timing
+
+    rng = np.random.default_rng(3)
+    B = 400
+    D = rng.normal(scale=3e-3, size=(B, 6)) * rng.choice([1e-4, 1.0, 30.0], size=(B, 1))
+    Dp = D * rng.uniform(-1.5, 2.5, size=(B, 6))
+    D[:20] = 0.0  # no motion: feasible at the limit
+    D[20:60, rng.integers(0, 6, 40)] = 0.0  # a still joint
+    Dp[60:100] = -D[60:100]  # a reversal
+    xp = rng.uniform(1.0, 500.0, B)
+    hi = rng.uniform(1.0, 800.0, B)
+    rest = rng.random(B) < 0.2
+    # Two joints whose bounds (from rest: x <= sqrt(amax / |d|)) lie 1e-7 apart: the larger
+    # root fails at its first shrink (1 - 1e-9) and passes at its second (1 - 1e-6).
+    D[100:110] = 0.0
+    D[100:110, 0] = 1e-3 * rng.uniform(1.0, 2.0, 10)
+    D[100:110, 1] = D[100:110, 0] * (1 + 2e-7)
+    rest[100:110], hi[100:110] = True, 1e3
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        got = timing._rates_batch(D, Dp, xp, rest, hi, 2.5)
+    for i in range(B):
+        if rest[i]:
+            c, p = [0.0] * 6, None
+        else:
+            c, p = [dj * float(xp[i]) for dj in Dp[i].tolist()], 1.0 / float(xp[i])
+        want = timing._largest_rate(D[i].tolist(), c, p, 2.5, float(hi[i]))
+        assert got[i] == want, i
+    assert 0 < np.sum(got < hi) < B  # both kinds of rows occur
+    x1 = np.sqrt(2.5 * (1 + 1e-9) / D[100:110, 0])  # the first joint's bound
+    assert np.allclose(got[100:110], x1 * (1 - 1e-6), rtol=1e-8)  # its second shrink

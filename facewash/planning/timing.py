@@ -80,47 +80,204 @@ def _largest_rate(d: list[float], c: list[float], p: float | None, amax: float, 
     return x
 
 
-def _pass(D: np.ndarray, U: np.ndarray, amax: float) -> np.ndarray:
-    """One forward pass of the discrete speed profile: segment rates u (N-1,) (segments/s),
-    u_i <= U_i, each as large as the acceleration bound at its start sample allows given
-    u_{i-1} (rest before the first segment). ``D`` (N-1,6) the joint change per segment.
+def _rates_batch(
+    D: np.ndarray, Dp: np.ndarray, xp: np.ndarray, rest: np.ndarray, hi: np.ndarray, amax: float
+) -> np.ndarray:
+    """:func:`_largest_rate` for B segments at once, the same floating-point operations on
+    arrays: ``D`` (B,6) the segments' joint changes, ``Dp`` (B,6) and ``xp`` (B,) the previous
+    segment's joint changes and rate (unused where ``rest`` (B,) is set: the segment starts from
+    rest), ``hi`` (B,) the velocity-limited rates (segments/s). The candidates are the roots
+    :func:`_largest_rate` computes; its descending scan accepts the largest candidate x whose
+    shrunk rate x (1 - 1e-9), else x (1 - 1e-6), is feasible, and so does this. Rows that no
+    candidate serves (only very slow motion is left) are finished by :func:`_largest_rate`.
+    The caller silences numpy's divide / invalid warnings (inf and NaN roots are dropped)."""
+    p = 1.0 / xp
+    p[rest] = 0.0
+    C = Dp * xp[:, None]
+    C[rest] = 0.0
+    inv = 1.0 / hi
+    tau = 0.5 * (p + inv)
+    tau[rest] = inv[rest]
+    lim = amax * tau * (1 + 1e-9) + 1e-15
+    out = hi.copy()
+    todo = np.flatnonzero(~(np.abs(D * hi[:, None] - C) <= lim[:, None]).all(axis=1))
+    if len(todo) == 0:
+        return out
+    D, C, p, rest, hi = D[todo], C[todo], p[todo], rest[todo], hi[todo]
+    half = np.where(rest, 1.0, 0.5)
+    c0 = (-amax * half)[:, None]
+    A2 = np.concatenate([D, -D], axis=1)  # sgn * d_j for sgn = +1, -1
+    B1 = np.concatenate([-C, C], axis=1) - (amax * half * p)[:, None]  # -sgn * c_j - amax half pp
+    disc = B1 * B1 - 4 * A2 * c0
+    sq = np.sqrt(disc)  # NaN where disc < 0: those roots drop out below
+    den = 2 * A2
+    R1 = (-B1 - sq) / den
+    R2 = (-B1 + sq) / den
+    lin = np.abs(A2) < 1e-15
+    if lin.any():  # a linear bound: one root, none if its slope vanishes too
+        R1 = np.where(lin, np.where(np.abs(B1) > 1e-15, -c0 / B1, np.nan), R1)
+        R2[lin] = np.nan
+    X = np.concatenate([R1, R2], axis=1)
+    X[~((X > 0) & (X < hi[:, None]))] = np.nan
+    # Feasibility of the shrunk candidates (b,K): _feasible on every entry.
+    De, Ce = D[:, None, :], C[:, None, :]
+    pe, re, any_rest = p[:, None], rest[:, None], bool(rest.any())
 
-    Sequential by nature. Most segments run at their velocity limit: whether segment i can
-    follow segment i-1 when both run at their limits is checked for all i at once (the same
-    floating-point operations as :func:`_feasible`), and only the other segments go through
-    :func:`_largest_rate` (on python floats)."""
+    def feasible(Y: np.ndarray) -> np.ndarray:
+        iy = 1.0 / Y
+        t = np.where(re, iy, 0.5 * (pe + iy)) if any_rest else 0.5 * (pe + iy)
+        lm = amax * t * (1 + 1e-9) + 1e-15
+        return (np.abs(De * Y[..., None] - Ce) <= lm[..., None]).all(axis=2)
+
+    Y1 = X * (1 - 1e-9)
+    f1 = feasible(Y1)  # False on NaN candidates
+    best = np.max(np.where(f1, X, -np.inf), axis=1)
+    rows = np.arange(len(todo))
+    ans = Y1[rows, np.argmax(np.where(f1, X, -np.inf), axis=1)]
+    # A larger candidate whose first shrink fails may still pass at the second one.
+    hr, hk = np.nonzero(X > best[:, None])
+    if len(hr):
+        Xh = X[hr, hk]
+        Y2 = Xh * (1 - 1e-6)
+        iy = 1.0 / Y2
+        t = np.where(rest[hr], iy, 0.5 * (p[hr] + iy))
+        lm = amax * t * (1 + 1e-9) + 1e-15
+        f2 = (np.abs(D[hr] * Y2[:, None] - C[hr]) <= lm[:, None]).all(axis=1)
+        if f2.any():
+            r2, x2, y2 = hr[f2], Xh[f2], Y2[f2]
+            order = np.lexsort((x2, r2))  # per row, the largest such candidate last
+            r2, x2, y2 = r2[order], x2[order], y2[order]
+            last = np.r_[r2[1:] != r2[:-1], True]
+            ans[r2[last]] = y2[last]
+            best[r2[last]] = x2[last]
+    out[todo] = ans
+    for i in np.flatnonzero(~np.isfinite(best)):  # the halving fallback, on python floats
+        c_i = [0.0] * D.shape[1] if rest[i] else C[i].tolist()
+        p_i = None if rest[i] else float(p[i])
+        out[todo[i]] = _largest_rate(D[i].tolist(), c_i, p_i, amax, float(hi[i]))
+    return out
+
+
+def _passes(D: np.ndarray, U: np.ndarray, start: np.ndarray, amax: float) -> np.ndarray:
+    """Forward passes of the discrete speed profile (see :func:`_pass`) over one or more
+    sequences laid end to end: segment i follows segment i-1 unless ``start[i]`` (then rest).
+
+    Each rate is a function of the previous one only, x_i = F_i(x_{i-1}); the sequential scan
+    is replaced by a fixed-point sweep that evaluates many segments per numpy call: every rate
+    starts at its limit U_i (consistent wherever U_i is feasible after U_{i-1}), the
+    inconsistent segments are re-evaluated together, and a segment whose rate changed makes
+    its successor inconsistent. The lowest inconsistent segment always becomes final, so this
+    ends, in as many rounds as the longest run of acceleration-limited segments; a fixed point
+    of x_i = F_i(x_{i-1}) is the sequential scan's result (the same F, the same floats). The
+    last few inconsistent segments are finished by a scan on python floats."""
     Da = np.asarray(D, dtype=float)
     Ua = np.asarray(U, dtype=float)
     n = len(Ua)
     if n == 0:
         return np.zeros(0)
-    # at_hi[i]: U_i is feasible after segment i-1 ran at U_{i-1} (after rest for i = 0).
-    tau = np.empty(n)
-    tau[0] = 1.0 / Ua[0]
-    tau[1:] = 0.5 * (1.0 / Ua[:-1] + 1.0 / Ua[1:])
+    st = np.asarray(start, dtype=bool).copy()
+    st[0] = True
+    prv = np.arange(n) - 1
+    prv[st] = 0
+    # at_hi[i]: U_i is feasible after the previous segment ran at its own limit (after rest at
+    # a start): the same floating-point operations as _feasible.
+    inv = 1.0 / Ua
+    tau = np.where(st, inv, 0.5 * (inv[prv] + inv))
     lim = amax * tau * (1 + 1e-9) + 1e-15
-    c = np.zeros_like(Da)
-    c[1:] = Da[:-1] * Ua[:-1, None]
-    at_hi = np.all(np.abs(Da * Ua[:, None] - c) <= lim[:, None], axis=1).tolist()
-    Dl = Da.tolist()
-    Ul = Ua.tolist()
+    c = np.where(st[:, None], 0.0, Da[prv] * Ua[prv, None])
+    at_hi = np.all(np.abs(Da * Ua[:, None] - c) <= lim[:, None], axis=1)
     amax = float(amax)
-    u = [0.0] * n
-    prev_hi = True  # the state before segment 0 (rest) is what at_hi[0] assumed
-    for i in range(n):
-        hi = Ul[i]
-        if prev_hi and at_hi[i]:
-            x = hi
-        else:
-            if i == 0:
-                c_i, p = [0.0] * len(Dl[0]), None
+    x = Ua.copy()
+    # incons[i]: x_i was not computed from the current x_{i-1}. Only the fronts (inconsistent
+    # segments whose predecessor is consistent) are evaluated: a segment behind an
+    # inconsistent one would be evaluated again once its predecessor changes.
+    incons = ~at_hi
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        while True:
+            fronts = np.flatnonzero(incons & (st | ~incons[prv]))
+            if len(fronts) <= _SCALAR_BELOW:
+                break
+            xp = x[prv[fronts]]
+            rest = st[fronts]
+            keep = at_hi[fronts] & (rest | (xp == Ua[prv[fronts]]))
+            new = Ua[fronts]
+            ev = ~keep
+            if np.any(ev):
+                rows = fronts[ev]
+                new[ev] = _rates_batch(Da[rows], Da[prv[rows]], xp[ev], rest[ev], Ua[rows], amax)
+            changed = fronts[new != x[fronts]]
+            x[fronts] = new
+            incons[fronts] = False
+            nxt = changed + 1
+            nxt = nxt[nxt < n]
+            incons[nxt[~st[nxt]]] = True
+    left = np.flatnonzero(incons)
+    if len(left):
+        _scan(Da, Ua, st, at_hi, x, left, amax)
+    return x
+
+
+# Below this many inconsistent segments a round of array operations costs more than scanning
+# them on python floats.
+_SCALAR_BELOW = 10
+
+
+def _scan(
+    D: np.ndarray,
+    U: np.ndarray,
+    st: np.ndarray,
+    at_hi: np.ndarray,
+    x: np.ndarray,
+    dirty: np.ndarray,
+    amax: float,
+) -> None:
+    """Finish :func:`_passes` in place, on python floats: from each inconsistent segment
+    (ascending) re-evaluate forward while the rates change."""
+    n = len(U)
+    Ul, xl, stl, ahl = U.tolist(), x.tolist(), st.tolist(), at_hi.tolist()
+    zeros = [0.0] * D.shape[1]
+    reached = -1  # segments up to here were evaluated after their predecessor's last change
+    for i in sorted(dirty.tolist()):
+        if i <= reached:
+            continue
+        d_prev = None  # D[i - 1] as a list, when the previous step made it
+        while True:
+            d_i = None
+            if stl[i]:
+                if ahl[i]:
+                    xi = Ul[i]
+                else:
+                    d_i = D[i].tolist()
+                    xi = _largest_rate(d_i, zeros, None, amax, Ul[i])
             else:
-                x_prev = u[i - 1]
-                c_i, p = [dj * x_prev for dj in Dl[i - 1]], 1.0 / x_prev
-            x = _largest_rate(Dl[i], c_i, p, amax, hi)
-        u[i] = x
-        prev_hi = x == hi
-    return np.array(u, dtype=float)
+                x_prev = xl[i - 1]
+                if ahl[i] and x_prev == Ul[i - 1]:
+                    xi = Ul[i]
+                else:
+                    if d_prev is None:
+                        d_prev = D[i - 1].tolist()
+                    d_i = D[i].tolist()
+                    c_i = [dj * x_prev for dj in d_prev]
+                    xi = _largest_rate(d_i, c_i, 1.0 / x_prev, amax, Ul[i])
+            changed = xi != xl[i]
+            xl[i] = xi
+            reached = i
+            if not changed or i + 1 >= n or stl[i + 1]:
+                break
+            i += 1
+            d_prev = d_i
+    x[:] = xl
+
+
+def _pass(D: np.ndarray, U: np.ndarray, amax: float) -> np.ndarray:
+    """One forward pass of the discrete speed profile: segment rates u (N-1,) (segments/s),
+    u_i <= U_i, each as large as the acceleration bound at its start sample allows given
+    u_{i-1} (rest before the first segment). ``D`` (N-1,6) the joint change per segment.
+
+    Sequential by definition; computed by :func:`_passes` (which evaluates the segments that
+    are not simply at their velocity limit many at a time, the same result)."""
+    start = np.zeros(len(U), bool)
+    return _passes(D, U, start, amax)
 
 
 def time_parameterize(
@@ -154,8 +311,13 @@ def time_parameterize(
     dt = np.maximum(dt, 1e-4)
     U = 1.0 / dt
     a = 0.999 * qdd_max
-    uf = _pass(D, U, a)
-    ub = _pass(-D[::-1], U[::-1], a)[::-1]
+    # The forward pass (from rest) and the backward one (to rest, the reversed path from rest)
+    # in one sweep: two sequences laid end to end.
+    m = len(U)
+    start = np.zeros(2 * m, bool)
+    start[m] = True
+    u = _passes(np.vstack([D, -D[::-1]]), np.concatenate([U, U[::-1]]), start, a)
+    uf, ub = u[:m], u[m:][::-1]
     dt = 1.0 / np.minimum(uf, ub)
     for _ in range(max_iter):
         t = np.concatenate([[0.0], np.cumsum(dt)])
