@@ -19,11 +19,12 @@ import math
 import time
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
-from facewash.planning import attitude, joint_trajectory, timing, waypoints
+from facewash.planning import attitude, interpolation, joint_trajectory, timing, waypoints
 from facewash.planning.config import PlanConfig
 from facewash.robot import kinematics as kin
 from facewash.robot.rm65 import A2, D1, D4, D6, Q_LOWER, Q_UPPER, QD_MAX
@@ -312,6 +313,33 @@ def _old_coverage_paths(regions, *args):
             waypoints._CloudProjector.__call__,
             waypoints._first_of_each_voxel,
         ) = saved
+
+
+def _old_fit_spline(X_knots, L=0.1, min_gap=1e-5):
+    """fit_spline before the single-segment position spline: scipy's CubicSpline throughout."""
+    X = np.asarray(X_knots, dtype=float)
+    s = interpolation.chord_parameter(X, L)
+    keep = np.concatenate([[True], np.diff(s) > min_gap])
+    X, s = X[keep], s[keep]
+    if len(X) == 1:
+        X = np.stack([X[0], X[0]])
+        s = np.array([0.0, min_gap])
+    if len(X) == 2:
+        pos = CubicSpline(s, X[:, :3, 3], bc_type="clamped")
+    else:
+        pos = CubicSpline(s, X[:, :3, 3], bc_type="natural")
+    rot = RotationSpline(s, Rotation.from_matrix(X[:, :3, :3]))
+    return interpolation.Se3Spline(s_knots=s, pos=pos, rot=rot, R_const=None)
+
+
+def _fit_and_sample(fit, knot_sets):
+    """Each knot set's spline, sampled as the trajectory builder does (s, X_BT per set)."""
+    out = []
+    for Xk in knot_sets:
+        sp = fit(Xk)
+        s, X = interpolation.sample_path(sp)
+        out.append((sp.s_knots, s, X))
+    return out
 
 
 def _prev_pass(D, U, amax):
@@ -606,6 +634,19 @@ def main() -> None:
     for c in cloud[rng.choice(len(cloud), 6, replace=False)]:
         hit &= np.linalg.norm(cloud - c, axis=1) > 0.008
     amax = 0.999 * 3.0
+
+    # Spline knots as the builder's segments have them: mostly a knot and the next (5-15 mm
+    # apart, a few degrees of turn), some longer runs.
+    def knot_run(m):
+        p0 = rng.uniform(-0.05, 0.05, 3)
+        step = rng.normal(0, 0.006, (m, 3))
+        Rk = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.04, (m, 3)), axis=0)).as_matrix()
+        Xk = np.broadcast_to(np.eye(4), (m, 4, 4)).copy()
+        Xk[:, :3, :3], Xk[:, :3, 3] = Rk, p0 + np.cumsum(step, axis=0)
+        return Xk
+
+    knots_2 = [knot_run(2) for _ in range(200)]
+    knots_n = [knot_run(int(m)) for m in rng.integers(3, 12, 20)]
     # A path that is fast in places and stops in others (the raster's lines, lifts and turns):
     # acceleration-limited ramps of many lengths, as in the planner's paths.
     speed = np.repeat(rng.choice([0.05, 0.3, 1.0, 3.0], 30), n_path // 30)
@@ -781,6 +822,27 @@ def main() -> None:
             1,
             lambda: _old_time_parameterize(Qr, Xr, QD_MAX, 3.0, 0.05, 0.5, pass_fn=_prev_pass),
             lambda: timing.time_parameterize(Qr, Xr, QD_MAX, 3.0, 0.05, 0.5),
+        ),
+        (
+            "interpolation.fit_spline",
+            "2 knots",
+            len(knots_2),
+            lambda: [_old_fit_spline(Xk).pos.c for Xk in knots_2],
+            lambda: [interpolation.fit_spline(Xk).pos.c for Xk in knots_2],
+        ),
+        (
+            "fit_spline + sample_path",
+            "2 knots",
+            len(knots_2),
+            lambda: _fit_and_sample(_old_fit_spline, knots_2),
+            lambda: _fit_and_sample(interpolation.fit_spline, knots_2),
+        ),
+        (
+            "fit_spline + sample_path",
+            "3-11 knots",
+            len(knots_n),
+            lambda: _fit_and_sample(_old_fit_spline, knots_n),
+            lambda: _fit_and_sample(interpolation.fit_spline, knots_n),
         ),
         (
             "joint_trajectory.unwrap_j6",

@@ -559,3 +559,27 @@ def test_timing_rates_batch_equals_largest_rate_row_by_row():
     assert 0 < np.sum(got < hi) < B  # both kinds of rows occur
     x1 = np.sqrt(2.5 * (1 + 1e-9) / D[100:110, 0])  # the first joint's bound
     assert np.allclose(got[100:110], x1 * (1 - 1e-6), rtol=1e-8)  # its second shrink
+
+
+def test_two_knot_position_spline_is_scipys_clamped_cubic():
+    """fit_spline's single-segment position spline (built from coefficients) is
+    CubicSpline(bc_type='clamped') to the bit: coefficients, values and derivatives, also
+    outside the knots and for a segment that does not move."""
+    from scipy.interpolate import CubicSpline
+
+    from facewash.planning.interpolation import _clamped_cubic_2
+
+    rng = np.random.default_rng(8)
+    for k in range(300):
+        s = np.sort(rng.uniform(0.0, 0.05, 2))
+        s[0] = 0.0 if k % 2 else s[0]
+        p = rng.normal(scale=0.3, size=(2, 3))
+        if k % 10 == 0:
+            p[1] = p[0]
+        ref, got = CubicSpline(s, p, bc_type="clamped"), _clamped_cubic_2(s, p)
+        assert isinstance(got, CubicSpline)
+        assert np.array_equal(got.c, ref.c) and np.array_equal(got.x, ref.x)
+        q = np.linspace(s[0] - 0.01, s[1] + 0.01, 41)
+        for nu in (0, 1, 2):
+            assert np.array_equal(got(q, nu), ref(q, nu))
+    assert np.allclose(got([s[0], s[1]], 1), 0.0)  # zero slope at both ends

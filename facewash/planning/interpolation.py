@@ -63,12 +63,28 @@ def fit_spline(X_knots: np.ndarray, L: float = 0.1, min_gap: float = 1e-5) -> Se
         X = np.stack([X[0], X[0]])
         s = np.array([0.0, min_gap])
     if len(X) == 2:
-        pos = CubicSpline(s, X[:, :3, 3], bc_type="clamped")
+        pos = _clamped_cubic_2(s, X[:, :3, 3])
     else:
         pos = CubicSpline(s, X[:, :3, 3], bc_type="natural")
     rots = Rotation.from_matrix(X[:, :3, :3])
     rot = RotationSpline(s, rots)
     return Se3Spline(s_knots=s, pos=pos, rot=rot, R_const=None)
+
+
+def _clamped_cubic_2(s: np.ndarray, p: np.ndarray) -> CubicSpline:
+    """``CubicSpline(s, p, bc_type="clamped")`` through two knots s (2,) (m) and points p (2,3):
+    the cubic with zero slope at both ends. Its coefficients are those scipy's Hermite form
+    computes for it (the same operations: zero end slopes), built with ``construct_fast``:
+    scipy's input checks and array-API dispatch cost ~20x the arithmetic for one segment, and
+    most of a plan's splines are single segments (a knot and the next)."""
+    x = np.ascontiguousarray(s, dtype=np.float64)
+    y = np.asarray(p, dtype=np.float64)
+    dxr = np.diff(x).reshape(1, 1)
+    slope = np.diff(y, axis=0) / dxr
+    zero = np.zeros_like(y)
+    t = (zero[:-1] + zero[1:] - 2 * slope) / dxr
+    c = np.stack((t / dxr, (slope - zero[:-1]) / dxr - t, zero[:-1], y[:-1]))
+    return CubicSpline.construct_fast(c, x, extrapolate=True, axis=0)
 
 
 def step_sizes(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
