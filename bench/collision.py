@@ -21,6 +21,8 @@ trajectory checks: consecutive samples); then the calls are replayed with the fa
 ``check_path`` (numpy bounds + Drake pair queries) and with ``check_path_drake`` (Drake's
 all-pairs query per row, the baseline), in the same run, plus the executed samples at the
 verification cut-off and at 50 mm. The last column says whether every value is identical.
+Third table: the candidate search alone (:func:`~facewash.planning.clearance_bounds.candidate_pairs`
+vs its straightforward reference) on the recorded calls and on their rows in single large calls.
 
 Run: ``.venv/bin/python bench/collision.py [--n 500] [--capture DIR | --no-planner]``.
 """
@@ -125,6 +127,52 @@ def planner_rows(capture: Path | None, regions: list[str], frames: int) -> None:
             f"{t_b / t_f:>10.1f}  {'yes' if same else 'NO'}"
         )
     print(f"all planner calls: all-pairs {tot_b:.2f} s, fast {tot_f:.2f} s ({tot_b / tot_f:.1f}x)")
+    candidate_search(chk, [(Q, md) for _, Q, md in calls])
+
+
+def candidate_search(chk, calls: list[tuple[np.ndarray, float | None]], rounds: int = 3) -> None:
+    """``candidate_pairs`` vs ``candidate_pairs_reference`` (the straightforward version of the
+    same bounds) on the recorded calls and on their rows in one call (the size of the
+    planner's batched rung checks), min of ``rounds`` alternating rounds; ``subset``: every
+    pair the fast search keeps is a reference candidate."""
+    from facewash.planning.clearance_bounds import candidate_pairs, candidate_pairs_reference
+
+    chain, shapes, pieces = chk._bounds
+    items = [(Q, chk.max_distance if md is None else md) for Q, md in calls]
+    big = np.vstack([Q for Q, _ in items])
+    sets = {
+        "recorded calls": items,
+        "first 3000 rows, one call (12 mm)": [(big[:3000], 0.012)],
+        "all rows, one call (20 mm)": [(big, 0.02)],
+    }
+    print(f"\nCandidate search ({len(shapes.kind)} arm geometries x {len(pieces.radius)} pieces)")
+    hdr = (
+        f"{'set':<36}{'calls':>6}{'rows':>7}{'ref ms':>9}{'fast ms':>9}{'speed-up':>9}"
+        f"{'ref pairs':>10}{'fast pairs':>11}  subset"
+    )
+    print(hdr)
+    print("-" * len(hdr))
+    for name, its in sets.items():
+        best = [np.inf, np.inf]
+        for _ in range(rounds):
+            for j, fn in enumerate((candidate_pairs_reference, candidate_pairs)):
+                t0 = time.perf_counter()
+                for Q, md in its:
+                    fn(chain, shapes, pieces, Q, md, chk.bound_tol)
+                best[j] = min(best[j], time.perf_counter() - t0)
+        n_ref = n_new = 0
+        subset = True
+        for Q, md in its:
+            a = candidate_pairs_reference(chain, shapes, pieces, Q, md, chk.bound_tol)
+            b = candidate_pairs(chain, shapes, pieces, Q, md, chk.bound_tol)
+            n_ref, n_new = n_ref + len(a[0]), n_new + len(b[0])
+            ka = set(zip(*(x.tolist() for x in a[:3]), strict=True))
+            subset = subset and set(zip(*(x.tolist() for x in b[:3]), strict=True)) <= ka
+        rows = sum(len(Q) for Q, _ in its)
+        print(
+            f"{name:<36}{len(its):>6}{rows:>7}{1e3 * best[0]:>9.1f}{1e3 * best[1]:>9.1f}"
+            f"{best[0] / best[1]:>9.2f}{n_ref:>10}{n_new:>11}  {'yes' if subset else 'NO'}"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:

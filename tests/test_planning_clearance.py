@@ -16,7 +16,11 @@ import numpy as np
 import pytest
 
 from facewash.models.cell_config import head_pose
-from facewash.planning.clearance_bounds import candidate_pairs, geometry_poses
+from facewash.planning.clearance_bounds import (
+    candidate_pairs,
+    candidate_pairs_reference,
+    geometry_poses,
+)
 from facewash.planning.config import PlanConfig
 from facewash.planning.head_model import ClearanceQueryError, HeadSphereChecker
 from facewash.planning.pipeline import plan_reconstruction
@@ -130,6 +134,33 @@ def test_bounds_never_exceed_a_drake_pair_distance(checker, planner_calls):
             assert lower[key] <= pair.distance + 1e-9
             seen += 1
     assert seen > 10
+
+
+def test_candidates_are_a_subset_of_the_reference_bounds(checker, planner_calls):
+    """The fast candidate search keeps no pair that the straightforward version
+    (:func:`candidate_pairs_reference`, the same bounds without the shortcuts) rules out, and
+    its bounds are at least the reference's (up to rounding): on every planner call and on
+    random joint vectors at wide and negative cut-offs."""
+    calls, _ = planner_calls
+    chain, shapes, pieces = checker._bounds
+    rng = np.random.default_rng(5)
+    R = rng.uniform(Q_LOWER, Q_UPPER, size=(300, 6))
+    items = [(Q, checker.max_distance if md is None else md) for Q, md in calls]
+    items += [(R, 0.15), (R, -0.004), (np.vstack([Q for Q, _ in calls]), 0.03)]
+    kept = 0
+    for Q, md in items:
+        new = candidate_pairs(chain, shapes, pieces, Q, md, checker.bound_tol)
+        ref = candidate_pairs_reference(chain, shapes, pieces, Q, md, checker.bound_tol)
+        lower = {(r, g, p): b for r, g, p, b in zip(*(a.tolist() for a in ref), strict=True)}
+        for r, g, p, b in zip(*(a.tolist() for a in new), strict=True):
+            assert (r, g, p) in lower, f"pair {(r, g, p)} at cut-off {md} not in the reference"
+            assert b >= lower[(r, g, p)] - 1e-12
+        rows = new[0]
+        assert np.all(np.diff(rows) >= 0)  # sorted by row, then bound
+        same_row = rows[1:] == rows[:-1]
+        assert np.all(new[3][1:][same_row] >= new[3][:-1][same_row])
+        kept += len(rows)
+    assert kept > 100
 
 
 def test_numpy_chain_matches_drake_geometry_poses(checker):

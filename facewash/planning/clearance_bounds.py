@@ -44,6 +44,7 @@ __all__ = [
     "arm_support",
     "piece_min_support",
     "candidate_pairs",
+    "candidate_pairs_reference",
 ]
 
 # Arm shape kinds: ``half`` holds (r, r, h) for cylinders/capsules (axis z, half length h),
@@ -65,6 +66,18 @@ class JointChain:
     axis: np.ndarray
     X_JC: np.ndarray
 
+    def __post_init__(self) -> None:
+        # Body i in its parent: X_PJ (I + sin q K + (1 - cos q) K^2) X_JC (Rodrigues), i.e.
+        # A + sin q B + (1 - cos q) C with constant (n,4,4) A, B, C.
+        a = np.asarray(self.axis, dtype=float)
+        n = len(a)
+        K = np.zeros((n, 4, 4))
+        K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
+        K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = a[:, 2], -a[:, 1], a[:, 0]
+        object.__setattr__(
+            self, "_abc", tuple(self.X_PJ @ M @ self.X_JC for M in (np.eye(4), K, K @ K))
+        )
+
 
 @dataclass(frozen=True)
 class ArmShapes:
@@ -85,6 +98,22 @@ class ArmShapes:
     axis_index: np.ndarray
     cap_radius: np.ndarray
     axial: np.ndarray
+
+    def __post_init__(self) -> None:
+        # For _geometry_frames: per body, the origins (homogeneous points) then the core axes
+        # (directions) of its geometries as columns, padded to the widest body; and where each
+        # geometry's two columns are.
+        n = int(self.link.max()) + 1 if len(self.link) else 0
+        col = np.zeros(len(self.link), dtype=int)
+        for b in range(n):
+            on = np.flatnonzero(self.link == b)
+            col[on] = np.arange(len(on))
+        W = int(col.max()) + 1 if len(col) else 1
+        H = np.zeros((n, 4, 2 * W))
+        for g, (b, j) in enumerate(zip(self.link.tolist(), col.tolist(), strict=True)):
+            H[b, :, j] = self.X_LG[g, :, 3]
+            H[b, :3, W + j] = self.X_LG[g, :3, self.axis_index[g]]
+        object.__setattr__(self, "_frames", (H, col, col + W))
 
     @staticmethod
     def from_shapes(links: list[int], X_LG: list[np.ndarray], shapes: list[tuple]) -> ArmShapes:
@@ -232,16 +261,8 @@ def chain_poses(chain: JointChain, Q: np.ndarray) -> np.ndarray:
     rad (Rodrigues' formula about each joint axis; all joints at once, then the chain)."""
     Q = np.asarray(Q, dtype=float)
     N, n = Q.shape
-    a = chain.axis
-    K = np.zeros((n, 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = a[:, 2], -a[:, 1], a[:, 0]
-    J = np.zeros((N, n, 4, 4))
-    J[..., 3, 3] = 1.0
-    J[..., :3, :3] = (
-        np.eye(3) + np.sin(Q)[..., None, None] * K + (1.0 - np.cos(Q))[..., None, None] * (K @ K)
-    )
-    M = chain.X_PJ @ J @ chain.X_JC  # (N,n,4,4): each body in its parent body's frame
+    A, B, C = chain._abc
+    M = A + np.sin(Q)[..., None, None] * B + (1.0 - np.cos(Q))[..., None, None] * C
     out = np.empty((N, n, 4, 4))
     X = np.broadcast_to(chain.X_WP0, (N, 4, 4))
     for i in range(n):
@@ -327,7 +348,7 @@ def _expand(sel: np.ndarray, k: np.ndarray, pieces: HeadPieces) -> tuple[np.ndar
     return np.repeat(sel, counts), pieces.members[first + offs]
 
 
-def candidate_pairs(
+def candidate_pairs_reference(
     chain: JointChain,
     shapes: ArmShapes,
     pieces: HeadPieces,
@@ -338,7 +359,11 @@ def candidate_pairs(
     """The (row, geometry, piece) triples whose signed distance may be below
     ``max_distance + tol`` (m), for finite joint rows ``Q`` (N,n) rad, and a rigorous lower
     bound (m) of each one's signed distance: ``(rows, g, p, lower)`` (M,) each, sorted by row
-    then bound. Every pair left out has a signed distance >= ``max_distance + tol``."""
+    then bound. Every pair left out has a signed distance >= ``max_distance + tol``.
+
+    The straightforward version (full (N*G) arrays, a dense rows x clusters matrix, the
+    general support functions), kept as the reference of :func:`candidate_pairs` for the tests
+    and ``bench/collision.py``: the same bounds, so the same candidates up to rounding."""
     Q = np.asarray(Q, dtype=float)
     N = len(Q)
     G = len(shapes.kind)
@@ -419,6 +444,217 @@ def candidate_pairs(
     lb = np.maximum(lb, b)
     keep = lb < cut
     rows = s[keep] // G
+    g, p, lb = g[keep], p[keep], lb[keep]
+    order = np.lexsort((lb, rows))
+    return rows[order], g[order], p[order], lb[order]
+
+
+def _geometry_frames(X_WL: np.ndarray, shapes: ArmShapes) -> tuple[np.ndarray, np.ndarray]:
+    """Origins and core-axis directions of the arm geometries in {W}, each (3, N, G), from the
+    body poses ``X_WL`` (N,n,4,4) (one (N,n,4,4) @ (n,4,2W) product)."""
+    H, c_col, a_col = shapes._frames
+    Y = X_WL[:, : len(H)] @ H  # (N,n,4,2W)
+    c = Y[:, shapes.link, :3, c_col]  # (G,N,3): the advanced indices go first
+    ax = Y[:, shapes.link, :3, a_col]
+    return np.ascontiguousarray(c.transpose(2, 1, 0)), np.ascontiguousarray(ax.transpose(2, 1, 0))
+
+
+def _axis_support(shapes: ArmShapes, g: np.ndarray, vz: np.ndarray, R, u) -> np.ndarray:
+    """``max_{a in G} u.(a - origin)`` (M,) of geometries ``g`` along unit ``u``: for the
+    cylinders/capsules/spheres from ``vz = u.axis`` alone; for boxes/ellipsoids from the full
+    rotation ``R(idx)`` (callable: (m,3,3) world rotations of the pairs ``idx``) and ``u``
+    (callable: (m,3) directions of the pairs ``idx``)."""
+    kind = shapes.kind[g]
+    e = shapes.half[g]
+    avz = np.abs(vz)
+    out = e[:, 2] * avz + e[:, 0] * np.sqrt(np.maximum(0.0, 1.0 - vz * vz))  # cylinder
+    caps = kind == _CAPS
+    if caps.any():
+        out[caps] = e[caps, 2] * avz[caps] + e[caps, 0]
+    sph = kind == _SPHERE
+    if sph.any():
+        out[sph] = e[sph, 0]
+    other = np.flatnonzero((kind == _BOX) | (kind == _ELL))
+    if len(other):
+        v = np.einsum("mji,mj->mi", R(other), u(other))  # u in the geometry frame
+        eo = e[other]
+        box = np.sum(eo * np.abs(v), axis=1)
+        ell = np.sqrt(np.sum((eo * v) ** 2, axis=1))
+        out[other] = np.where(kind[other] == _BOX, box, ell)
+    return out
+
+
+def candidate_pairs(
+    chain: JointChain,
+    shapes: ArmShapes,
+    pieces: HeadPieces,
+    Q: np.ndarray,
+    max_distance: float,
+    tol: float = 1e-4,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The (row, geometry, piece) triples whose signed distance may be below
+    ``max_distance + tol`` (m), for finite joint rows ``Q`` (N,n) rad, and a rigorous lower
+    bound (m) of each one's signed distance: ``(rows, g, p, lower)`` (M,) each, sorted by row
+    then bound. Every pair left out has a signed distance >= ``max_distance + tol``.
+
+    The bounds of :func:`candidate_pairs_reference` (so the same candidates and bounds, up to
+    rounding), computed cheaper: components as contiguous (M,) arrays (no einsum on small
+    axes); the arm's rotations only for boxes/ellipsoids (a cylinder's or capsule's support
+    along ``u`` needs only ``u . axis``); a cluster test per geometry as one matrix product;
+    and, for directions along the piece normal and the arm axis, the closed forms of the
+    support differences."""
+    Q = np.asarray(Q, dtype=float)
+    N = len(Q)
+    G = len(shapes.kind)
+    empty = (np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), np.zeros(0))
+    if N == 0:
+        return empty
+    cut = float(max_distance) + float(tol)
+    X_WL = chain_poses(chain, Q)
+    c3, ax3 = _geometry_frames(X_WL, shapes)
+    # 1. Each geometry's capsule (core segment, radius; axial extent) vs the head sphere.
+    h, r, e = shapes.seg, shapes.cap_radius, shapes.axial
+    dx, dy, dz = (pieces.head_centre[i] - c3[i] for i in range(3))
+    along = dx * ax3[0] + dy * ax3[1] + dz * ax3[2]
+    t = np.clip(along, -h, h)
+    wx, wy, wz = dx - t * ax3[0], dy - t * ax3[1], dz - t * ax3[2]
+    seg = np.sqrt(wx * wx + wy * wy + wz * wz) - r
+    d = np.maximum(seg, np.abs(along) - e) - pieces.head_radius
+    sel = np.flatnonzero((d < cut).reshape(-1))
+    if len(sel) == 0:
+        return empty
+    gs = sel % G
+    c = c3.reshape(3, -1)[:, sel]
+    ax = ax3.reshape(3, -1)[:, sel]
+    # 2. ... vs the cluster spheres (per geometry: |c - C|^2 < reach^2 as one product), then
+    #    each cluster's sphere and its box along the geometry's axis.
+    C = pieces.cluster_centres
+    K = len(C)
+    Bk = np.vstack([-2.0 * C.T, np.ones((1, K))])  # (4,K)
+    CC = np.sum(C * C, axis=1)
+    si_l, k_l = [], []
+    for gg in np.unique(gs).tolist():
+        idx = np.flatnonzero(gs == gg)
+        cg = c[:, idx]
+        A = np.vstack([cg, np.sum(cg * cg, axis=0)[None]])  # (4,S_g)
+        reach = shapes.radius[gg] + pieces.cluster_radius + cut
+        thr = reach * reach + 1e-9 - CC
+        i, k = np.nonzero((A.T @ Bk) < thr[None])
+        si_l.append(idx[i])
+        k_l.append(k)
+    si = np.concatenate(si_l)
+    k = np.concatenate(k_l)
+    if len(si) == 0:
+        return empty
+    g = gs[si]
+    a0, a1, a2 = c[0, si], c[1, si], c[2, si]
+    x0, x1, x2 = ax[0, si], ax[1, si], ax[2, si]
+    hg, rg, eg = h[g], r[g], e[g]
+    bc, ba, bh, bi = pieces.cluster_box
+    q0, q1, q2 = bc[k, 0] - a0, bc[k, 1] - a1, bc[k, 2] - a2
+    ext = bh[k, 0] * np.abs(x0 * ba[k, 0, 0] + x1 * ba[k, 1, 0] + x2 * ba[k, 2, 0])
+    ext += bh[k, 1] * np.abs(x0 * ba[k, 0, 1] + x1 * ba[k, 1, 1] + x2 * ba[k, 2, 1])
+    ext += bh[k, 2] * np.abs(x0 * ba[k, 0, 2] + x1 * ba[k, 1, 2] + x2 * ba[k, 2, 2])
+    d = np.abs(q0 * x0 + q1 * x1 + q2 * x2) - ext - bi[k] - eg
+    q0, q1, q2 = C[k, 0] - a0, C[k, 1] - a1, C[k, 2] - a2
+    along = q0 * x0 + q1 * x1 + q2 * x2
+    t = np.clip(along, -hg, hg)
+    q0, q1, q2 = q0 - t * x0, q1 - t * x1, q2 - t * x2
+    sph = np.maximum(np.sqrt(q0 * q0 + q1 * q1 + q2 * q2) - rg, np.abs(along) - eg)
+    d = np.maximum(d, sph - pieces.cluster_radius[k])
+    keep = np.flatnonzero(d < cut)
+    if len(keep) == 0:
+        return empty
+    si, k = si[keep], k[keep]
+    # ... and two separating directions per cluster box (as for the pieces below): the
+    # closest core-segment point -> box centre, and the box's thinnest axis.
+    a0, a1, a2, x0, x1, x2, hg = (v[keep] for v in (a0, a1, a2, x0, x1, x2, hg))
+    g = gs[si]
+    kb, kA, kh, ki = bc[k], ba[k], bh[k], bi[k]
+    q0, q1, q2 = kb[:, 0] - a0, kb[:, 1] - a1, kb[:, 2] - a2
+    t = np.clip(q0 * x0 + q1 * x1 + q2 * x2, -hg, hg)
+    w0, w1, w2 = q0 - t * x0, q1 - t * x1, q2 - t * x2
+    wn = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    ok = wn > 1e-12
+    inv = np.where(ok, 1.0 / np.where(ok, wn, 1.0), 0.0)
+    u0, u1, u2 = w0 * inv, w1 * inv, w2 * inv
+
+    def R_k(idx):
+        gi = g[idx]
+        return X_WL[sel[si[idx]] // G, shapes.link[gi], :3, :3] @ shapes.X_LG[gi, :3, :3]
+
+    sup = np.abs(u0 * kA[:, 0, 0] + u1 * kA[:, 1, 0] + u2 * kA[:, 2, 0]) * kh[:, 0]
+    sup += np.abs(u0 * kA[:, 0, 1] + u1 * kA[:, 1, 1] + u2 * kA[:, 2, 1]) * kh[:, 1]
+    sup += np.abs(u0 * kA[:, 0, 2] + u1 * kA[:, 1, 2] + u2 * kA[:, 2, 2]) * kh[:, 2]
+    vz = u0 * x0 + u1 * x1 + u2 * x2
+    arm = _axis_support(shapes, g, vz, R_k, lambda i: np.stack([u0[i], u1[i], u2[i]], axis=1))
+    d = np.where(ok, (u0 * q0 + u1 * q1 + u2 * q2) - sup - ki - arm, -np.inf)
+    n0, n1, n2 = kA[:, 0, 0], kA[:, 1, 0], kA[:, 2, 0]
+    vz = n0 * x0 + n1 * x1 + n2 * x2
+    arm = _axis_support(shapes, g, vz, R_k, lambda i: np.stack([n0[i], n1[i], n2[i]], axis=1))
+    d = np.maximum(d, np.abs(n0 * q0 + n1 * q1 + n2 * q2) - kh[:, 0] - ki - arm)
+    keep = np.flatnonzero(d < cut)
+    if len(keep) == 0:
+        return empty
+    si, k = si[keep], k[keep]
+    # 3. ... vs the member pieces: their spheres, and along the geometry's axis each piece's
+    #    box inside a flat cylinder (axis the piece normal, radius its in-plane half diagonal).
+    s, p = _expand(si, k, pieces)
+    g = gs[s]
+    a0, a1, a2 = c[0, s], c[1, s], c[2, s]
+    x0, x1, x2 = ax[0, s], ax[1, s], ax[2, s]
+    hg, rg, eg = h[g], r[g], e[g]
+    cen, nrm, hp, inf = pieces.centres, pieces.normals, pieces.half, pieces.inflate
+    q0, q1, q2 = cen[p, 0] - a0, cen[p, 1] - a1, cen[p, 2] - a2
+    along = q0 * x0 + q1 * x1 + q2 * x2
+    cn = nrm[p, 0] * x0 + nrm[p, 1] * x1 + nrm[p, 2] * x2  # signed: n . axis
+    acn = np.abs(cn)
+    diag = np.hypot(hp[p, 1], hp[p, 2])
+    lb = np.abs(along) - eg - (hp[p, 0] * acn + diag * np.sqrt(np.maximum(0.0, 1.0 - acn * acn)))
+    lb -= inf[p]
+    t = np.clip(along, -hg, hg)
+    w0, w1, w2 = q0 - t * x0, q1 - t * x1, q2 - t * x2
+    wn = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    lb = np.maximum(lb, wn - rg - pieces.radius[p])
+    keep = np.flatnonzero(lb < cut)
+    if len(keep) == 0:
+        return empty
+    s, p, g, lb = s[keep], p[keep], g[keep], lb[keep]
+    q0, q1, q2, w0, w1, w2, wn = (v[keep] for v in (q0, q1, q2, w0, w1, w2, wn))
+    x0, x1, x2, cn, along = (v[keep] for v in (x0, x1, x2, cn, along))
+    # 4. Separating directions (exact arm support, the piece's box support): the closest
+    #    core-segment point -> piece centre (u1 = w/|w|), the piece normal, the core axis.
+    A = pieces.axes[p]  # (M,3,3) columns: normal, second, third box axis
+    hp, inf = hp[p], inf[p]
+
+    def R_of(idx):
+        rows = sel[s[idx]] // G
+        gi = g[idx]
+        return X_WL[rows, shapes.link[gi], :3, :3] @ shapes.X_LG[gi, :3, :3]
+
+    ok = wn > 1e-12
+    inv = np.where(ok, 1.0 / np.where(ok, wn, 1.0), 0.0)
+    u0, u1, u2 = w0 * inv, w1 * inv, w2 * inv
+    sup = np.abs(u0 * A[:, 0, 0] + u1 * A[:, 1, 0] + u2 * A[:, 2, 0]) * hp[:, 0]
+    sup += np.abs(u0 * A[:, 0, 1] + u1 * A[:, 1, 1] + u2 * A[:, 2, 1]) * hp[:, 1]
+    sup += np.abs(u0 * A[:, 0, 2] + u1 * A[:, 1, 2] + u2 * A[:, 2, 2]) * hp[:, 2]
+    vz = u0 * x0 + u1 * x1 + u2 * x2
+    arm = _axis_support(shapes, g, vz, R_of, lambda i: np.stack([u0[i], u1[i], u2[i]], axis=1))
+    b = (u0 * q0 + u1 * q1 + u2 * q2) - sup - inf - arm
+    lb = np.where(ok, np.maximum(lb, b), lb)
+    # along +-n: |n.d| - half_0 - inflate - arm support along n
+    n0, n1, n2 = A[:, 0, 0], A[:, 1, 0], A[:, 2, 0]
+    arm = _axis_support(shapes, g, cn, R_of, lambda i: np.stack([n0[i], n1[i], n2[i]], axis=1))
+    b = np.abs(n0 * q0 + n1 * q1 + n2 * q2) - hp[:, 0] - inf - arm
+    lb = np.maximum(lb, b)
+    # along +-axis: |along| - axial extent - the piece box's support along the axis
+    sup = np.abs(cn) * hp[:, 0]
+    sup += np.abs(x0 * A[:, 0, 1] + x1 * A[:, 1, 1] + x2 * A[:, 2, 1]) * hp[:, 1]
+    sup += np.abs(x0 * A[:, 0, 2] + x1 * A[:, 1, 2] + x2 * A[:, 2, 2]) * hp[:, 2]
+    b = np.abs(along) - e[g] - sup - inf
+    lb = np.maximum(lb, b)
+    keep = lb < cut
+    rows = sel[s[keep]] // G
     g, p, lb = g[keep], p[keep], lb[keep]
     order = np.lexsort((lb, rows))
     return rows[order], g[order], p[order], lb[order]
