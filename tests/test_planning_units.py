@@ -583,3 +583,76 @@ def test_two_knot_position_spline_is_scipys_clamped_cubic():
         for nu in (0, 1, 2):
             assert np.array_equal(got(q, nu), ref(q, nu))
     assert np.allclose(got([s[0], s[1]], 1), 0.0)  # zero slope at both ends
+
+
+def test_waypoint_bounds_give_the_plain_all_pairs_answers():
+    """The bounded keep-out distance / clear mask, the box-pruned nearest test, the batched
+    cloud projector and the packed voxel thinning equal the plain computations: every
+    polygon's edges for every point, tree.query on every point, np.median per sample,
+    np.unique on rows. Edge cases: points inside a polygon and off its plane, far points, NaN
+    points, a two-vertex polygon, a polygon with a NaN vertex."""
+    from matplotlib.path import Path as MplPath
+    from scipy.spatial import cKDTree
+
+    from facewash.planning import waypoints as wp
+
+    rng = np.random.default_rng(21)
+    a = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    eye = np.column_stack([0.015 * np.cos(a), 0.01 * np.sin(a), 0.002 * np.sin(2 * a)])
+    mouth = eye * 1.5 + [0.0, -0.05, 0.004]
+    mouth[3] = np.nan  # a vertex lost
+    polys = [
+        eye + [0.03, 0.0, 0.0],
+        eye - [0.03, 0.0, 0.0],
+        mouth,
+        np.array([[0, 0.03, 0], [0.01, 0.03, 0]]),
+    ]
+    p = rng.uniform([-0.08, -0.09, -0.03], [0.08, 0.06, 0.03], (4000, 3))
+    p[:50] = polys[0][0] * 0.3 + [0.021, 0.0, 0.0]  # inside the first eye, in and off its plane
+    p[:50, 2] = np.linspace(-0.03, 0.03, 50)
+    p[60:65] = np.nan
+
+    def plain(p):
+        out = np.full(len(p), np.inf)
+        for poly in polys:
+            V = poly[np.all(np.isfinite(poly), axis=1)]
+            d = wp._seg_dist(p, V, np.roll(V, -1, axis=0)).min(axis=1)
+            if len(V) >= 3:
+                fr = wp.region_frame(V)
+                uvh = fr.to_uvh(p)
+                inside = MplPath(fr.to_uvh(V)[:, :2]).contains_points(uvh[:, :2])
+                d = np.where(inside & (np.abs(uvh[:, 2]) < 0.025), 0.0, d)
+            out = np.minimum(out, d)
+        return out
+
+    ref = plain(p)
+    assert np.array_equal(wp.keepout_distance(p, polys), ref, equal_nan=True)
+    assert np.sum(ref == 0) > 10 and np.sum(np.isnan(ref)) == 5
+    for need in (0.0, 0.008, 0.028, 0.1):
+        assert np.array_equal(wp._keepout_clear(p, polys, need), ref >= need)
+    # nearest-point test with the box prune
+    tree = cKDTree(rng.uniform(-0.02, 0.02, (500, 3)))
+    for r in (0.001, 0.01, 0.05):
+        d, _ = tree.query(np.nan_to_num(p, nan=1.0))
+        assert np.array_equal(wp._within(tree, p, r), (d <= r) & np.all(np.isfinite(p), axis=1))
+    # the projector's medians (odd and even counts, an outer layer and a far one)
+    cloud = np.column_stack([rng.uniform(-0.02, 0.02, (3000, 2)), rng.normal(0, 0.002, 3000)])
+    cloud[::7, 2] -= 0.02  # a far side below
+    fr = wp.RegionFrame(c=np.zeros(3), E=np.eye(3))
+    proj = wp._CloudProjector(cloud, fr, (np.full(2, -0.03), np.full(2, 0.03)), 0.002)
+    uv = rng.uniform(-0.025, 0.025, (300, 2))
+    h, on = proj(uv)
+    want = np.full(len(uv), np.nan)
+    for i, nb in enumerate(proj.tree.query_ball_point(uv, proj.radius)):
+        if len(nb) >= 3:
+            hh = proj.uvh[nb, 2]
+            want[i] = np.median(hh[hh >= hh.max() - 0.004])
+    assert np.array_equal(h, want, equal_nan=True) and np.array_equal(on, np.isfinite(want))
+    assert 0 < on.sum() < len(uv)
+    # voxel thinning
+    key = np.floor(rng.normal(0, 0.01, (5000, 3)) / 0.002).astype(np.int64)
+    first = np.sort(np.unique(key, axis=0, return_index=True)[1])
+    assert np.array_equal(wp._first_of_each_voxel(key), first)
+    key[0] = [-(2**40), 0, 2**40]  # a span too wide to pack: the row sort
+    first = np.sort(np.unique(key, axis=0, return_index=True)[1])
+    assert np.array_equal(wp._first_of_each_voxel(key), first)
