@@ -192,11 +192,9 @@ def _passes(D: np.ndarray, U: np.ndarray, start: np.ndarray, amax: float) -> np.
     # segments whose predecessor is consistent) are evaluated: a segment behind an
     # inconsistent one would be evaluated again once its predecessor changes.
     incons = ~at_hi
+    fronts = np.flatnonzero(incons & (st | ~incons[prv]))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        while True:
-            fronts = np.flatnonzero(incons & (st | ~incons[prv]))
-            if len(fronts) <= _SCALAR_BELOW:
-                break
+        while len(fronts) > _SCALAR_BELOW:
             xp = x[prv[fronts]]
             rest = st[fronts]
             keep = at_hi[fronts] & (rest | (xp == Ua[prv[fronts]]))
@@ -205,12 +203,18 @@ def _passes(D: np.ndarray, U: np.ndarray, start: np.ndarray, amax: float) -> np.
             if np.any(ev):
                 rows = fronts[ev]
                 new[ev] = _rates_batch(Da[rows], Da[prv[rows]], xp[ev], rest[ev], Ua[rows], amax)
-            changed = fronts[new != x[fronts]]
+            changed = new != x[fronts]
             x[fronts] = new
             incons[fronts] = False
-            nxt = changed + 1
-            nxt = nxt[nxt < n]
-            incons[nxt[~st[nxt]]] = True
+            # The next fronts are the successors that are inconsistent now: made so by a
+            # change, or inconsistent already behind this front.
+            succ = fronts + 1
+            inside = succ < n
+            succ, changed = succ[inside], changed[inside]
+            follows = ~st[succ]
+            succ, changed = succ[follows], changed[follows]
+            incons[succ[changed]] = True
+            fronts = succ[incons[succ]]
     left = np.flatnonzero(incons)
     if len(left):
         _scan(Da, Ua, st, at_hi, x, left, amax)
