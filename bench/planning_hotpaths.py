@@ -655,6 +655,11 @@ def main() -> None:
     U_ramp = speed / np.max(np.abs(D_ramp) / QD_MAX, axis=1) * 0.5
     Qr = Qp[0] + np.concatenate([[np.zeros(6)], np.cumsum(D_ramp * speed[:, None], axis=0)])
     Xr = kin.fk_flange_batch(Qr)
+    # Many short ramps (the speed changes every 10 samples): the planner's paths look like this
+    # (~1600 acceleration-limited runs of 1-60 segments in a p0 plan's 18 passes).
+    short = np.repeat(rng.choice([0.05, 0.3, 1.0, 3.0], n_path // 10 + 1), 10)[: n_path - 1]
+    short = np.convolve(short, np.ones(3) / 3, mode="same")
+    U_short = short / np.max(np.abs(D_ramp) / QD_MAX, axis=1) * 0.5
     # A face-like patch (sphere cap of 0.1 m radius, ~1 point/mm2) with keep-out rings on it,
     # three regions on it and the default raster parameters.
     xy = rng.uniform([-0.07, -0.09], [0.07, 0.07], (22000, 2))
@@ -815,6 +820,13 @@ def main() -> None:
             1,
             lambda: _prev_pass(D_ramp, U_ramp, amax),
             lambda: timing._pass(D_ramp, U_ramp, amax),
+        ),
+        (
+            "timing._pass vs at-limit scan",
+            f"N={n_path}, short ramps",
+            1,
+            lambda: _prev_pass(D_ramp, U_short, amax),
+            lambda: timing._pass(D_ramp, U_short, amax),
         ),
         (
             "time_parameterize vs at-limit",
