@@ -20,8 +20,10 @@ The bounds (all rigorous lower bounds of the signed distance, positive or negati
   the oriented box of its hull vertices (PCA axes), grown by its inflation radius (sphere
   pieces), a cluster by the box around its pieces' boxes.
 
-The pairs are culled hierarchically (the head's bounding sphere, clusters of pieces, pieces)
-before the per-pair directions, so the cost follows the number of nearby pairs.
+The pairs are culled hierarchically (the head's bounding sphere, clusters of pieces, their
+sub-clusters, pieces) before the per-pair directions, so the cost follows the number of nearby
+pairs. :func:`candidate_pairs` is the fast version; :func:`candidate_pairs_reference` the
+straightforward one (tests and benchmarks check the first against the second).
 
 Joint chain poses come from the Drake plant's own joint frames (see
 ``facewash.planning.head_model``, which builds the chain and checks this numpy FK against
@@ -114,6 +116,15 @@ class ArmShapes:
             H[b, :, j] = self.X_LG[g, :, 3]
             H[b, :3, W + j] = self.X_LG[g, :3, self.axis_index[g]]
         object.__setattr__(self, "_frames", (H, col, col + W))
+        # For _axis_support: alpha |u.axis| + beta sqrt(1 - (u.axis)^2) + gamma is a
+        # cylinder's (h, r, 0), a capsule's (h, 0, r) or a sphere's (0, 0, r) support along u;
+        # boxes and ellipsoids (``other``) need the full rotation.
+        e, kd = self.half, self.kind
+        cyl, caps, sph = kd == _CYL, kd == _CAPS, kd == _SPHERE
+        alpha = np.where(cyl | caps, e[:, 2], 0.0)
+        beta = np.where(cyl, e[:, 0], 0.0)
+        gamma = np.where(caps | sph, e[:, 0], 0.0)
+        object.__setattr__(self, "_support", (alpha, beta, gamma, (kd == _BOX) | (kd == _ELL)))
 
     @staticmethod
     def from_shapes(links: list[int], X_LG: list[np.ndarray], shapes: list[tuple]) -> ArmShapes:
@@ -172,7 +183,10 @@ class HeadPieces:
     radius), ``radius`` (P,) bounding sphere radii about the centres, ``normals`` (P,3) the
     direction to try as a separating axis (either sign; the thinnest box axis). Pieces are
     grouped into clusters (bounding spheres ``cluster_centres`` (K,3), ``cluster_radius`` (K,);
-    members ``members[ptr[k]:ptr[k + 1]]``) and the whole head bounded by one sphere."""
+    members ``members[ptr[k]:ptr[k + 1]]``) and the whole head bounded by one sphere. Each
+    cluster splits into sub-clusters (cells of half its edge; ``sub_*`` as ``cluster_*``; the
+    sub-clusters of cluster k are ``cluster_sub_ptr[k] .. cluster_sub_ptr[k + 1] - 1``, the
+    members of sub-cluster j ``members[sub_ptr[j]:sub_ptr[j + 1]]``)."""
 
     centres: np.ndarray
     axes: np.ndarray
@@ -187,6 +201,11 @@ class HeadPieces:
     ptr: np.ndarray
     head_centre: np.ndarray
     head_radius: float
+    sub_centres: np.ndarray | None = None
+    sub_radius: np.ndarray | None = None
+    sub_box: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+    sub_ptr: np.ndarray | None = None
+    cluster_sub_ptr: np.ndarray | None = None
 
     @staticmethod
     def build(
@@ -218,32 +237,64 @@ class HeadPieces:
         key = np.floor(cen / cluster_size).astype(np.int64)
         _, lab = np.unique(key, axis=0, return_inverse=True)
         lab = lab.reshape(-1)
-        members = np.argsort(lab, kind="stable")
+        # Sub-clusters: cells of half the edge (each inside one cluster cell).
+        sub_key = np.floor(cen / (0.5 * cluster_size)).astype(np.int64)
+        _, sub = np.unique(sub_key, axis=0, return_inverse=True)
+        sub = sub.reshape(-1)
+        members = np.lexsort((sub, lab))  # by cluster, then sub-cell
         counts = np.bincount(lab)
         ptr = np.r_[0, np.cumsum(counts)]
-        K = len(counts)
-        cc = np.empty((K, 3))
-        cr = np.empty(K)
-        bc, ba, bh, bi = np.empty((K, 3)), np.empty((K, 3, 3)), np.empty((K, 3)), np.empty(K)
+        ls, ss = lab[members], sub[members]
+        starts = np.flatnonzero(np.r_[True, (ls[1:] != ls[:-1]) | (ss[1:] != ss[:-1])])
+        sub_ptr = np.r_[starts, P]
+        cluster_sub_ptr = np.searchsorted(starts, ptr)
         signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T  # (8,3)
-        for k in range(K):
-            mem = members[ptr[k] : ptr[k + 1]]
-            lo = (cen[mem] - rad[mem, None]).min(axis=0)
-            hi = (cen[mem] + rad[mem, None]).max(axis=0)
-            cc[k] = 0.5 * (lo + hi)
-            cr[k] = float(np.max(np.linalg.norm(cen[mem] - cc[k], axis=1) + rad[mem]))
-            corners = cen[mem, None] + np.einsum("mij,cj->mci", axes[mem] * half[mem, None], signs)
-            corners = corners.reshape(-1, 3)
-            m = corners.mean(axis=0)
-            _, A = np.linalg.eigh(np.cov((corners - m).T))
-            t = (corners - m) @ A
-            tlo, thi = t.min(axis=0), t.max(axis=0)
-            bc[k], ba[k], bh[k] = m + A @ (0.5 * (tlo + thi)), A, 0.5 * (thi - tlo)
-            bi[k] = float(infl[mem].max())
+
+        def groups(slots: np.ndarray):
+            """Bounding spheres, oriented boxes of the groups members[slots[i] : slots[i + 1]]."""
+            K = len(slots) - 1
+            cc = np.empty((K, 3))
+            cr = np.empty(K)
+            bc, ba, bh, bi = np.empty((K, 3)), np.empty((K, 3, 3)), np.empty((K, 3)), np.empty(K)
+            for k in range(K):
+                mem = members[slots[k] : slots[k + 1]]
+                lo = (cen[mem] - rad[mem, None]).min(axis=0)
+                hi = (cen[mem] + rad[mem, None]).max(axis=0)
+                cc[k] = 0.5 * (lo + hi)
+                cr[k] = float(np.max(np.linalg.norm(cen[mem] - cc[k], axis=1) + rad[mem]))
+                box = axes[mem] * half[mem, None]
+                corners = (cen[mem, None] + np.einsum("mij,cj->mci", box, signs)).reshape(-1, 3)
+                m = corners.mean(axis=0)
+                _, A = np.linalg.eigh(np.cov((corners - m).T))
+                t = (corners - m) @ A
+                tlo, thi = t.min(axis=0), t.max(axis=0)
+                bc[k], ba[k], bh[k] = m + A @ (0.5 * (tlo + thi)), A, 0.5 * (thi - tlo)
+                bi[k] = float(infl[mem].max())
+            return cc, cr, (bc, ba, bh, bi)
+
+        cc, cr, cbox = groups(ptr)
+        sc, sr, sbox = groups(sub_ptr)
         hc = cc.mean(axis=0)
         hr = float(np.max(np.linalg.norm(cc - hc, axis=1) + cr))
         return HeadPieces(
-            cen, axes, half, infl, rad, normals, cc, cr, (bc, ba, bh, bi), members, ptr, hc, hr
+            cen,
+            axes,
+            half,
+            infl,
+            rad,
+            normals,
+            cc,
+            cr,
+            cbox,
+            members,
+            ptr,
+            hc,
+            hr,
+            sc,
+            sr,
+            sbox,
+            sub_ptr,
+            cluster_sub_ptr,
         )
 
 
@@ -464,24 +515,80 @@ def _axis_support(shapes: ArmShapes, g: np.ndarray, vz: np.ndarray, R, u) -> np.
     cylinders/capsules/spheres from ``vz = u.axis`` alone; for boxes/ellipsoids from the full
     rotation ``R(idx)`` (callable: (m,3,3) world rotations of the pairs ``idx``) and ``u``
     (callable: (m,3) directions of the pairs ``idx``)."""
-    kind = shapes.kind[g]
-    e = shapes.half[g]
-    avz = np.abs(vz)
-    out = e[:, 2] * avz + e[:, 0] * np.sqrt(np.maximum(0.0, 1.0 - vz * vz))  # cylinder
-    caps = kind == _CAPS
-    if caps.any():
-        out[caps] = e[caps, 2] * avz[caps] + e[caps, 0]
-    sph = kind == _SPHERE
-    if sph.any():
-        out[sph] = e[sph, 0]
-    other = np.flatnonzero((kind == _BOX) | (kind == _ELL))
+    alpha, beta, gamma, other = shapes._support
+    out = alpha[g] * np.abs(vz) + beta[g] * np.sqrt(np.maximum(0.0, 1.0 - vz * vz)) + gamma[g]
+    other = np.flatnonzero(other[g])
     if len(other):
+        go = g[other]
         v = np.einsum("mji,mj->mi", R(other), u(other))  # u in the geometry frame
-        eo = e[other]
+        eo = shapes.half[go]
         box = np.sum(eo * np.abs(v), axis=1)
         ell = np.sqrt(np.sum((eo * v) ** 2, axis=1))
-        out[other] = np.where(kind[other] == _BOX, box, ell)
+        out[other] = np.where(shapes.kind[go] == _BOX, box, ell)
     return out
+
+
+def _expand_ptr(sel: np.ndarray, k: np.ndarray, ptr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(selection index, slot) for every slot ``ptr[k] .. ptr[k + 1] - 1`` of each ``k``."""
+    counts = ptr[k + 1] - ptr[k]
+    total = int(counts.sum())
+    first = np.repeat(ptr[k] - (np.cumsum(counts) - counts), counts)
+    return np.repeat(sel, counts), first + np.arange(total)
+
+
+def _box_level(si, k, centres, radius, box, bounds, dirs=True) -> tuple[np.ndarray, np.ndarray]:
+    """The (selection index ``si``, group ``k``) pairs that a group of pieces (bounding sphere
+    ``centres[k]``, ``radius[k]``; oriented box ``box`` = (centres, axes, half extents,
+    inflation)) may have within the cut-off: the capsule-sphere gap, the box along the core
+    axis, then along (closest core point -> box centre) and along the box's thinnest axis."""
+    c, ax, gs, sel, X_WL, shapes, cut = bounds
+    G = len(shapes.kind)
+    g = gs[si]
+    a0, a1, a2 = c[0, si], c[1, si], c[2, si]
+    x0, x1, x2 = ax[0, si], ax[1, si], ax[2, si]
+    hg, rg, eg = shapes.seg[g], shapes.cap_radius[g], shapes.axial[g]
+    bc, ba, bh, bi = box
+    q0, q1, q2 = bc[k, 0] - a0, bc[k, 1] - a1, bc[k, 2] - a2
+    ext = bh[k, 0] * np.abs(x0 * ba[k, 0, 0] + x1 * ba[k, 1, 0] + x2 * ba[k, 2, 0])
+    ext += bh[k, 1] * np.abs(x0 * ba[k, 0, 1] + x1 * ba[k, 1, 1] + x2 * ba[k, 2, 1])
+    ext += bh[k, 2] * np.abs(x0 * ba[k, 0, 2] + x1 * ba[k, 1, 2] + x2 * ba[k, 2, 2])
+    d = np.abs(q0 * x0 + q1 * x1 + q2 * x2) - ext - bi[k] - eg
+    q0, q1, q2 = centres[k, 0] - a0, centres[k, 1] - a1, centres[k, 2] - a2
+    along = q0 * x0 + q1 * x1 + q2 * x2
+    t = np.clip(along, -hg, hg)
+    q0, q1, q2 = q0 - t * x0, q1 - t * x1, q2 - t * x2
+    sph = np.maximum(np.sqrt(q0 * q0 + q1 * q1 + q2 * q2) - rg, np.abs(along) - eg)
+    d = np.maximum(d, sph - radius[k])
+    keep = np.flatnonzero(d < cut)
+    si, k = si[keep], k[keep]
+    if len(si) == 0 or not dirs:
+        return si, k
+    a0, a1, a2, x0, x1, x2, hg, g = (v[keep] for v in (a0, a1, a2, x0, x1, x2, hg, g))
+    kb, kA, kh, ki = bc[k], ba[k], bh[k], bi[k]
+    q0, q1, q2 = kb[:, 0] - a0, kb[:, 1] - a1, kb[:, 2] - a2
+    t = np.clip(q0 * x0 + q1 * x1 + q2 * x2, -hg, hg)
+    w0, w1, w2 = q0 - t * x0, q1 - t * x1, q2 - t * x2
+    wn = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    ok = wn > 1e-12
+    inv = np.where(ok, 1.0 / np.where(ok, wn, 1.0), 0.0)
+    u0, u1, u2 = w0 * inv, w1 * inv, w2 * inv
+
+    def R_k(idx):
+        gi = g[idx]
+        return X_WL[sel[si[idx]] // G, shapes.link[gi], :3, :3] @ shapes.X_LG[gi, :3, :3]
+
+    sup = np.abs(u0 * kA[:, 0, 0] + u1 * kA[:, 1, 0] + u2 * kA[:, 2, 0]) * kh[:, 0]
+    sup += np.abs(u0 * kA[:, 0, 1] + u1 * kA[:, 1, 1] + u2 * kA[:, 2, 1]) * kh[:, 1]
+    sup += np.abs(u0 * kA[:, 0, 2] + u1 * kA[:, 1, 2] + u2 * kA[:, 2, 2]) * kh[:, 2]
+    vz = u0 * x0 + u1 * x1 + u2 * x2
+    arm = _axis_support(shapes, g, vz, R_k, lambda i: np.stack([u0[i], u1[i], u2[i]], axis=1))
+    d = np.where(ok, (u0 * q0 + u1 * q1 + u2 * q2) - sup - ki - arm, -np.inf)
+    n0, n1, n2 = kA[:, 0, 0], kA[:, 1, 0], kA[:, 2, 0]
+    vz = n0 * x0 + n1 * x1 + n2 * x2
+    arm = _axis_support(shapes, g, vz, R_k, lambda i: np.stack([n0[i], n1[i], n2[i]], axis=1))
+    d = np.maximum(d, np.abs(n0 * q0 + n1 * q1 + n2 * q2) - kh[:, 0] - ki - arm)
+    keep = np.flatnonzero(d < cut)
+    return si[keep], k[keep]
 
 
 def candidate_pairs(
@@ -497,12 +604,15 @@ def candidate_pairs(
     bound (m) of each one's signed distance: ``(rows, g, p, lower)`` (M,) each, sorted by row
     then bound. Every pair left out has a signed distance >= ``max_distance + tol``.
 
-    The bounds of :func:`candidate_pairs_reference` (so the same candidates and bounds, up to
-    rounding), computed cheaper: components as contiguous (M,) arrays (no einsum on small
-    axes); the arm's rotations only for boxes/ellipsoids (a cylinder's or capsule's support
-    along ``u`` needs only ``u . axis``); a cluster test per geometry as one matrix product;
-    and, for directions along the piece normal and the arm axis, the closed forms of the
-    support differences."""
+    Every bound of :func:`candidate_pairs_reference` (so its candidates' bounds up to
+    rounding, and no candidate it rules out), computed cheaper: components as contiguous (M,)
+    arrays (no einsum on small axes); the arm's rotations only for boxes/ellipsoids (a
+    cylinder's or capsule's support along ``u`` needs only ``u . axis``); the cluster sphere
+    test as one matrix product; closed forms along the piece normal and the arm axis. One more
+    level prunes before the pieces are expanded: sub-clusters (cells of half the cluster
+    edge), each bounded by its sphere, its box along the core axis, along (closest core point
+    -> box centre) and along its thinnest axis. So it may certify more pairs than the
+    reference, never fewer."""
     Q = np.asarray(Q, dtype=float)
     N = len(Q)
     G = len(shapes.kind)
@@ -532,74 +642,41 @@ def candidate_pairs(
     K = len(C)
     Bk = np.vstack([-2.0 * C.T, np.ones((1, K))])  # (4,K)
     CC = np.sum(C * C, axis=1)
+    reach = shapes.radius[:, None] + pieces.cluster_radius[None] + cut
+    thr = reach * reach + 1e-9 - CC[None]  # (G,K)
     si_l, k_l = [], []
-    for gg in np.unique(gs).tolist():
-        idx = np.flatnonzero(gs == gg)
-        cg = c[:, idx]
-        A = np.vstack([cg, np.sum(cg * cg, axis=0)[None]])  # (4,S_g)
-        reach = shapes.radius[gg] + pieces.cluster_radius + cut
-        thr = reach * reach + 1e-9 - CC
-        i, k = np.nonzero((A.T @ Bk) < thr[None])
-        si_l.append(idx[i])
+    if len(gs) * K <= 1 << 15:  # small: one product, the thresholds gathered per row
+        A = np.vstack([c, np.sum(c * c, axis=0)[None]])  # (4,S)
+        i, k = np.nonzero((A.T @ Bk) < thr[gs])
+        si_l.append(i)
         k_l.append(k)
+    else:  # large: one product per geometry (no (S,K) threshold array)
+        for gg in np.unique(gs).tolist():
+            idx = np.flatnonzero(gs == gg)
+            cg = c[:, idx]
+            A = np.vstack([cg, np.sum(cg * cg, axis=0)[None]])  # (4,S_g)
+            i, k = np.nonzero((A.T @ Bk) < thr[gg][None])
+            si_l.append(idx[i])
+            k_l.append(k)
     si = np.concatenate(si_l)
     k = np.concatenate(k_l)
     if len(si) == 0:
         return empty
-    g = gs[si]
-    a0, a1, a2 = c[0, si], c[1, si], c[2, si]
-    x0, x1, x2 = ax[0, si], ax[1, si], ax[2, si]
-    hg, rg, eg = h[g], r[g], e[g]
-    bc, ba, bh, bi = pieces.cluster_box
-    q0, q1, q2 = bc[k, 0] - a0, bc[k, 1] - a1, bc[k, 2] - a2
-    ext = bh[k, 0] * np.abs(x0 * ba[k, 0, 0] + x1 * ba[k, 1, 0] + x2 * ba[k, 2, 0])
-    ext += bh[k, 1] * np.abs(x0 * ba[k, 0, 1] + x1 * ba[k, 1, 1] + x2 * ba[k, 2, 1])
-    ext += bh[k, 2] * np.abs(x0 * ba[k, 0, 2] + x1 * ba[k, 1, 2] + x2 * ba[k, 2, 2])
-    d = np.abs(q0 * x0 + q1 * x1 + q2 * x2) - ext - bi[k] - eg
-    q0, q1, q2 = C[k, 0] - a0, C[k, 1] - a1, C[k, 2] - a2
-    along = q0 * x0 + q1 * x1 + q2 * x2
-    t = np.clip(along, -hg, hg)
-    q0, q1, q2 = q0 - t * x0, q1 - t * x1, q2 - t * x2
-    sph = np.maximum(np.sqrt(q0 * q0 + q1 * q1 + q2 * q2) - rg, np.abs(along) - eg)
-    d = np.maximum(d, sph - pieces.cluster_radius[k])
-    keep = np.flatnonzero(d < cut)
-    if len(keep) == 0:
+    bounds = (c, ax, gs, sel, X_WL, shapes, cut)
+    si, k = _box_level(
+        si, k, pieces.cluster_centres, pieces.cluster_radius, pieces.cluster_box, bounds, False
+    )
+    if len(si) == 0:
         return empty
-    si, k = si[keep], k[keep]
-    # ... and two separating directions per cluster box (as for the pieces below): the
-    # closest core-segment point -> box centre, and the box's thinnest axis.
-    a0, a1, a2, x0, x1, x2, hg = (v[keep] for v in (a0, a1, a2, x0, x1, x2, hg))
-    g = gs[si]
-    kb, kA, kh, ki = bc[k], ba[k], bh[k], bi[k]
-    q0, q1, q2 = kb[:, 0] - a0, kb[:, 1] - a1, kb[:, 2] - a2
-    t = np.clip(q0 * x0 + q1 * x1 + q2 * x2, -hg, hg)
-    w0, w1, w2 = q0 - t * x0, q1 - t * x1, q2 - t * x2
-    wn = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-    ok = wn > 1e-12
-    inv = np.where(ok, 1.0 / np.where(ok, wn, 1.0), 0.0)
-    u0, u1, u2 = w0 * inv, w1 * inv, w2 * inv
-
-    def R_k(idx):
-        gi = g[idx]
-        return X_WL[sel[si[idx]] // G, shapes.link[gi], :3, :3] @ shapes.X_LG[gi, :3, :3]
-
-    sup = np.abs(u0 * kA[:, 0, 0] + u1 * kA[:, 1, 0] + u2 * kA[:, 2, 0]) * kh[:, 0]
-    sup += np.abs(u0 * kA[:, 0, 1] + u1 * kA[:, 1, 1] + u2 * kA[:, 2, 1]) * kh[:, 1]
-    sup += np.abs(u0 * kA[:, 0, 2] + u1 * kA[:, 1, 2] + u2 * kA[:, 2, 2]) * kh[:, 2]
-    vz = u0 * x0 + u1 * x1 + u2 * x2
-    arm = _axis_support(shapes, g, vz, R_k, lambda i: np.stack([u0[i], u1[i], u2[i]], axis=1))
-    d = np.where(ok, (u0 * q0 + u1 * q1 + u2 * q2) - sup - ki - arm, -np.inf)
-    n0, n1, n2 = kA[:, 0, 0], kA[:, 1, 0], kA[:, 2, 0]
-    vz = n0 * x0 + n1 * x1 + n2 * x2
-    arm = _axis_support(shapes, g, vz, R_k, lambda i: np.stack([n0[i], n1[i], n2[i]], axis=1))
-    d = np.maximum(d, np.abs(n0 * q0 + n1 * q1 + n2 * q2) - kh[:, 0] - ki - arm)
-    keep = np.flatnonzero(d < cut)
-    if len(keep) == 0:
+    # ... then their sub-clusters (cells of half the edge), the same bounds.
+    si, k = _expand_ptr(si, k, pieces.cluster_sub_ptr)
+    si, k = _box_level(si, k, pieces.sub_centres, pieces.sub_radius, pieces.sub_box, bounds)
+    if len(si) == 0:
         return empty
-    si, k = si[keep], k[keep]
     # 3. ... vs the member pieces: their spheres, and along the geometry's axis each piece's
     #    box inside a flat cylinder (axis the piece normal, radius its in-plane half diagonal).
-    s, p = _expand(si, k, pieces)
+    s, j = _expand_ptr(si, k, pieces.sub_ptr)
+    p = pieces.members[j]
     g = gs[s]
     a0, a1, a2 = c[0, s], c[1, s], c[2, s]
     x0, x1, x2 = ax[0, s], ax[1, s], ax[2, s]
