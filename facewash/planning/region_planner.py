@@ -353,6 +353,9 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
     # cannot reach the waypoint at all) and the ideal attitude turned minimally from it.
     R0 = np.repeat(R_init[None], W, axis=0)
     R_ideal = np.stack([align_z(R_init, -n) for n in N])
+    # Waypoints that no attitude within max_tilt of the normal can reach (closed-form proof):
+    # the tilt cone is not searched for them.
+    beyond = reach_deficit(Pc, N, X_ET, cfg.max_tilt) > 0.0
     K = cfg.z_samples
     psi = np.linspace(0.0, 2 * np.pi, K, endpoint=False)
     Rz = np.stack([rot_z(a) for a in psi])
@@ -439,11 +442,13 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
             result is what it would get alone)."""
             idx = np.asarray(idx, dtype=int)
             found = np.zeros(len(idx), bool)
+            # Waypoints proven beyond reach at every attitude of the cone have no start there.
+            hopeless = beyond[idx]
             tilts = np.linspace(cfg.max_tilt / cfg.tilt_steps, cfg.max_tilt, cfg.tilt_steps)
             D = cfg.tilt_dirs
             thr = cfg.clearance + 0.001
             for tilt in tilts:
-                loc = np.flatnonzero(~found)
+                loc = np.flatnonzero(~found & ~hopeless)
                 if len(loc) == 0:
                     break
                 ii = idx[loc]
