@@ -11,7 +11,7 @@ Rows: the pieces alone; the Drake part alone (pieces given); the constructor, ea
 checker with every piece registered, ``ensure_all_registered()``, as the constructor did before
 the lazy registration) vs the lazy constructor (pieces registered by the first query that
 reaches them). Both set the same collision filters. ``same``: the pieces are bit-identical
-(centres, vertex arrays, order) / Drake's all-pairs minimum clearance on 100 random rows (0.3 m
+(centres, hull vertex arrays, order) / Drake's all-pairs minimum clearance on 100 random rows (0.3 m
 cut-off) of the baseline diagram equals the lazy checker's ``check_path`` (which registers only
 the pieces those rows reach), the eager one's, and ``check_path_drake`` after all are registered.
 Min (and median) over ``--rounds`` alternating rounds.
@@ -104,8 +104,9 @@ def current_drake(pieces: list, cfg: CellConfig):
     context = builder.Build().CreateDefaultContext()
     sg_context = sg.GetMyMutableContextFromRoot(context)
     for i, (c, pts) in enumerate(pieces):
+        v = head_model._hull_vertices(pts)  # the checker takes each piece's hull on registration
         g = GeometryInstance(
-            RigidTransform(c), Convex((pts - c).T.copy(), f"head_piece_{i}"), f"head_piece_{i}"
+            RigidTransform(c), Convex((v - c).T.copy(), f"head_piece_{i}"), f"head_piece_{i}"
         )
         g.set_proximity_properties(ProximityProperties())
         sg.RegisterGeometry(sg_context, src, sg.world_frame_id(), g)
@@ -165,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         rows["constructor (eager -> lazy)"][1].append(tc)
     base = baseline_drake(ref, cfg)
     same_pieces = len(ref) == len(got) and all(
-        np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+        np.array_equal(a[0], b[0]) and np.array_equal(a[1], head_model._hull_vertices(b[1]))
         for a, b in zip(ref, got, strict=True)
     )
     rng = np.random.default_rng(0)

@@ -121,10 +121,13 @@ def _cell_points(
 def _patch_pieces(
     points_B: np.ndarray, voxel: float, overlap: float, thickness: float
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(centre (3,), hull vertices (M,3)) of each convex piece in {B} (see the module
-    docstring). The point selection and the normals' ``eigh`` are batched over all cells;
-    the means and covariances stay per cell (numpy's per-array summation order, so the pieces
-    are bit-identical to a per-cell loop), the hulls are one ``ConvexHull`` per cell."""
+    """(centre (3,), points (M,3)) of each convex piece in {B} (see the module docstring): the
+    piece is the convex hull of its points (the cell's points moved +-``thickness`` / 2 along
+    the cell's normal), computed when the piece is registered with Drake
+    (:func:`_hull_vertices`), so pieces that no query reaches never pay for it. Cells whose
+    points are (nearly) collinear have no solid hull and give no piece. The point selection
+    and the normals' ``eigh`` are batched over all cells; the means and covariances stay per
+    cell (numpy's per-array summation order: the same floats as a per-cell loop)."""
     P = np.asarray(points_B, dtype=float)
     P = P[np.all(np.isfinite(P), axis=1)]
     key = np.floor(P / voxel).astype(np.int64)
@@ -139,16 +142,24 @@ def _patch_pieces(
         covs.append(np.cov((Q - c).T) if len(Q) > 3 else np.eye(3))
     if not Qs:
         return []
-    normals = np.linalg.eigh(np.stack(covs))[1][:, :, 0]  # same vectors as per-matrix calls
+    w, V = np.linalg.eigh(np.stack(covs))  # same vectors as per-matrix calls
+    normals = V[:, :, 0]
+    # Collinear points (second variance ~0) thicken to a flat set: no solid piece.
+    solid = w[:, 1] > 1e-12 * np.maximum(w[:, 2], 1e-300)
     out = []
-    for Q, c, n in zip(Qs, cs, normals, strict=True):
-        pts = np.vstack([Q + 0.5 * thickness * n, Q - 0.5 * thickness * n])
-        try:
-            pts = pts[ConvexHull(pts).vertices]  # only the hull's vertices matter
-        except QhullError:
-            continue
-        out.append((c, pts))
+    for Q, c, n, ok in zip(Qs, cs, normals, solid, strict=True):
+        if ok:
+            out.append((c, np.vstack([Q + 0.5 * thickness * n, Q - 0.5 * thickness * n])))
     return out
+
+
+def _hull_vertices(pts: np.ndarray) -> np.ndarray:
+    """The vertices (M,3) of the convex hull of ``pts`` (N,3) (all of them if qhull cannot
+    separate them; Drake then takes the hull itself)."""
+    try:
+        return pts[ConvexHull(pts).vertices]
+    except QhullError:
+        return pts
 
 
 class ClearanceQueryError(ValueError):
@@ -317,7 +328,7 @@ class HeadSphereChecker:
             shape, name = Sphere(self.radius), f"head_sphere_{i}"
         else:
             name = f"head_piece_{i}"
-            shape = Convex((self.pieces[i][1] - c).T.copy(), name)
+            shape = Convex((_hull_vertices(self.pieces[i][1]) - c).T.copy(), name)
         g = GeometryInstance(RigidTransform(c), shape, name)
         g.set_proximity_properties(ProximityProperties())
         gid = sg.RegisterGeometry(self.sg_context, self._src, sg.world_frame_id(), g)
