@@ -216,22 +216,10 @@ class HeadPieces:
         P = len(vertices)
         if P == 0:
             raise ValueError("HeadPieces.build: no pieces")
-        cen = np.empty((P, 3))
-        axes = np.empty((P, 3, 3))
-        half = np.empty((P, 3))
         infl = np.asarray(inflate, dtype=float).reshape(P)
-        for i, v in enumerate(vertices):
-            v = np.asarray(v, dtype=float).reshape(-1, 3)
-            m = v.mean(axis=0)
-            if len(v) >= 4:
-                _, A = np.linalg.eigh(np.cov((v - m).T))
-            else:
-                A = np.eye(3)
-            t = (v - m) @ A  # vertex coordinates along the box axes
-            lo, hi = t.min(axis=0), t.max(axis=0)
-            cen[i] = m + A @ (0.5 * (lo + hi))
-            half[i] = 0.5 * (hi - lo)
-            axes[i] = A
+        V = [np.asarray(v, dtype=float).reshape(-1, 3) for v in vertices]
+        n = np.fromiter(map(len, V), np.int64, P)
+        cen, axes, half = _segment_boxes(np.concatenate(V), np.r_[0, np.cumsum(n)[:-1]], n >= 4)
         rad = np.linalg.norm(half, axis=1) + infl
         normals = axes[:, :, 0]  # eigh: ascending variance, the thinnest axis first
         key = np.floor(cen / cluster_size).astype(np.int64)
@@ -249,27 +237,23 @@ class HeadPieces:
         sub_ptr = np.r_[starts, P]
         cluster_sub_ptr = np.searchsorted(starts, ptr)
         signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T  # (8,3)
+        corners = cen[members, None] + np.einsum(
+            "mij,cj->mci", axes[members] * half[members, None], signs
+        )  # (P,8,3): each piece's box corners, in member order
+        corners = corners.reshape(-1, 3)
 
         def groups(slots: np.ndarray):
             """Bounding spheres, oriented boxes of the groups members[slots[i] : slots[i + 1]]."""
-            K = len(slots) - 1
-            cc = np.empty((K, 3))
-            cr = np.empty(K)
-            bc, ba, bh, bi = np.empty((K, 3)), np.empty((K, 3, 3)), np.empty((K, 3)), np.empty(K)
-            for k in range(K):
-                mem = members[slots[k] : slots[k + 1]]
-                lo = (cen[mem] - rad[mem, None]).min(axis=0)
-                hi = (cen[mem] + rad[mem, None]).max(axis=0)
-                cc[k] = 0.5 * (lo + hi)
-                cr[k] = float(np.max(np.linalg.norm(cen[mem] - cc[k], axis=1) + rad[mem]))
-                box = axes[mem] * half[mem, None]
-                corners = (cen[mem, None] + np.einsum("mij,cj->mci", box, signs)).reshape(-1, 3)
-                m = corners.mean(axis=0)
-                _, A = np.linalg.eigh(np.cov((corners - m).T))
-                t = (corners - m) @ A
-                tlo, thi = t.min(axis=0), t.max(axis=0)
-                bc[k], ba[k], bh[k] = m + A @ (0.5 * (tlo + thi)), A, 0.5 * (thi - tlo)
-                bi[k] = float(infl[mem].max())
+            st = slots[:-1]
+            cm, rm = cen[members], rad[members]
+            lo = np.minimum.reduceat(cm - rm[:, None], st, axis=0)
+            hi = np.maximum.reduceat(cm + rm[:, None], st, axis=0)
+            cc = 0.5 * (lo + hi)
+            size = np.diff(slots)
+            owner = np.repeat(np.arange(len(st)), size)
+            cr = np.maximum.reduceat(np.linalg.norm(cm - cc[owner], axis=1) + rm, st)
+            bc, ba, bh = _segment_boxes(corners, 8 * st, np.ones(len(st), dtype=bool))
+            bi = np.maximum.reduceat(infl[members], st)
             return cc, cr, (bc, ba, bh, bi)
 
         cc, cr, cbox = groups(ptr)
@@ -296,6 +280,29 @@ class HeadPieces:
             sub_ptr,
             cluster_sub_ptr,
         )
+
+
+def _segment_boxes(
+    X: np.ndarray, starts: np.ndarray, pca: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Oriented bounding boxes of point groups ``X[starts[i]:starts[i + 1]]`` (the last to the
+    end; none empty): centres (K,3), axes (K,3,3) (columns: the covariance's eigenvectors,
+    ascending variance, where ``pca[i]``; else the identity) and half extents (K,3). All groups
+    in one pass (segment sums, one stacked ``eigh``); the box holds every point of its group
+    whatever rounding the axes carry (the extents are the points' own projections)."""
+    K = len(starts)
+    n = np.diff(np.r_[starts, len(X)])
+    owner = np.repeat(np.arange(K), n)
+    m = np.add.reduceat(X, starts, axis=0) / n[:, None]
+    D = X - m[owner]
+    cov = np.add.reduceat(D[:, :, None] * D[:, None, :], starts, axis=0)
+    A = np.broadcast_to(np.eye(3), (K, 3, 3)).copy()
+    if pca.any():
+        A[pca] = np.linalg.eigh(cov[pca] / (n[pca] - 1)[:, None, None])[1]
+    t = np.einsum("ni,nij->nj", D, A[owner])  # coordinates along the box axes
+    lo = np.minimum.reduceat(t, starts, axis=0)
+    hi = np.maximum.reduceat(t, starts, axis=0)
+    return m + np.einsum("kij,kj->ki", A, 0.5 * (lo + hi)), A, 0.5 * (hi - lo)
 
 
 def _axial_extent(kind: int, half: tuple) -> float:
