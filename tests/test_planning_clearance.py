@@ -163,6 +163,39 @@ def test_candidates_are_a_subset_of_the_reference_bounds(checker, planner_calls)
     assert kept > 100
 
 
+def test_piece_boxes_and_groups_enclose_their_members(checker):
+    """Each piece's oriented box holds its vertices; each cluster's and sub-cluster's box holds
+    its members' box corners and its sphere their spheres; the sub-clusters partition their
+    cluster's members; the head sphere holds every cluster sphere."""
+    _, _, pieces = checker._bounds
+    for i, (_, pts) in enumerate(checker.pieces):
+        t = (pts - pieces.centres[i]) @ pieces.axes[i]
+        assert np.all(np.abs(t) <= pieces.half[i] + 1e-12)
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+    corners = pieces.centres[:, None] + np.einsum(
+        "pij,cj->pci", pieces.axes * pieces.half[:, None], signs
+    )
+    levels = (
+        (pieces.ptr, pieces.cluster_centres, pieces.cluster_radius, pieces.cluster_box),
+        (pieces.sub_ptr, pieces.sub_centres, pieces.sub_radius, pieces.sub_box),
+    )
+    for ptr, cc, cr, (bc, ba, bh, _) in levels:
+        for k in range(len(ptr) - 1):
+            mem = pieces.members[ptr[k] : ptr[k + 1]]
+            assert len(mem) > 0
+            t = (corners[mem].reshape(-1, 3) - bc[k]) @ ba[k]
+            assert np.all(np.abs(t) <= bh[k] + 1e-12)
+            gap = np.linalg.norm(pieces.centres[mem] - cc[k], axis=1) + pieces.radius[mem]
+            assert np.all(gap <= cr[k] + 1e-12)
+    for k in range(len(pieces.ptr) - 1):
+        subs = range(pieces.cluster_sub_ptr[k], pieces.cluster_sub_ptr[k + 1])
+        assert pieces.sub_ptr[subs.start] == pieces.ptr[k]
+        assert pieces.sub_ptr[subs.stop] == pieces.ptr[k + 1]
+    gap = np.linalg.norm(pieces.cluster_centres - pieces.head_centre, axis=1)
+    assert np.all(gap + pieces.cluster_radius <= pieces.head_radius + 1e-12)
+    assert sorted(pieces.members.tolist()) == list(range(len(pieces.radius)))
+
+
 def test_numpy_chain_matches_drake_geometry_poses(checker):
     rng = np.random.default_rng(3)
     chain, shapes, _ = checker._bounds
