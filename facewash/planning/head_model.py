@@ -62,6 +62,7 @@ from facewash.planning.clearance_bounds import (
     candidate_pairs,
     geometry_poses,
 )
+from facewash.planning.clearance_upper import point_signed_distance
 from facewash.robot.rm65 import JOINT_NAMES, LINK_NAMES
 from facewash.robot.tool import ToolConfig
 from facewash.robot.transforms import invert, make_pose
@@ -294,6 +295,8 @@ class HeadSphereChecker:
         self._sphere_set: set = set()
         self._unfiltered: list = []  # registered, collision filter not applied yet
         self._bounds = self._make_bounds(piece_vertices, inflate)
+        # A point of each piece (its points' mean, inside their hull; a sphere's centre).
+        self._centre_array = np.asarray(self._piece_centres, dtype=float).reshape(-1, 3)
 
     # ------------------------------------------------------------------ lazy head pieces
     @property
@@ -460,10 +463,12 @@ class HeadSphereChecker:
         (m, default the checker's), ``inf`` beyond; rows with NaN give ``-inf``. A small
         ``max_distance`` (just above the clearance bound) makes a pass/fail check cheaper.
 
-        ``fail_below`` (m, optional) makes it a pass/fail check: a row stops at the first
-        Drake pair distance below it and reports that distance (below ``fail_below``, not
-        necessarily the row's minimum); rows at or above ``fail_below`` get their exact
-        values as without it.
+        ``fail_below`` (m, optional) makes it a pass/fail check: a row that a head piece's
+        centre proves closer than it (a rigorous upper bound of the signed distance,
+        :mod:`facewash.planning.clearance_upper`) fails without a Drake query and reports
+        that bound; otherwise a row stops at the first Drake pair distance below it and
+        reports that distance (either way below ``fail_below``, not necessarily the row's
+        minimum); rows at or above ``fail_below`` get their exact values as without it.
 
         Equal to :meth:`check_path_drake`: only the pairs that the bounds of
         :mod:`facewash.planning.clearance_bounds` cannot place beyond ``max_distance +
@@ -484,6 +489,20 @@ class HeadSphereChecker:
         if len(rows) == 0:
             return out
         starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+        if fail_below is not None:
+            # Rows that a piece centre proves closer than fail_below fail without Drake
+            # (facewash.planning.clearance_upper); they report that upper bound.
+            X_WG = geometry_poses(chain, shapes, Q[ok])
+            ub = point_signed_distance(shapes, g, X_WG[rows, g], self._centre_array[p])
+            row_ub = np.minimum.reduceat(ub, starts)
+            failed = row_ub < stop - 1e-9
+            if np.any(failed):
+                out[ok[rows[starts[failed]]]] = row_ub[failed]
+                keep = np.repeat(~failed, np.diff(np.r_[starts, len(rows)]))
+                rows, g, p, lb = rows[keep], g[keep], p[keep], lb[keep]
+                if len(rows) == 0:
+                    return out
+                starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
         ends = np.r_[starts[1:], len(rows)]
         arm_ids, piece_ids = self._arm_ids, self._piece_ids
         port = self.cell.scene_graph.get_query_output_port()
