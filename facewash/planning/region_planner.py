@@ -460,9 +460,7 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
                 ok = np.isfinite(Qc[..., 0])
                 if need_clear and np.any(ok):
                     ms, ds, ks = np.nonzero(ok)  # every feasible rung in one query
-                    c = ctx.checker.check_path(
-                        Qc[ms, ds, ks], cfg.clearance + 0.002, fail_below=thr
-                    )
+                    c = ctx.checker.check_path(Qc[ms, ds, ks], thr, fail_below=thr)
                     bad = c < thr
                     ok[ms[bad], ds[bad], ks[bad]] = False
                 has = np.flatnonzero(np.any(ok, axis=(1, 2)))
@@ -507,7 +505,8 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
                 ii, kk = np.nonzero(live)
                 if len(ii) == 0:
                     break
-                clear = ctx.checker.check_path(Qn[ii, kk], cfg.clearance + 0.002, fail_below=thr)
+                # Only pass/fail matters: pairs beyond thr need no query at all.
+                clear = ctx.checker.check_path(Qn[ii, kk], thr, fail_below=thr)
                 checked[ii, kk] = True
                 hit = clear < thr
                 Qn[ii[hit], kk[hit]] = np.nan
