@@ -309,43 +309,57 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     the bisection), and the better plan (valid first, then coverage) is returned; both went
     through the same verification. ``metrics['tilt_clamped']`` says which one it is."""
     t0 = time.perf_counter()
-    rp = _plan_region_ours(inp, ctx, clamp=False)
-    if rp.valid or rp.samples < 2:
-        return rp
-    rp2 = _plan_region_ours(inp, ctx, clamp=True)
+    # What both attempts share: the waypoints, normals and configuration scores (they do not
+    # depend on the clamping), the builder's segment memo; and each attempt's explanation of
+    # dropped waypoints, worked out only for the plan returned.
+    shared: dict = {"explain": {}}
+    rp = _plan_region_ours(inp, ctx, clamp=False, shared=shared)
+    if not (rp.valid or rp.samples < 2):
+        rp2 = _plan_region_ours(inp, ctx, clamp=True, shared=shared)
 
-    def rank(p: RegionPlan) -> tuple:
-        return (bool(p.valid), p.samples >= 2, float(p.metrics.get("coverage", 0.0)))
+        def rank(p: RegionPlan) -> tuple:
+            return (bool(p.valid), p.samples >= 2, float(p.metrics.get("coverage", 0.0)))
 
-    best = rp2 if rank(rp2) > rank(rp) else rp
-    best.planning_time = time.perf_counter() - t0
-    best.metrics["planning_time"] = best.planning_time
-    return best
+        rp = rp2 if rank(rp2) > rank(rp) else rp
+    explain = shared["explain"].get(bool(rp.metrics.get("tilt_clamped", False)))
+    if explain is not None:
+        explain(rp)
+    rp.planning_time = time.perf_counter() - t0
+    rp.metrics["planning_time"] = rp.planning_time
+    return rp
 
 
-def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> RegionPlan:
+def _plan_region_ours(
+    inp: RegionInput, ctx: PlanContext, clamp: bool, shared: dict | None = None
+) -> RegionPlan:
     t0 = time.perf_counter()
+    shared = {} if shared is None else shared
     cfg = ctx.cfg
     X_ET = cfg.tool.X_ET()
     r = cfg.tool.brush_radius
     pts = np.asarray(inp.points_B, dtype=float)
     if len(pts) < 10:
         return _failed(inp, "ours", f"region {inp.name!r} has only {len(pts)} points", t0)
-    cp = coverage_path(
-        pts,
-        inp.keepouts_B,
-        r,
-        cfg.line_spacing,
-        cfg.waypoint_step,
-        cfg.keepout_margin,
-        ctx.cloud_B,
-        outward_B=-np.asarray(inp.view_dir_B),
-    )
+    if "path" not in shared:
+        cp = coverage_path(
+            pts,
+            inp.keepouts_B,
+            r,
+            cfg.line_spacing,
+            cfg.waypoint_step,
+            cfg.keepout_margin,
+            ctx.cloud_B,
+            outward_B=-np.asarray(inp.view_dir_B),
+        )
+        N = None
+        if len(cp.points_B):
+            N = ctx.normals(cp.points_B, inp.view_dir_B)
+            N = smooth_along_pieces(N, cp.points_B, cp.piece, cfg.normal_smoothing)
+        shared["path"] = (cp, N)
+    cp, N = shared["path"]
     if len(cp.points_B) == 0:
         return _failed(inp, "ours", "no waypoint clear of the keep-out zones", t0)
     P = cp.points_B
-    N = ctx.normals(P, inp.view_dir_B)
-    N = smooth_along_pieces(N, P, cp.piece, cfg.normal_smoothing)
     Pc = P - cfg.press_depth * N
     R_init = np.asarray(inp.R_init, dtype=float)
     W = len(P)
@@ -399,16 +413,20 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
     # Region configuration: most waypoints with a feasible ideal rung (within the margins),
     # then the least joint motion along the ladder (forced jumps, e.g. J4 wrapping past its
     # +-178 deg limit, cost heavily), then the anchor pose's configuration.
-    scores = {}
-    for c in ALL_CONFIGS:
-        Qc = nodes_q(np.arange(W), np.ones(W), c)
-        n_ok = int(np.sum(np.any(np.isfinite(Qc[:, :, 0]), axis=1)))
-        if n_ok == 0:
-            scores[c] = (0, -np.inf, 0)
-            continue
-        _, cost = ladder_dp(Qc, psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
-        hint_bonus = int(inp.config_hint is not None and tuple(inp.config_hint) == c)
-        scores[c] = (n_ok, -round(cost, 1), hint_bonus)
+    # (The scores use the anchor attitude as it is, clamped or not: shared by both attempts.)
+    if "scores" not in shared:
+        scores = {}
+        for c in ALL_CONFIGS:
+            Qc = nodes_q(np.arange(W), np.ones(W), c)
+            n_ok = int(np.sum(np.any(np.isfinite(Qc[:, :, 0]), axis=1)))
+            if n_ok == 0:
+                scores[c] = (0, -np.inf, 0)
+                continue
+            _, cost = ladder_dp(Qc, psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
+            hint_bonus = int(inp.config_hint is not None and tuple(inp.config_hint) == c)
+            scores[c] = (n_ok, -round(cost, 1), hint_bonus)
+        shared["scores"] = scores
+    scores = shared["scores"]
     order = sorted(scores, key=scores.get, reverse=True)
     if scores[order[0]][0] == 0:
         # No ideal rung anywhere: the configurations reaching the initial attitude most often.
@@ -592,7 +610,8 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
     # is then reported), but nothing unexecutable is kept.
     pieces_dropped = []
     fail_count: dict[int, int] = {}
-    memo: dict = {}  # segments unchanged between the rebuilds are not built again
+    # Segments unchanged between the rebuilds (and the two attempts) are not built again.
+    memo: dict = shared.setdefault("memo", {})
     for _ in range(max(6, len(np.unique(pieces)))):
         builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B, inp.keepouts_B, memo=memo)
         traj = builder.build(X_knot, q_knot, pieces, N[kept], P[kept])
@@ -630,20 +649,26 @@ def _plan_region_ours(inp: RegionInput, ctx: PlanContext, clamp: bool) -> Region
     m["pieces"] = int(len(np.unique(pieces)))
     m["pieces_dropped"] = [int(p) for p in pieces_dropped]
     if any(f.startswith("coverage") for f in plan.failures):
-        why = explain_dropped(
-            np.setdiff1d(np.arange(W), kept_resolved),
-            np.setdiff1d(kept_resolved, kept),
-            Pc,
-            N,
-            R_init,
-            lambda i, R: bool(np.any(np.isfinite(q_of(_poses(R, Pc[i]), config)[:, 0]))),
-            Rz,
-            cfg,
-        )
-        m.update(why.metrics)
-        plan.failures = [
-            f"{f}: {why.text(W)}" if f.startswith("coverage") else f for f in plan.failures
-        ]
+        dropped = np.setdiff1d(np.arange(W), kept_resolved)
+        in_pieces = np.setdiff1d(kept_resolved, kept)
+
+        def explain(plan: RegionPlan) -> None:
+            why = explain_dropped(
+                dropped,
+                in_pieces,
+                Pc,
+                N,
+                R_init,
+                lambda i, R: bool(np.any(np.isfinite(q_of(_poses(R, Pc[i]), config)[:, 0]))),
+                Rz,
+                cfg,
+            )
+            plan.metrics.update(why.metrics)
+            plan.failures = [
+                f"{f}: {why.text(W)}" if f.startswith("coverage") else f for f in plan.failures
+            ]
+
+        shared.setdefault("explain", {})[bool(clamp)] = explain
     plan.planning_time = time.perf_counter() - t0
     m["planning_time"] = plan.planning_time
     return plan
