@@ -27,7 +27,14 @@ bounds (:mod:`facewash.planning.clearance_bounds`: the arm's FK from the plant's
 support functions of the arm primitives and of each piece's bounding box) certify most pairs
 farther than the cut-off, and only the remaining (geometry, piece) pairs are asked with
 ``ComputeSignedDistancePairClosestPoints``, nearest bound first. The values are Drake's, equal
-to ``check_path_drake`` (the all-pairs reference); on the planner's rows ~5-9x faster.
+to ``check_path_drake`` (the all-pairs reference); on the planner's rows ~5-9x faster. A
+pass/fail query (``fail_below``) also rejects rows that a piece's centre proves too close
+(:mod:`facewash.planning.clearance_upper`), without Drake.
+
+The pieces are registered with Drake lazily: a piece's hull is taken and the piece registered
+the first time a pair query needs it (Drake's registration of a ``Convex`` costs ~1-2 ms, and
+a plan reaches a third of the head); the all-pairs queries register the rest first. Region
+workers forked after the constructor register the pieces near their own regions.
 Joint vectors ``q`` in rad, poses 4x4 in {B}.
 """
 
