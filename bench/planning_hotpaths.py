@@ -459,20 +459,6 @@ def _bisect_batch(R0, R1, p, Rz, X_ET, margin):
     return attitude.bisect_weights(feas, len(R0))
 
 
-def _lazy_sequence(Qw: np.ndarray, n: int, rng: np.random.Generator) -> list[np.ndarray]:
-    """Ladders as the planner's lazy-clearance loop produces them: each a copy of the last
-    with one chosen rung removed at a random layer (a rung that collided)."""
-    seq, Q = [], Qw.copy()
-    for _ in range(n):
-        Q = Q.copy()
-        i = int(rng.integers(0, len(Q)))
-        ok = np.flatnonzero(np.isfinite(Q[i, :, 0]))
-        if len(ok) > 1:
-            Q[i, ok[rng.integers(0, len(ok))]] = np.nan
-        seq.append(Q)
-    return seq
-
-
 def _old_ik_flange_batch(X_BE, config, q_lower=Q_LOWER, q_upper=Q_UPPER, q_seed=None):
     X = np.asarray(X_BE, dtype=float)
     lo, hi = (np.asarray(v) for v in kin._check_limits(q_lower, q_upper))
@@ -694,7 +680,6 @@ def main() -> None:
     R0w = np.einsum("wij,jk->wik", R1w, Rotation.from_rotvec([0.5, -0.4, 0.2]).as_matrix())
     Rz = np.stack([attitude.rot_z(a) for a in psi])
     w_mid = np.full(W, 0.5)
-    lazy = _lazy_sequence(Qw, 40, rng)
 
     def loop(f, *xs):
         return lambda: [f(*a) for a in zip(*xs, strict=True)]
@@ -706,15 +691,6 @@ def main() -> None:
             1,
             lambda: _old_ladder_dp(Qw, psi, 0.02, np.radians(10)),
             lambda: attitude.ladder_dp(Qw, psi, 0.02, np.radians(10)),
-        ),
-        (
-            "ladder_dp, lazy re-runs",
-            f"40 edits, W={W} K={K}",
-            40,
-            lambda: [_old_ladder_dp(Q, psi, 0.02, np.radians(10)) for Q in lazy],
-            lambda: (
-                lambda c: [attitude.ladder_dp(Q, psi, 0.02, np.radians(10), cache=c) for Q in lazy]
-            )(attitude.LadderCache()),
         ),
         (
             "attitude.slerp",

@@ -466,32 +466,6 @@ def test_attitude_cross_product_is_numpys():
         assert np.array_equal(_cross(a, B), np.cross(a, B))
 
 
-def test_ladder_cache_reuses_unchanged_layers_with_the_same_result():
-    from facewash.planning.attitude import LadderCache
-
-    rng = np.random.default_rng(23)
-    psi = np.linspace(0.0, 2 * np.pi, 6, endpoint=False)
-    cache = LadderCache()
-    Q = np.cumsum(rng.normal(scale=0.08, size=(30, 6, 6)), axis=0)
-    for it in range(80):
-        # As in the planner's lazy clearance loop: rungs removed or a layer recomputed, from
-        # some layer on; now and then another shape or start pose.
-        Q = Q.copy()
-        i = int(rng.integers(0, len(Q)))
-        if it % 4 == 0:
-            Q[i] = Q[i] + rng.normal(scale=0.05, size=Q[i].shape)
-        else:
-            Q[i, rng.integers(0, 6, 2)] = np.nan
-        if it % 17 == 16:
-            Q = np.cumsum(rng.normal(scale=0.08, size=(int(rng.integers(2, 30)), 6, 6)), axis=0)
-        start = None if it % 5 else Q[0, 0] + 0.01
-        got = ladder_dp(Q, psi, 0.02, 0.12, start, cache=cache)
-        ref = _ladder_reference(Q, psi, 0.02, 0.12, start)
-        assert np.array_equal(got[0], ref[0]), it
-        assert got[1] == ref[1] or (np.isinf(got[1]) and np.isinf(ref[1])), it
-    assert 0 < cache.layers_reused < cache.layers_total  # the cache was actually used
-
-
 def test_timing_sweep_equals_the_sequential_scan_however_it_is_split(monkeypatch):
     """The fixed-point sweep of _passes (array rounds, then a python tail) gives the rates of
     the plain sequential scan with _largest_rate, bit for bit: all-array, all-python and the

@@ -19,14 +19,12 @@ kernels ``scipy.spatial.transform.Rotation`` runs, without its per-call array-AP
 so the results are the ones ``Rotation`` / ``Slerp`` give, at a fraction of the cost;
 :func:`slerp_batch` interpolates many pairs in one call and :func:`bisect_weights` bisects
 many waypoints with one feasibility call per step. :func:`ladder_dp` computes all edge costs in
-one batch; with a :class:`LadderCache` a re-run on a ladder changed from some layer on resumes
-there. All of these give exactly the results of the one-at-a-time formulations.
+one batch. All of these give exactly the results of the one-at-a-time formulations.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
@@ -44,7 +42,6 @@ __all__ = [
     "bisect_weight",
     "bisect_weights",
     "ladder_dp",
-    "LadderCache",
     "angle_between",
     "clamp_tilt",
     "tilt_cone",
@@ -258,33 +255,12 @@ def bisect_weights(
     return out
 
 
-@dataclass
-class LadderCache:
-    """What :func:`ladder_dp` keeps between calls on a ladder that changes from some layer on.
-
-    Pass the same instance to successive calls (e.g. the re-runs after clearance removed a few
-    rungs): the forward recursion up to the first layer whose joint vectors changed is taken
-    from the previous call (same values: it depends only on those layers), and only the edges
-    from there on are computed. Calls with another shape, ``psi``, weights or ``start_q`` start
-    afresh. Holds a copy of the last ladder and its (W,K) costs; not for concurrent use."""
-
-    key: tuple | None = None
-    Q: np.ndarray | None = None
-    back: np.ndarray | None = None
-    cost_after: np.ndarray | None = None
-    fin_after: list = field(default_factory=list)
-    last_after: list = field(default_factory=list)
-    layers_reused: int = 0
-    layers_total: int = 0
-
-
 def ladder_dp(
     Q: np.ndarray,
     psi: np.ndarray,
     rot_weight: float = 0.02,
     max_jump: float = np.radians(30.0),
     start_q: np.ndarray | None = None,
-    cache: LadderCache | None = None,
 ) -> tuple[np.ndarray, float]:
     """Choose one rung per layer of a ladder graph for the least joint motion.
 
@@ -297,8 +273,7 @@ def ladder_dp(
 
     Layers without a feasible rung are skipped (the chain continues from the last reachable
     one). The edge costs of all layer pairs are computed in one batch; only the recursion over
-    the layers is sequential. ``cache`` (a :class:`LadderCache`) reuses the unchanged leading
-    layers of the previous call (same result as without it).
+    the layers is sequential.
     """
     Q = np.asarray(Q, dtype=float)
     W, K, J = Q.shape
@@ -306,17 +281,6 @@ def ladder_dp(
     if W == 0:
         return np.zeros(0, int), 0.0
     psi = np.asarray(psi, dtype=float)
-    key = (
-        Q.shape,
-        psi.tobytes(),
-        float(rot_weight),
-        float(max_jump),
-        None if start_q is None else np.asarray(start_q, dtype=float).tobytes(),
-    )
-    i0 = 0  # first layer that differs from the cached ladder
-    if cache is not None and cache.key == key:
-        same = np.all((cache.Q == Q) | (np.isnan(cache.Q) & np.isnan(Q)), axis=(1, 2))
-        i0 = W if same.all() else int(np.argmin(same))
     feas = np.all(np.isfinite(Q), axis=2)
     infeas = ~feas
     any_feas = np.any(feas, axis=1).tolist()
@@ -331,36 +295,21 @@ def ladder_dp(
                 pairs.append((prev, i))
             prev = i
     pair_of = {i: n for n, (_, i) in enumerate(pairs)}
-    # Edges into the layers before i0 are not needed: the recursion resumes at i0.
-    n_keep = sum(1 for _, i in pairs if i < i0)
-    if n_keep < len(pairs):
-        dq = _max_abs_change(Q, np.array(pairs[n_keep:]))  # (P, K, K), NaN where a rung is out
+    if pairs:
+        dq = _max_abs_change(Q, np.array(pairs))  # (P, K, K), NaN where a rung is out
         np.nan_to_num(dq, copy=False, nan=INF)
         edge = dq + rot_weight * dpsi
         masked = np.where(dq <= max_jump, edge, INF)
     cols = np.arange(K)
-    if i0 == 0:
-        if start_q is not None:
-            d0 = np.max(np.abs(Q[0] - start_q), axis=1)
-            cost = np.where(feas[0], np.nan_to_num(d0, nan=INF), INF)
-        else:
-            cost = np.where(feas[0], 0.0, INF)
-        back = np.full((W, K), -1, dtype=int)
-        cost_after = np.empty((W, K))
-        fin_after, last_after = [False] * W, [-1] * W
-        last_ok = 0 if any_feas[0] else -1
-        cost_finite = bool(np.isfinite(cost).any())
-        cost_after[0], fin_after[0], last_after[0] = cost, cost_finite, last_ok
-        first = 1
-    else:  # resume after the last unchanged layer
-        back = cache.back.copy()
-        back[i0:] = -1
-        cost_after = cache.cost_after.copy()
-        fin_after, last_after = list(cache.fin_after), list(cache.last_after)
-        cost = cost_after[i0 - 1].copy()
-        cost_finite, last_ok = fin_after[i0 - 1], last_after[i0 - 1]
-        first = i0
-    for i in range(first, W):
+    if start_q is not None:
+        d0 = np.max(np.abs(Q[0] - start_q), axis=1)
+        cost = np.where(feas[0], np.nan_to_num(d0, nan=INF), INF)
+    else:
+        cost = np.where(feas[0], 0.0, INF)
+    back = np.full((W, K), -1, dtype=int)
+    last_ok = 0 if any_feas[0] else -1
+    cost_finite = bool(np.isfinite(cost).any())
+    for i in range(1, W):
         if any_feas[i]:
             n = pair_of.get(i)
             if n is None or not cost_finite:
@@ -369,7 +318,6 @@ def ladder_dp(
             else:
                 # Costs are finite or +inf (never NaN): a finite total exists iff a column
                 # minimum is.
-                n -= n_keep
                 total = cost[:, None] + masked[n]
                 best_prev = total.argmin(axis=0)
                 new = total[best_prev, cols]
@@ -386,13 +334,6 @@ def ladder_dp(
                 cost_finite = bool(np.isfinite(new).any())
             last_ok = i
         # (an unreachable layer is skipped: the previous costs carry over)
-        cost_after[i], fin_after[i], last_after[i] = cost, cost_finite, last_ok
-    if cache is not None:
-        cache.key, cache.Q = key, Q.copy()
-        cache.back, cache.cost_after = back, cost_after
-        cache.fin_after, cache.last_after = fin_after, last_after
-        cache.layers_reused += i0
-        cache.layers_total += W
     choice = np.full(W, -1, dtype=int)
     if last_ok < 0 or not cost_finite:
         return choice, INF
