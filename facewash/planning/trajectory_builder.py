@@ -146,16 +146,22 @@ class TrajectoryBuilder:
     def _clear_transit(self, Q: np.ndarray) -> np.ndarray:
         """:meth:`_clear` for a transit, which is kept only if every row passes: gives up at
         the first failure (a row without IK, or one below the clearance; every row then reads
-        ``-inf``), checking every 16th row first. Rows of a passing transit get exactly the
-        values of :meth:`_clear` (a transit through the head has most of its rows deep in it,
-        and those are the expensive queries)."""
+        ``-inf``), checking the middle row first, then every 16th row. Rows of a passing
+        transit get exactly the values of :meth:`_clear` (a transit through the head has most
+        of its rows deep in it, and those are the expensive queries)."""
         n = len(Q)
         fail = np.full(n, -np.inf)
         if n == 0 or not np.all(np.isfinite(Q)):
             return fail
-        coarse = np.arange(0, n, 16)
         out = np.full(n, np.nan)
         c = self.cfg.clearance  # a row below it fails the transit: pass/fail queries
+        # The middle row alone first (a transit through the head is deepest there), then
+        # every 16th row, then the rest.
+        mid = n // 2
+        out[mid] = self._clear(Q[mid : mid + 1], fail_below=c)[0]
+        if out[mid] < c:
+            return fail
+        coarse = np.flatnonzero(np.isnan(out[::16])) * 16
         out[coarse] = self._clear(Q[coarse], fail_below=c)
         if np.any(out[coarse] < c):
             return fail
@@ -287,9 +293,10 @@ class TrajectoryBuilder:
         tries = 0
         vias = self._via_poses(a, b)
         Qv = self._ik(np.stack(vias), 0.5 * (qa + qb), margins=True)  # every via in one call
-        for Xv, qv in zip(vias, Qv, strict=True):
-            c = self.cfg.clearance
-            if not np.all(np.isfinite(qv)) or self._clear(qv[None], fail_below=c)[0] < c:
+        c = self.cfg.clearance
+        clear_v = self._clear(Qv, fail_below=c)  # and their clearance (-inf without IK)
+        for Xv, qv, cv in zip(vias, Qv, clear_v, strict=True):
+            if not np.all(np.isfinite(qv)) or cv < c:
                 continue
             tries += 1
             legs = [
