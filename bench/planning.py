@@ -237,14 +237,14 @@ def main() -> int:
         summary.append(
             [
                 label,
-                f"{r['acquisition_s']:.1f}",
+                f"{r['acquisition_s']:.2f}",
                 "-" if r["simulate_s"] is None else f"{r['simulate_s']:.1f}",
                 f"{r['reconstruct_s']:.1f}",
                 str(r["workers"]),
                 f"{r['plan_paper_s']:.1f}",
                 f"{r['plan_ours_1_s']:.1f}",
-                f"{r['plan_ours_s']:.1f}",
-                f"{r['plan_ours_s'] / r['acquisition_s']:.1f}",
+                f"{r['plan_ours_s']:.2f}",
+                f"{r['plan_ours_s'] / r['acquisition_s']:.2f}",
                 "yes" if r["same_plan"] else "NO",
                 f"{r['valid_paper']}/{r['n_regions']}",
                 f"{r['valid_ours']}/{r['n_regions']}",
