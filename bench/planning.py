@@ -11,6 +11,8 @@ in-process (1 worker) as the same-run baseline of the parallel planner, and must
 plan; then the peak memory, parent and worker processes (``RUSAGE_CHILDREN``: the largest
 finished child), against the 3 GB target, and what the machine itself gives N processes at
 that moment (a pure-Python loop in N forked processes vs one: the ceiling of the speed-up).
+The same figure is taken for 2 processes just before each pose's parallel plan ("machine x"):
+on this shared 2-core machine it ranges from ~1.2 to 2, and the planning time with it.
 
 Head poses (x, y, z m of the head centre, yaw and pitch deg, see
 ``facewash.models.cell_config.head_pose``): four inside the arm's working band (the default, a
@@ -119,6 +121,28 @@ def _machine_parallelism(procs: int, n: int = 3_000_000) -> float:
     return procs * one / many
 
 
+class _MachineProbe:
+    """:func:`_machine_parallelism` between the measurements: two worker processes forked once,
+    at the start (while this process is small, so that their RSS does not enter the memory
+    figures later, as a fork of the grown process would), that run the pure-Python loop on
+    request: ``procs`` at once against one alone (the better of two tries each)."""
+
+    def __init__(self, procs: int = 2) -> None:
+        import multiprocessing
+
+        self.procs = procs
+        self.pool = multiprocessing.get_context("fork").Pool(procs)
+
+    def __call__(self, n: int = 2_000_000) -> float:
+        one = min(self.pool.apply(_spin, (n,)) for _ in range(2))
+        many = min(max(self.pool.map(_spin, [n] * self.procs, chunksize=1)) for _ in range(2))
+        return self.procs * one / many
+
+    def close(self) -> None:
+        self.pool.close()
+        self.pool.join()
+
+
 def _same_plan(a, b) -> bool:
     """Same regions, samples, validity and joint trajectories (to 1e-12 rad)."""
     if list(a.regions) != list(b.regions):
@@ -133,7 +157,11 @@ def _same_plan(a, b) -> bool:
 
 
 def bench_capture(
-    cap_dir: Path, regions: list[str] | None, sim_time: float | None, workers: int | None
+    cap_dir: Path,
+    regions: list[str] | None,
+    sim_time: float | None,
+    workers: int | None,
+    probe: _MachineProbe | None = None,
 ) -> dict:
     from facewash.perception.pipeline import reconstruct
     from facewash.regions.pipeline import segment
@@ -153,6 +181,8 @@ def bench_capture(
     rows = []
     results = {}
     for method in ("paper", "ours"):
+        if method == "ours" and probe is not None:
+            out["machine_x"] = probe()  # what the machine gives 2 processes just now
         t0 = time.perf_counter()
         res = plan_reconstruction(
             recon, fr, PlanConfig(), method, regions, cap, X_EC, workers=workers
@@ -191,13 +221,15 @@ def main() -> int:
         "--workers", type=int, default=None, help="planning processes (default: one per CPU)"
     )
     args = ap.parse_args()
+    n_workers = default_workers(999) if args.workers is None else args.workers
+    probe = _MachineProbe(2) if n_workers > 1 else None
     regions = args.regions.split(",") if args.regions else None
     runs = []
     if args.capture is not None:
         runs.append(
             (
                 "capture " + str(args.capture),
-                bench_capture(args.capture, regions, None, args.workers),
+                bench_capture(args.capture, regions, None, args.workers, probe),
             )
         )
     else:
@@ -222,7 +254,7 @@ def main() -> int:
             label = (
                 f"head at ({x:.2f}, {y:.2f}, {z:.2f}) m, yaw {yaw:.0f} deg, pitch {pitch:.0f} deg"
             )
-            runs.append((label, bench_capture(cap, regions, t_sim, args.workers)))
+            runs.append((label, bench_capture(cap, regions, t_sim, args.workers, probe)))
     summary = []
     for label, r in runs:
         print(f"\n=== {label}")
@@ -246,12 +278,13 @@ def main() -> int:
                 f"{r['plan_ours_s']:.2f}",
                 f"{r['plan_ours_s'] / r['acquisition_s']:.2f}",
                 "yes" if r["same_plan"] else "NO",
+                f"{r['machine_x']:.2f}" if "machine_x" in r else "-",
                 f"{r['valid_paper']}/{r['n_regions']}",
                 f"{r['valid_ours']}/{r['n_regions']}",
             ]
         )
     head = ["capture", "acq s", "sim s", "recon s", "workers", "plan paper s", "ours 1 proc s"]
-    head += ["plan ours s", "ours/acq", "same plan", "valid paper", "valid ours"]
+    head += ["plan ours s", "ours/acq", "same plan", "machine x", "valid paper", "valid ours"]
     w = [max(len(str(x[i])) for x in [head] + summary) for i in range(len(head))]
     print("\n=== totals (baseline = the published method, same reconstruction)")
     print("  ".join(h.rjust(w[i]) for i, h in enumerate(head)))
@@ -259,8 +292,12 @@ def main() -> int:
         print("  ".join(str(c).rjust(w[i]) for i, c in enumerate(s)))
     print(
         "(plan s: wall time with the workers shown; ours 1 proc s: the same plan in-process, "
-        f"same run; ours/acq: planning time over acquisition time; CPUs: {default_workers(999)})"
+        "same run; ours/acq: planning time over acquisition time; machine x: the throughput 2 "
+        "processes got just before the parallel plan, relative to one (2 = both cores free); "
+        f"CPUs: {default_workers(999)})"
     )
+    if probe is not None:
+        probe.close()  # its workers are waited for here: small, forked at the start
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
     nw = max((r["workers"] for _, r in runs), default=1)
