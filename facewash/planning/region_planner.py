@@ -48,7 +48,7 @@ from facewash.planning.attitude import (
     tilt_cone,
 )
 from facewash.planning.config import PlanConfig
-from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch
+from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch, rung_poses
 from facewash.planning.normals import estimate_normals
 from facewash.planning.reach import reach_deficit
 from facewash.planning.result import RegionPlan
@@ -382,10 +382,6 @@ def _plan_region_ours(
         phrase = reach_phrase(n, int(np.sum(side > 0)), float(np.max(d)), cfg.max_tilt)
         return f" ({n} of {W} waypoints: {phrase})"
 
-    def rungs(i: int, w: float) -> np.ndarray:
-        Ri = slerp(R0[i], R_ideal[i], w) if w < 1.0 else R_ideal[i]
-        return _poses(np.einsum("ij,kjl->kil", Ri, Rz), Pc[i])
-
     def q_of(X: np.ndarray, config) -> np.ndarray:
         """IK of rung poses X (...,4,4) in ``config`` within the limit and singularity
         margins (NaN rows where not)."""
@@ -397,18 +393,12 @@ def _plan_region_ours(
             singularity_margin=cfg.singularity_margin,
         )
 
-    def node_q_in(i: int, w: float, config, X: np.ndarray | None = None) -> np.ndarray:
-        return q_of(rungs(i, w) if X is None else X, config)
-
     def nodes_q(idx: np.ndarray, w: np.ndarray, config) -> np.ndarray:
-        """(M,K,6) rungs' IK of waypoints ``idx`` at weights ``w`` (M,) in one batch (row for
-        row what ``node_q_in(i, w_i, config)`` gives)."""
+        """(M,K,6) IK of the K rungs of waypoints ``idx`` at Slerp weights ``w`` (M,) between
+        their initial and ideal attitudes, in one batch."""
         idx = np.asarray(idx, dtype=int)
         Ri = slerp_batch(R0[idx], R_ideal[idx], np.asarray(w, dtype=float))
-        X = np.broadcast_to(np.eye(4), (len(idx) * K, 4, 4)).copy()
-        X[:, :3, :3] = np.einsum("mij,kjl->mkil", Ri, Rz).reshape(-1, 3, 3)
-        X[:, :3, 3] = np.repeat(Pc[idx], K, axis=0)
-        return q_of(X, config).reshape(len(idx), K, 6)
+        return q_of(rung_poses(Ri, Rz, Pc[idx]), config)
 
     # Region configuration: most waypoints with a feasible ideal rung (within the margins),
     # then the least joint motion along the ladder (forced jumps, e.g. J4 wrapping past its
@@ -471,9 +461,7 @@ def _plan_region_ours(
                     break
                 ii = idx[loc]
                 Rc = np.stack([tilt_cone(R_init, -N[i], float(tilt), D) for i in ii])
-                X = np.broadcast_to(np.eye(4), (len(ii) * D * K, 4, 4)).copy()
-                X[:, :3, :3] = np.einsum("mdij,kjl->mdkil", Rc, Rz).reshape(-1, 3, 3)
-                X[:, :3, 3] = np.repeat(Pc[ii], D * K, axis=0)
+                X = rung_poses(Rc.reshape(-1, 3, 3), Rz, np.repeat(Pc[ii], D, axis=0))
                 Qc = q_of(X, config).reshape(len(ii), D, K, 6)
                 ok = np.isfinite(Qc[..., 0])
                 if need_clear and np.any(ok):

@@ -27,7 +27,7 @@ import numpy as np
 
 from facewash.planning.attitude import align_z, bisect_weight, rot_z, slerp, tilt_cone
 from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
-from facewash.planning.joint_trajectory import ik_in_config_batch, unwrap_j6
+from facewash.planning.joint_trajectory import ik_in_config_batch, rung_poses, unwrap_j6
 from facewash.planning.result import RegionPlan
 from facewash.planning.timing import time_parameterize
 from facewash.planning.verify import region_metrics, verify_region
@@ -382,9 +382,7 @@ class TrajectoryBuilder:
         R_start = self.R_init
 
         def reach(R: np.ndarray) -> bool:
-            X = np.broadcast_to(np.eye(4), (len(self.Rz), 4, 4)).copy()
-            X[:, :3, :3] = np.einsum("ij,kjl->kil", R, self.Rz)
-            X[:, :3, 3] = pc
+            X = rung_poses(R[None], self.Rz, pc[None])[0]
             return bool(np.any(np.isfinite(self._ik(X, q_ref, margins=True)[:, 0])))
 
         if not reach(R_start):
@@ -394,22 +392,15 @@ class TrajectoryBuilder:
             cands = np.concatenate(
                 [tilt_cone(self.R_init, -n, float(t), cfg.tilt_dirs) for t in tilts]
             )
-            K = len(self.Rz)
-            X = np.broadcast_to(np.eye(4), (len(cands) * K, 4, 4)).copy()
-            X[:, :3, :3] = np.einsum("cij,kjl->ckil", cands, self.Rz).reshape(-1, 3, 3)
-            X[:, :3, 3] = pc
-            ok = np.any(np.isfinite(self._ik(X, q_ref, margins=True)[:, 0].reshape(-1, K)), 1)
+            X = rung_poses(cands, self.Rz, np.repeat(pc[None], len(cands), axis=0))
+            ok = np.any(np.isfinite(self._ik(X, q_ref, margins=True)[..., 0]), axis=1)
             if not np.any(ok):
                 return None
             R_start = cands[int(np.argmax(ok))]
         R_ideal = align_z(R_start, -n)
 
         def rungs(w: float):
-            Rw = slerp(R_start, R_ideal, w)
-            R = np.einsum("ij,kjl->kil", Rw, self.Rz)
-            X = np.broadcast_to(np.eye(4), (len(R), 4, 4)).copy()
-            X[:, :3, :3] = R
-            X[:, :3, 3] = pc
+            X = rung_poses(slerp(R_start, R_ideal, w)[None], self.Rz, pc[None])[0]
             Q = self._ik(X, q_ref, margins=True)
             return X, Q
 
