@@ -742,7 +742,7 @@ def main() -> None:
         ),
         (
             "rungs+IK, 1 call per waypoint",
-            f"W={W} K={K} (as ik_nodes)",
+            f"W={W} K={K} (as the region planner's rung IK)",
             W,
             lambda: _node_q_loop(
                 _old_slerp, _old_ik_flange_batch, R0w, R1w, pw, Rz, w_mid, X_ET, lo, hi

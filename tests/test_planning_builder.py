@@ -12,9 +12,9 @@ from facewash.planning.attitude import align_z
 from facewash.planning.config import PlanConfig
 from facewash.planning.head_model import HeadCloudChecker
 from facewash.planning.interpolation import step_sizes
-from facewash.planning.joint_trajectory import ALL_CONFIGS
+from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch
 from facewash.planning.region_planner import PlanContext
-from facewash.planning.trajectory_builder import TrajectoryBuilder, ik_in_config
+from facewash.planning.trajectory_builder import TrajectoryBuilder
 from facewash.planning.waypoints import keepout_distance
 from facewash.robot.kinematics import config_flags_batch
 from facewash.robot.transforms import make_pose
@@ -47,7 +47,7 @@ def _knots(scene, ys: list[float]):
     )
     X_ET = cfg.tool.X_ET()
     for config in ALL_CONFIGS:
-        Q = ik_in_config(X, X_ET, config)
+        Q = ik_in_config_batch(X, X_ET, config)
         if np.all(np.isfinite(Q)) and np.min(ctx.checker.check_path(Q)) >= cfg.clearance:
             return X, Q, config, P, N
     pytest.fail("no configuration reaches the test knots clear of the patch")

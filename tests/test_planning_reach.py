@@ -13,9 +13,9 @@ import pytest
 
 from facewash.planning.attitude import align_z, rot_z, tilt_cone
 from facewash.planning.config import PlanConfig
-from facewash.planning.joint_trajectory import ALL_CONFIGS
+from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch
 from facewash.planning.reach import reach_deficit, wrist_band
-from facewash.planning.region_planner import _poses, ik_nodes
+from facewash.planning.region_planner import _poses
 from facewash.robot.kinematics import fk_flange_batch
 from facewash.robot.rm65 import D1, D6, Q_LOWER, Q_UPPER
 
@@ -78,7 +78,8 @@ def test_a_positive_deficit_means_no_ik_at_any_attitude_of_the_cone():
             Rs += list(tilt_cone(R_ref, -n, float(t), 16))
         R = np.einsum("dij,kjl->dkil", np.stack(Rs), Rz).reshape(-1, 3, 3)
         reached = any(
-            np.any(np.isfinite(ik_nodes(_poses(R, p), X_ET, c)[:, 0])) for c in ALL_CONFIGS
+            np.any(np.isfinite(ik_in_config_batch(_poses(R, p), X_ET, c)[:, 0]))
+            for c in ALL_CONFIGS
         )
         assert reached == (di == 0.0), (p, di)
 

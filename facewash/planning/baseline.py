@@ -27,10 +27,10 @@ import numpy as np
 
 from facewash.planning.attitude import align_z, bisect_weight, slerp
 from facewash.planning.interpolation import fit_spline, sample_path
-from facewash.planning.joint_trajectory import ALL_CONFIGS
+from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch
 from facewash.planning.region_planner import PlanContext, RegionInput, _failed
 from facewash.planning.result import RegionPlan
-from facewash.planning.trajectory_builder import Trajectory, TrajectoryBuilder, ik_in_config
+from facewash.planning.trajectory_builder import Trajectory, TrajectoryBuilder
 from facewash.planning.waypoints import landmark_path
 from facewash.robot.kinematics import closest_to_seed, ik_tool
 from facewash.robot.transforms import make_pose
@@ -77,7 +77,9 @@ def plan_region_paper(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
             c: int(
                 np.sum(
                     np.isfinite(
-                        ik_in_config(np.stack([make_pose(R_init, p) for p in Pc]), X_ET, c)[:, 0]
+                        ik_in_config_batch(np.stack([make_pose(R_init, p) for p in Pc]), X_ET, c)[
+                            :, 0
+                        ]
                     )
                 )
             )
@@ -89,7 +91,7 @@ def plan_region_paper(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         return make_pose(slerp(R_init, align_z(R_init, -N[i]), w), Pc[i])
 
     def dual(i: int, w: float) -> bool:
-        return bool(np.all(np.isfinite(ik_in_config(pose(i, w)[None], X_ET, config))))
+        return bool(np.all(np.isfinite(ik_in_config_batch(pose(i, w)[None], X_ET, config))))
 
     knots, normals, kept = [], [], []
     for i in range(len(P)):
@@ -124,7 +126,7 @@ def plan_region_paper(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         contact.append(np.full(len(X), c))
     X_all = np.concatenate(parts)
     contact_all = np.concatenate(contact)
-    q0 = ik_in_config(K[:1], X_ET, config)[0]
+    q0 = ik_in_config_batch(K[:1], X_ET, config)[0]
     Q, fails = pointwise_ik(X_all, X_ET, q0)
     traj = Trajectory(
         X=X_all,

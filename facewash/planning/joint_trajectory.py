@@ -127,8 +127,7 @@ def ik_in_config_batch(
     (rad), lands on another configuration, or (``singularity_margin`` > 0, rad) has |q5| or
     |q3| below it. ``q_seed`` (6,) or (..., 6) picks the 2 pi turn per joint. Each row is the
     one a call on that pose alone gives (to the last bit), so a loop over waypoints that calls
-    the IK once per waypoint (``region_planner.ik_nodes`` + the singularity mask,
-    ``trajectory_builder.ik_in_config``) can hand all its (W, K) rung poses to one call."""
+    the IK once per waypoint can hand all its (W, K) rung poses to one call."""
     X = np.asarray(X_BT, dtype=float)
     if X.ndim < 2 or X.shape[-2:] != (4, 4):
         raise ValueError(f"X_BT: expected poses of shape (..., 4, 4), got {X.shape}")

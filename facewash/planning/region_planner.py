@@ -60,7 +60,6 @@ __all__ = [
     "RegionInput",
     "PlanContext",
     "plan_region_ours",
-    "ik_nodes",
     "DropReport",
     "explain_dropped",
     "reach_phrase",
@@ -149,18 +148,6 @@ def _poses(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     X[:, :3, :3] = R
     X[:, :3, 3] = p
     return X
-
-
-def ik_nodes(
-    X_BT: np.ndarray,
-    X_ET: np.ndarray,
-    config: tuple[int, int, int],
-    q_seed: np.ndarray | None = None,
-    limit_margin: float = 0.0,
-) -> np.ndarray:
-    """IK (K,6) of tool poses (K,4,4) in ``config``; NaN rows where unreachable, outside the
-    limits shrunk by ``limit_margin`` (rad) or landing on another configuration."""
-    return ik_in_config_batch(X_BT, X_ET, config, q_seed, limit_margin)
 
 
 def reach_phrase(beyond: int, too_far: int, deficit_max: float, max_tilt: float) -> str:

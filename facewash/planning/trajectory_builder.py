@@ -35,22 +35,7 @@ from facewash.planning.waypoints import cleanable_mask, keepout_distance
 from facewash.robot.kinematics import config_flags_batch, fk_flange_batch
 from facewash.robot.rm65 import QD_MAX
 
-__all__ = ["Trajectory", "TrajectoryBuilder", "ik_in_config"]
-
-
-def ik_in_config(
-    X_BT: np.ndarray,
-    X_ET: np.ndarray,
-    config: tuple[int, int, int],
-    q_seed: np.ndarray | None = None,
-    limit_margin: float = 0.0,
-    singularity_margin: float = 0.0,
-) -> np.ndarray:
-    """IK (N,6) rad of tool poses (N,4,4) in ``config``; NaN rows where unreachable, outside the
-    limits shrunk by ``limit_margin`` (rad), landing on another configuration, or (with
-    ``singularity_margin`` > 0) with |q5| or |q3| below it (wrist / elbow singularity).
-    (:func:`facewash.planning.joint_trajectory.ik_in_config_batch` on N poses.)"""
-    return ik_in_config_batch(X_BT, X_ET, config, q_seed, limit_margin, singularity_margin)
+__all__ = ["Trajectory", "TrajectoryBuilder"]
 
 
 @dataclass
@@ -126,10 +111,10 @@ class TrajectoryBuilder:
     def _ik(self, X, q_seed=None, margins=False):
         c = self.cfg
         if margins:
-            return ik_in_config(
+            return ik_in_config_batch(
                 X, self.X_ET, self.config, q_seed, c.limit_margin, c.singularity_margin
             )
-        return ik_in_config(X, self.X_ET, self.config, q_seed)
+        return ik_in_config_batch(X, self.X_ET, self.config, q_seed)
 
     def _clear(self, Q: np.ndarray, fail_below: float | None = None) -> np.ndarray:
         """Clearance (m) per row, exact up to clearance + 2 mm (``inf`` beyond: a pass).
