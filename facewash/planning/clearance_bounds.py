@@ -329,9 +329,13 @@ def chain_poses(chain: JointChain, Q: np.ndarray) -> np.ndarray:
     return out
 
 
-def geometry_poses(chain: JointChain, shapes: ArmShapes, Q: np.ndarray) -> np.ndarray:
-    """Poses X_WG (N,G,4,4) of the arm geometries for joint rows ``Q`` (N,n) rad."""
-    X_WL = chain_poses(chain, Q)
+def geometry_poses(
+    chain: JointChain, shapes: ArmShapes, Q: np.ndarray, X_WL: np.ndarray | None = None
+) -> np.ndarray:
+    """Poses X_WG (N,G,4,4) of the arm geometries for joint rows ``Q`` (N,n) rad (from the
+    chain bodies' poses ``X_WL`` (N,n,4,4) of :func:`chain_poses` when the caller has them)."""
+    if X_WL is None:
+        X_WL = chain_poses(chain, Q)
     return X_WL[:, shapes.link] @ shapes.X_LG[None]
 
 
@@ -413,11 +417,14 @@ def candidate_pairs_reference(
     Q: np.ndarray,
     max_distance: float,
     tol: float = 1e-4,
+    X_WL: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The (row, geometry, piece) triples whose signed distance may be below
     ``max_distance + tol`` (m), for finite joint rows ``Q`` (N,n) rad, and a rigorous lower
     bound (m) of each one's signed distance: ``(rows, g, p, lower)`` (M,) each, sorted by row
     then bound. Every pair left out has a signed distance >= ``max_distance + tol``.
+    ``X_WL`` (N,n,4,4): the chain bodies' poses of ``Q`` (:func:`chain_poses`), when the
+    caller has them already.
 
     The straightforward version (full (N*G) arrays, a dense rows x clusters matrix, the
     general support functions), kept as the reference of :func:`candidate_pairs` for the tests
@@ -605,11 +612,14 @@ def candidate_pairs(
     Q: np.ndarray,
     max_distance: float,
     tol: float = 1e-4,
+    X_WL: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The (row, geometry, piece) triples whose signed distance may be below
     ``max_distance + tol`` (m), for finite joint rows ``Q`` (N,n) rad, and a rigorous lower
     bound (m) of each one's signed distance: ``(rows, g, p, lower)`` (M,) each, sorted by row
     then bound. Every pair left out has a signed distance >= ``max_distance + tol``.
+    ``X_WL`` (N,n,4,4): the chain bodies' poses of ``Q`` (:func:`chain_poses`), when the
+    caller has them already.
 
     Every bound of :func:`candidate_pairs_reference` (so its candidates' bounds up to
     rounding, and no candidate it rules out), computed cheaper: components as contiguous (M,)
@@ -627,7 +637,8 @@ def candidate_pairs(
     if N == 0:
         return empty
     cut = float(max_distance) + float(tol)
-    X_WL = chain_poses(chain, Q)
+    if X_WL is None:
+        X_WL = chain_poses(chain, Q)
     c3, ax3 = _geometry_frames(X_WL, shapes)
     # 1. Each geometry's capsule (core segment, radius; axial extent) vs the head sphere.
     h, r, e = shapes.seg, shapes.cap_radius, shapes.axial

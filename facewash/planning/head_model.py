@@ -67,6 +67,7 @@ from facewash.planning.clearance_bounds import (
     HeadPieces,
     JointChain,
     candidate_pairs,
+    chain_poses,
     geometry_poses,
 )
 from facewash.planning.clearance_upper import point_signed_distance
@@ -492,14 +493,16 @@ class HeadSphereChecker:
         out[~finite] = -np.inf
         ok = np.flatnonzero(finite)
         chain, shapes, pieces = self._bounds
-        rows, g, p, lb = candidate_pairs(chain, shapes, pieces, Q[ok], md, self.bound_tol)
+        # The pass/fail bound below needs the arm's poses too: computed once, for both.
+        X_WL = chain_poses(chain, Q[ok]) if fail_below is not None else None
+        rows, g, p, lb = candidate_pairs(chain, shapes, pieces, Q[ok], md, self.bound_tol, X_WL)
         if len(rows) == 0:
             return out
         starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
         if fail_below is not None:
             # Rows that a piece centre proves closer than fail_below fail without Drake
             # (facewash.planning.clearance_upper); they report that upper bound.
-            X_WG = geometry_poses(chain, shapes, Q[ok])
+            X_WG = geometry_poses(chain, shapes, Q[ok], X_WL)
             ub = point_signed_distance(shapes, g, X_WG[rows, g], self._centre_array[p])
             row_ub = np.minimum.reduceat(ub, starts)
             failed = row_ub < stop - 1e-9
