@@ -297,18 +297,18 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     through the same verification. ``metrics['tilt_clamped']`` says which one it is."""
     t0 = time.perf_counter()
     # What both attempts share: the waypoints, normals and configuration scores (they do not
-    # depend on the clamping), the builder's segment memo; and each attempt's explanation of
-    # dropped waypoints, worked out only for the plan returned.
-    shared: dict = {"explain": {}}
-    rp = _plan_region_ours(inp, ctx, clamp=False, shared=shared)
+    # depend on the clamping) and the builder's segment memo. Each attempt's explanation of
+    # dropped waypoints is worked out only for the plan returned.
+    shared: dict = {}
+    rp, explain = _plan_region_ours(inp, ctx, clamp=False, shared=shared)
     if not (rp.valid or rp.samples < 2):
-        rp2 = _plan_region_ours(inp, ctx, clamp=True, shared=shared)
+        rp2, explain2 = _plan_region_ours(inp, ctx, clamp=True, shared=shared)
 
         def rank(p: RegionPlan) -> tuple:
             return (bool(p.valid), p.samples >= 2, float(p.metrics.get("coverage", 0.0)))
 
-        rp = rp2 if rank(rp2) > rank(rp) else rp
-    explain = shared["explain"].get(bool(rp.metrics.get("tilt_clamped", False)))
+        if rank(rp2) > rank(rp):
+            rp, explain = rp2, explain2
     if explain is not None:
         explain(rp)
     rp.planning_time = time.perf_counter() - t0
@@ -318,7 +318,9 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
 
 def _plan_region_ours(
     inp: RegionInput, ctx: PlanContext, clamp: bool, shared: dict | None = None
-) -> RegionPlan:
+) -> tuple[RegionPlan, Callable[[RegionPlan], None] | None]:
+    """One attempt of :func:`plan_region_ours`: the plan, and when its coverage falls short a
+    function that adds the explanation of the dropped waypoints to it (or None)."""
     t0 = time.perf_counter()
     shared = {} if shared is None else shared
     cfg = ctx.cfg
@@ -326,7 +328,7 @@ def _plan_region_ours(
     r = cfg.tool.brush_radius
     pts = np.asarray(inp.points_B, dtype=float)
     if len(pts) < 10:
-        return _failed(inp, "ours", f"region {inp.name!r} has only {len(pts)} points", t0)
+        return _failed(inp, "ours", f"region {inp.name!r} has only {len(pts)} points", t0), None
     if "path" not in shared:
         cp = coverage_path(
             pts,
@@ -345,7 +347,7 @@ def _plan_region_ours(
         shared["path"] = (cp, N)
     cp, N = shared["path"]
     if len(cp.points_B) == 0:
-        return _failed(inp, "ours", "no waypoint clear of the keep-out zones", t0)
+        return _failed(inp, "ours", "no waypoint clear of the keep-out zones", t0), None
     P = cp.points_B
     Pc = P - cfg.press_depth * N
     R_init = np.asarray(inp.R_init, dtype=float)
@@ -413,9 +415,8 @@ def _plan_region_ours(
         }
         order = sorted(c2, key=c2.get, reverse=True)
         if c2[order[0]] == 0:
-            return _failed(
-                inp, "ours", "unreachable: no IK solution at any waypoint" + _reach_note(), t0
-            )
+            why = "unreachable: no IK solution at any waypoint" + _reach_note()
+            return _failed(inp, "ours", why, t0), None
 
     def resolve(config):
         """Weights (bisection), clear rungs and the DP choice, in ``config``."""
@@ -562,12 +563,8 @@ def _plan_region_ours(
             break
     config, kept, choice, weights, Qn, R0_, Ri_, tilted = best
     if len(kept) == 0:
-        return _failed(
-            inp,
-            "ours",
-            f"unreachable: none of {W} waypoints has a collision-free IK" + _reach_note(),
-            t0,
-        )
+        why = f"unreachable: none of {W} waypoints has a collision-free IK" + _reach_note()
+        return _failed(inp, "ours", why, t0), None
     q_knot = Qn[kept, choice]
     X_knot = np.stack(
         [
@@ -623,6 +620,7 @@ def _plan_region_ours(
     m["tilt_clamped"] = bool(clamp)
     m["pieces"] = int(len(np.unique(pieces)))
     m["pieces_dropped"] = [int(p) for p in pieces_dropped]
+    explain = None
     if any(f.startswith("coverage") for f in plan.failures):
         dropped = np.setdiff1d(np.arange(W), kept_resolved)
         in_pieces = np.setdiff1d(kept_resolved, kept)
@@ -643,7 +641,6 @@ def _plan_region_ours(
                 f"{f}: {why.text(W)}" if f.startswith("coverage") else f for f in plan.failures
             ]
 
-        shared.setdefault("explain", {})[bool(clamp)] = explain
     plan.planning_time = time.perf_counter() - t0
     m["planning_time"] = plan.planning_time
-    return plan
+    return plan, explain
