@@ -78,7 +78,7 @@ def planner_rows(capture: Path | None, regions: list[str], frames: int) -> None:
     X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
     cfg = PlanConfig()
     t0 = time.perf_counter()
-    chk = HeadSphereChecker(recon.points_B, cfg.tool, X_EC, voxel=cfg.head_voxel)
+    chk = HeadSphereChecker(recon.points_B, cfg.tool, X_EC, voxel=cfg.collision.head_voxel)
     t_build = time.perf_counter() - t0
     calls: list[tuple[str, np.ndarray, float | None]] = []
     fast = chk.check_path

@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     P = np.asarray(recon.points_B, dtype=float)
     X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
     pcfg = PlanConfig()
-    v, ov, th = pcfg.head_voxel, 0.002, 0.001
+    v, ov, th = pcfg.collision.head_voxel, 0.002, 0.001
     cfg = CellConfig(X_BH=head_model._PARKED_HEAD, head_ellipsoid=(0.01, 0.01, 0.01))
     cfg.tool = pcfg.tool
     cfg.camera = CameraMount(X_EC=X_EC)

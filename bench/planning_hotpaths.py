@@ -668,8 +668,8 @@ def main() -> None:
         face_polys,
         pc.tool.brush_radius,
         pc.line_spacing,
-        pc.waypoint_step,
-        pc.keepout_margin,
+        pc.waypoints.step,
+        pc.waypoints.keepout_margin,
         face,
         np.array([0.0, 0.0, 1.0]),
     )

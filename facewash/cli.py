@@ -26,6 +26,24 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _add_config_options(p: argparse.ArgumentParser) -> None:
+    """``--config FILE`` and ``--set KEY=VALUE`` (repeatable) of the stage commands."""
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="YAML file of settings (sections reconstruction, regions, planning), or a "
+        "plan.json to plan with the configuration it was planned with",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one setting, e.g. planning.timing.qd_scale=0.4 (repeatable)",
+    )
+
+
 # --------------------------------------------------------------------------- demo (viz)
 def _add_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="simulate -> plan -> report on the built-in head")
@@ -83,9 +101,11 @@ def _add_reconstruct(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--registration",
         choices=["model", "chain", "arm"],
-        default="model",
-        help="frame-to-model ICP (default), the method's frame-to-frame chain, or arm poses only",
+        default=None,
+        help="frame-to-model ICP (default), the method's frame-to-frame chain, or arm poses "
+        "only (overrides the config's reconstruction.registration)",
     )
+    _add_config_options(p)
     p.set_defaults(func=_cmd_reconstruct)
 
 
@@ -100,6 +120,7 @@ def _add_regions(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("regions", help="anatomical and cleaning regions from a reconstruction")
     p.add_argument("recon", type=Path, help="folder written by 'facewash reconstruct'")
     p.add_argument("--out", type=Path, default=None, help="default: the recon folder")
+    _add_config_options(p)
     p.set_defaults(func=_cmd_regions)
 
 
@@ -122,13 +143,31 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="region planning processes (default: one per CPU; 1 = in this process)",
     )
+    _add_config_options(p)
     p.set_defaults(func=_cmd_plan)
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from facewash.planning.pipeline import plan_from_cli
+    """Plan with the effective config (defaults <- --config <- --set); print the summary;
+    0 when every planned region is valid, 1 when the plan was written but is invalid."""
+    from facewash.config import load_config, split_names
+    from facewash.planning.pipeline import plan
+    from facewash.viz.tables import summary_table
 
-    return plan_from_cli(args)
+    cfg = load_config(args.config, args.set)
+    result = plan(
+        args.capture,
+        args.out,
+        cfg.planning,
+        method=args.method,
+        regions=split_names(args.regions, "--regions"),
+        workers=args.workers,
+        recon_config=cfg.reconstruction,
+        region_config=cfg.regions,
+    )
+    print(summary_table(result))
+    print(f"plan written to {result.out_dir}")
+    return 0 if result.valid else 1
 
 
 # --------------------------------------------------------------------------- hardware

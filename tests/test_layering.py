@@ -6,7 +6,8 @@
   not via ``importlib.import_module("facewash.viz...")``.
 * ``cli.py`` is a thin layer: only the standard library at module level, no numerical
   library anywhere, every library entry point imported lazily, and each ``_cmd_*`` function
-  is one lazy import plus one delegating ``return``.
+  is lazy imports plus one delegating ``return``, or a few straight-line steps (load the
+  config, call the stage, print its summary) that end in a return.
 * Every public module-level function in facewash/ has a docstring and type hints (return and
   parameters).
 
@@ -209,16 +210,22 @@ def test_cli_is_a_thin_layer() -> None:
         body = [s for s in fn.body if not isinstance(s, ast.Expr) or not _is_str(s.value)]
         imports = [s for s in body if isinstance(s, ast.ImportFrom)]
         rest = [s for s in body if not isinstance(s, ast.ImportFrom)]
+        # Either 'lazy import + return library_call(...)', or the argument handling of a
+        # stage command: a few straight-line steps (assignments and calls, no branches or
+        # loops) that end in a return.
+        straight = all(isinstance(s, ast.Assign | ast.Expr) for s in rest[:-1])
         ok = (
             imports
             and all((s.module or "").startswith("facewash.") for s in imports)
-            and len(rest) == 1
-            and isinstance(rest[0], ast.Return)
-            and _is_delegating_call(rest[0].value)
+            and 1 <= len(rest) <= 8
+            and straight
+            and isinstance(rest[-1], ast.Return)
+            and (len(rest) > 1 or _is_delegating_call(rest[-1].value))
         )
         if not ok:
             problems.append(
-                f"{rel}:{fn.lineno} {fn.name} is not 'lazy import + return library_call(...)'"
+                f"{rel}:{fn.lineno} {fn.name} is not 'lazy import + return library_call(...)' "
+                "nor a few straight-line steps ending in a return"
             )
     # No loops/comprehensions doing work outside build_parser's sub-command registration.
     for fn in [n for n in tree.body if isinstance(n, ast.FunctionDef)]:

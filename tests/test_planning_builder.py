@@ -29,7 +29,7 @@ def scene():
     cloud = np.stack([np.full(yy.size, 0.45), 0.1 + yy.ravel(), 0.45 + zz.ravel()], axis=1)
     normals = np.tile([-1.0, 0.0, 0.0], (len(cloud), 1))
     cfg = PlanConfig()
-    checker = HeadCloudChecker(cloud, cfg.tool, voxel=cfg.head_voxel)
+    checker = HeadCloudChecker(cloud, cfg.tool, voxel=cfg.collision.head_voxel)
     ctx = PlanContext(cloud, normals, checker, cfg)
     R_init = align_z(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), [1, 0, 0])
     return ctx, R_init, R_init[:, 2].copy()
@@ -43,12 +43,15 @@ def _knots(scene, ys: list[float]):
     P = np.array([[0.45, 0.1 + y, 0.45] for y in ys])
     N = np.tile([-1.0, 0.0, 0.0], (len(P), 1))
     X = np.stack(
-        [make_pose(align_z(R_init, -n), p - cfg.press_depth * n) for p, n in zip(P, N, strict=True)]
+        [
+            make_pose(align_z(R_init, -n), p - cfg.interpolation.press_depth * n)
+            for p, n in zip(P, N, strict=True)
+        ]
     )
     X_ET = cfg.tool.X_ET()
     for config in ALL_CONFIGS:
         Q = ik_in_config_batch(X, X_ET, config)
-        if np.all(np.isfinite(Q)) and np.min(ctx.checker.check_path(Q)) >= cfg.clearance:
+        if np.all(np.isfinite(Q)) and np.min(ctx.checker.check_path(Q)) >= cfg.collision.clearance:
             return X, Q, config, P, N
     pytest.fail("no configuration reaches the test knots clear of the patch")
 
@@ -66,13 +69,13 @@ def test_a_stroke_crossing_a_keepout_lifts_off_where_it_crosses(scene):
         [mid + 0.002 * (a * u + b * v) for a, b in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
     )
     edge_knots = keepout_distance(P, [square]) - cfg.tool.brush_radius
-    assert np.all(edge_knots >= cfg.keepout_margin), edge_knots
+    assert np.all(edge_knots >= cfg.waypoints.keepout_margin), edge_knots
     # Without the keep-out the stroke runs straight over the square (the test can fail) ...
     b0 = TrajectoryBuilder(ctx, config, R_init, view)
     free = b0.build(X, Q, np.zeros(2, int), N, P)
     assert not np.any(free.bad), b0.stats["failing_segments"]
     edge0 = keepout_distance(free.X[:, :3, 3], [square]) - cfg.tool.brush_radius
-    assert np.any(free.contact & (edge0 < cfg.keepout_margin - 0.001))
+    assert np.any(free.contact & (edge0 < cfg.waypoints.keepout_margin - 0.001))
     # ... with it, the samples that cross are failures; repair cannot move the two stroke ends,
     # so the builder lifts off over the failing interval: every contact sample keeps the margin
     # and the rest of the trajectory keeps every check.
@@ -81,9 +84,9 @@ def test_a_stroke_crossing_a_keepout_lifts_off_where_it_crosses(scene):
     assert builder.stats.get("contact_splits", 0) >= 1
     assert not np.any(traj.bad), builder.stats["failing_segments"]
     edge = keepout_distance(traj.X[:, :3, 3], [square]) - cfg.tool.brush_radius
-    assert np.all(edge[traj.contact] >= cfg.keepout_margin - 0.001)
+    assert np.all(edge[traj.contact] >= cfg.waypoints.keepout_margin - 0.001)
     assert np.any(~traj.contact[1:-1])  # the lift-off between the two ends
-    assert ctx.checker.check_path(traj.Q).min() >= cfg.clearance
+    assert ctx.checker.check_path(traj.Q).min() >= cfg.collision.clearance
 
 
 def test_a_hop_between_strokes_keeps_every_check(scene):
@@ -97,10 +100,13 @@ def test_a_hop_between_strokes_keeps_every_check(scene):
     flags = config_flags_batch(traj.Q)
     assert np.all(flags == np.asarray(config))
     dp, dr = step_sizes(traj.X)
-    assert dp.max() <= cfg.max_step + 1e-9 and dr.max() <= cfg.max_rot_step + 1e-9
-    assert np.max(np.abs(np.diff(traj.Q, axis=0))) <= cfg.max_joint_step + 1e-9
+    assert (
+        dp.max() <= cfg.interpolation.max_step + 1e-9
+        and dr.max() <= cfg.interpolation.max_rot_step + 1e-9
+    )
+    assert np.max(np.abs(np.diff(traj.Q, axis=0))) <= cfg.timing.max_joint_step + 1e-9
     # The hop leaves the skin: off-contact samples between the strokes, all clear of the head.
     off = np.flatnonzero(~traj.contact)
     assert len(off) > 0
     clear = ctx.checker.check_path(traj.Q)
-    assert clear.min() >= cfg.clearance
+    assert clear.min() >= cfg.collision.clearance

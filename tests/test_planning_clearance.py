@@ -41,7 +41,7 @@ def recon():
 @pytest.fixture(scope="module")
 def checker(recon):
     cfg = PlanConfig()
-    return HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
+    return HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
 
 
 @pytest.fixture(scope="module")
@@ -389,8 +389,8 @@ def test_lazy_registration_equals_an_eagerly_registered_checker(recon, planner_c
     register the rest first and agree too."""
     calls, rp = planner_calls
     cfg = PlanConfig()
-    lazy = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
-    eager = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
+    lazy = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
+    eager = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
     eager.ensure_all_registered()
     assert lazy.n_registered == 0 and lazy.n_pieces == eager.n_registered > 50
     for Q, md in calls:
@@ -413,8 +413,8 @@ def test_lazy_registration_in_a_forked_worker(recon, planner_calls):
 
     _, rp = planner_calls
     cfg = PlanConfig()
-    lazy = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
-    eager = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
+    lazy = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
+    eager = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
     md = 0.03
     ctx = multiprocessing.get_context("fork")
     recv, send = ctx.Pipe(duplex=False)

@@ -40,7 +40,7 @@ def checker():
 
     recon = synthetic_recon(head_pose(0.52, 0.0, 0.37), 6000, seed=4)
     cfg = PlanConfig()
-    return HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.head_voxel)
+    return HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
 
 
 def test_point_distance_equals_drake_for_every_arm_geometry(checker):
@@ -134,9 +134,9 @@ def test_fail_below_rejects_only_rows_truly_below(checker):
     )
     Q = Q[np.all(np.isfinite(Q), axis=1)]
     assert len(Q) > 100
-    thr = cfg.clearance + 0.001
-    exact = checker.check_path_drake(Q, cfg.clearance + 0.002)
-    got = checker.check_path(Q, cfg.clearance + 0.002, fail_below=thr)
+    thr = cfg.collision.clearance + 0.001
+    exact = checker.check_path_drake(Q, cfg.collision.clearance + 0.002)
+    got = checker.check_path(Q, cfg.collision.clearance + 0.002, fail_below=thr)
     passing = exact >= thr
     assert passing.sum() > 10 and (~passing).sum() > 10
     np.testing.assert_array_equal(got[passing], exact[passing])

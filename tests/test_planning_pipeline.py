@@ -97,10 +97,13 @@ def test_ours_is_executable_by_construction(planned, name):
     X_fk = fk_flange_batch(Q) @ cfg.tool.X_ET()
     assert np.max(np.linalg.norm(X_fk[:, :3, 3] - X[:, :3, 3], axis=1)) < 1e-6
     dp, dr = step_sizes(X_fk)
-    assert dp.max() <= cfg.max_step + 1e-7 and dr.max() <= cfg.max_rot_step + 1e-6
-    assert np.max(np.abs(np.diff(Q, axis=0))) <= cfg.max_joint_step + 1e-7
+    assert (
+        dp.max() <= cfg.interpolation.max_step + 1e-7
+        and dr.max() <= cfg.interpolation.max_rot_step + 1e-6
+    )
+    assert np.max(np.abs(np.diff(Q, axis=0))) <= cfg.timing.max_joint_step + 1e-7
     assert np.all(np.diff(t) > 0)
-    assert rp.metrics["coverage"] >= cfg.coverage_min
+    assert rp.metrics["coverage"] >= cfg.verify.coverage_min
     assert rp.metrics["ik_failures"] == 0 and rp.metrics["configuration_flips"] == 0
     # The brush edge keeps its margin from the eyes, nostrils and mouth at every contact sample.
     assert rp.metrics.get("keepout_violations", 0) == 0
@@ -122,7 +125,7 @@ def test_clearance_against_the_true_head(planned, capture):
         _, _, Q = _read(ours.out_dir, name)
         clear = checker.check_path(Q[::3])
         # The plan's model is the noisy fused cloud; allow 2 mm of reconstruction error.
-        assert clear.min() >= PlanConfig().clearance - 0.002, (name, clear.min())
+        assert clear.min() >= PlanConfig().collision.clearance - 0.002, (name, clear.min())
 
 
 def test_the_executor_accepts_the_plan(planned):

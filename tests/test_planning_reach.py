@@ -48,11 +48,11 @@ def test_reach_deficit_is_zero_wherever_the_arm_actually_reaches():
     X = fk_flange_batch(Q) @ X_ET
     z = X[:, :3, 2]
     # Outward normal n: -z tilted by a random angle <= max_tilt about a random perpendicular.
-    a = rng.uniform(0.0, cfg.max_tilt, size=len(z))
+    a = rng.uniform(0.0, cfg.attitude.max_tilt, size=len(z))
     perp = np.cross(z, rng.normal(size=z.shape))
     perp /= np.linalg.norm(perp, axis=1, keepdims=True)
     n = -(np.cos(a)[:, None] * z + np.sin(a)[:, None] * perp)
-    d = reach_deficit(X[:, :3, 3], n, X_ET, cfg.max_tilt)
+    d = reach_deficit(X[:, :3, 3], n, X_ET, cfg.attitude.max_tilt)
     assert np.all(d == 0.0)
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facewash.planning.config import PlanConfig
+from facewash.planning.config import AttitudeConfig, PlanConfig
 from facewash.planning.pipeline import plan_reconstruction
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -32,7 +32,7 @@ def lateral_plans():
     out = {}
     for key, cfg in (
         ("tilt", PlanConfig()),
-        ("aligned", PlanConfig(max_tilt=math.radians(1.0), tilt_steps=1)),
+        ("aligned", PlanConfig(attitude=AttitudeConfig(max_tilt=math.radians(1.0), tilt_steps=1))),
     ):
         res = plan_reconstruction(recon, regions, cfg, "ours", ["left_lateral"])
         out[key] = (cfg, res.regions["left_lateral"])
@@ -60,8 +60,8 @@ def test_tilted_plans_keep_the_guarantees(lateral_plans, key):
         assert m["waypoints_tilt_cone"] > 0  # the cone is what kept the extra waypoints
     assert m["configuration_flips"] == 0 and m["samples_off_config"] == 0
     assert m["ik_failures"] == 0 and m["joint_limit_violations"] == 0
-    assert m["max_joint_step"] <= cfg.max_joint_step + 1e-7
-    assert m["max_translation_step"] <= cfg.max_step + 1e-7
-    assert m["min_clearance"] >= cfg.clearance
+    assert m["max_joint_step"] <= cfg.timing.max_joint_step + 1e-7
+    assert m["max_translation_step"] <= cfg.interpolation.max_step + 1e-7
+    assert m["min_clearance"] >= cfg.collision.clearance
     # The alignment error is measured at the samples against the cloud normals: reported.
     assert 0.0 <= m["normal_alignment_error_mean"] <= m["normal_alignment_error_max"] < np.pi / 2

@@ -26,7 +26,12 @@ from facewash.planning.attitude import (
     slerp,
     tilt_cone,
 )
-from facewash.planning.config import PlanConfig, PlanningError
+from facewash.planning.config import (
+    InterpolationConfig,
+    PlanConfig,
+    PlanningError,
+    WaypointConfig,
+)
 from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
 from facewash.planning.normals import estimate_normals
 from facewash.planning.timing import finite_differences, time_parameterize
@@ -182,10 +187,10 @@ def test_time_parameterisation_respects_every_limit_and_starts_and_ends_at_rest(
 
 
 def test_plan_config_rejects_nonsense_naming_the_field():
-    with pytest.raises(PlanningError, match="max_step"):
-        PlanConfig(max_step=0.0)
-    with pytest.raises(PlanningError, match="overlap"):
-        PlanConfig(overlap=1.0)
+    with pytest.raises(PlanningError, match=r"interpolation\.max_step"):
+        InterpolationConfig(max_step=0.0)
+    with pytest.raises(PlanningError, match=r"waypoints\.overlap"):
+        PlanConfig(waypoints=WaypointConfig(overlap=1.0))
     assert PlanConfig().line_spacing == pytest.approx(0.03)
 
 

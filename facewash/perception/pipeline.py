@@ -527,6 +527,19 @@ def summarize_reports(reports: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _cli_config(args: Any) -> ReconConfig:
+    """The reconstruction config of the command line: defaults <- ``--config`` <- ``--set``
+    <- ``--registration`` (when given)."""
+    from dataclasses import replace
+
+    from facewash.config import load_config
+
+    cfg = load_config(getattr(args, "config", None), getattr(args, "set", None)).reconstruction
+    if getattr(args, "registration", None):
+        cfg = replace(cfg, registration=args.registration)
+    return cfg
+
+
 def reconstruct_from_cli(args: Any) -> int:
     """``facewash reconstruct CAPTURE --out DIR [--registration model|chain|arm]``."""
     from facewash.io.capture import ensure_empty_dir
@@ -544,7 +557,7 @@ def reconstruct_from_cli(args: Any) -> int:
     if recording:  # the format's extension: expand the recording into OUT/capture first
         print(f"expanding the RealSense recording of {args.capture} into {out / 'capture'}")
         cap = load_capture(expand_recording(args.capture, out / "capture"))
-    cfg = ReconConfig(registration=getattr(args, "registration", "model"))
+    cfg = _cli_config(args)
     recon = reconstruct(cap, cfg, progress=True)
     save_reconstruction(recon, out, overwrite=True)
     print(summarize_reports(recon.frame_reports))

@@ -67,7 +67,7 @@ def plan_region_paper(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     if len(P) < 2:
         return _failed(inp, "paper", f"only {len(P)} landmarks in the region", t0)
     N = ctx.normals(P, inp.view_dir_B)
-    Pc = P - cfg.press_depth * N
+    Pc = P - cfg.interpolation.press_depth * N
     R_init = np.asarray(inp.R_init, dtype=float)
     if inp.config_hint is not None:
         config = tuple(inp.config_hint)
@@ -95,7 +95,7 @@ def plan_region_paper(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
 
     knots, normals, kept = [], [], []
     for i in range(len(P)):
-        w = bisect_weight(lambda w, i=i: dual(i, w), cfg.bisect_eps)
+        w = bisect_weight(lambda w, i=i: dual(i, w), cfg.attitude.bisect_eps)
         if w is None:
             continue
         knots.append(pose(i, w))
@@ -107,7 +107,7 @@ def plan_region_paper(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
 
     def lifted(X: np.ndarray) -> np.ndarray:
         Y = X.copy()
-        Y[:3, 3] -= cfg.standoff * Y[:3, 2]
+        Y[:3, 3] -= cfg.interpolation.standoff * Y[:3, 2]
         return Y
 
     parts = []
@@ -118,7 +118,10 @@ def plan_region_paper(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
         ([K[-1], lifted(K[-1])], False),
     ):
         _, X = sample_path(
-            fit_spline(np.stack(seg), cfg.L), cfg.max_step, cfg.max_rot_step, L=cfg.L
+            fit_spline(np.stack(seg), cfg.interpolation.L),
+            cfg.interpolation.max_step,
+            cfg.interpolation.max_rot_step,
+            L=cfg.interpolation.L,
         )
         if parts:
             X = X[1:]

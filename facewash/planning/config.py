@@ -1,7 +1,12 @@
-"""Configuration of the planning stage (``PlanConfig``) and its error type.
+"""Configuration of the planning stage (``PlanConfig``, nested by section) and its error type.
 
 Every length is in metres, every angle in radians, every time in seconds. Frames: the arm base
 {B} is the world of every plan; the tool TCP {T} has z pointing from the brush into the skin.
+
+``PlanConfig`` holds one frozen dataclass per section (``waypoints``, ``normals``, ``attitude``,
+``interpolation``, ``timing``, ``collision``, ``verify``) and the ``tool``. Each section checks
+its own fields; a bad value raises :class:`PlanningError` naming ``section.field``. Files and
+command lines reach it through :mod:`facewash.config` (YAML, strict: unknown keys refused).
 """
 
 from __future__ import annotations
@@ -14,7 +19,18 @@ import numpy as np
 
 from facewash.robot.tool import ToolConfig
 
-__all__ = ["PlanningError", "PlanConfig", "METHODS"]
+__all__ = [
+    "PlanningError",
+    "PlanConfig",
+    "WaypointConfig",
+    "NormalConfig",
+    "AttitudeConfig",
+    "InterpolationConfig",
+    "TimingConfig",
+    "CollisionConfig",
+    "VerifyConfig",
+    "METHODS",
+]
 
 METHODS: tuple[str, ...] = ("ours", "paper")
 
@@ -23,159 +39,222 @@ class PlanningError(ValueError):
     """Planning input is malformed (names the region, file or field)."""
 
 
+def _check(section: str, obj: Any, positive: tuple[str, ...] = (), non_negative=()) -> None:
+    """Raise :class:`PlanningError` for the first field of ``obj`` out of its range."""
+    for name in positive:
+        v = getattr(obj, name)
+        if not (np.isfinite(v) and v > 0):
+            raise PlanningError(f"PlanConfig.{section}.{name}={v} must be > 0")
+    for name in non_negative:
+        v = getattr(obj, name)
+        if not (np.isfinite(v) and v >= 0):
+            raise PlanningError(f"PlanConfig.{section}.{name}={v} must be >= 0")
+
+
 @dataclass(frozen=True)
-class PlanConfig:
-    """Parameters of the cleaning-trajectory planner (defaults in brackets).
+class WaypointConfig:
+    """Coverage raster on the region surface (``ours``)."""
 
-    Waypoints (``ours``: coverage raster on the region surface):
-        overlap [0.25]: share of the brush diameter that neighbouring raster lines overlap; the
-            line spacing is ``2 * brush_radius * (1 - overlap)`` (m).
-        waypoint_step [0.005 m]: spacing of waypoints along a raster line.
-        keepout_margin [0.008 m]: minimum distance from the brush edge to a keep-out zone
-            (eyes, nostrils, mouth opening); the brush centre stays ``brush_radius + margin``
-            away from every keep-out polygon (measured in the region's PCA plane, which can only
-            under-estimate the 3D distance: conservative).
-        min_line_length [0.004 m]: raster pieces shorter than this become a single waypoint.
-    Normals (growing spherical neighbourhood + PCA):
-        normal_k [30], normal_r0 [0.006 m], normal_dr [0.001 m], normal_rmax [0.03 m].
-        normal_smoothing [0.003 m]: ours smooths the waypoint normals along each raster piece
-            (Gaussian over arc length, this sigma) so the attitude does not jitter with noise.
-    Attitude:
-        bisect_eps [0.01]: tolerance on the Slerp weight between the initial (anchor view) and
-            the ideal (normal-aligned) attitude.
-        z_samples [24]: samples of the free rotation about the brush axis (ours only).
-        max_tilt [40 deg]: when no anchor view's attitude reaches a waypoint (or a repair
-            knot) at all, tilted attitudes on cones of ``tilt_steps`` [8] angles up to
-            ``max_tilt`` between the brush axis and the inward normal, ``tilt_dirs`` [12]
-            directions each, are tried (smallest tilt first) as the initial attitude, then
-            bisected towards the ideal as usual (the soft round brush still contacts the skin
-            tilted this far). Waypoints an anchor attitude reaches keep the plain bisection
-            from it (its tilt is not capped: see ``waypoint_tilt_max`` in the metrics); a
-            region whose plan is invalid is re-planned with those anchor attitudes first turned
-            to within ``max_tilt`` of the normal, and the better plan is kept.
-        singularity_margin [10 deg]: waypoint rungs keep |q5| and |q3| at least this far from
-            0 (wrist / elbow singularities) so interpolation between them stays well-conditioned.
-        limit_margin [3 deg]: waypoint rungs stay this far inside the joint limits, so samples
-            interpolated between them do not fall off a limit.
-        dp_max_jump [10 deg]: largest joint change between consecutive waypoints the ladder DP
-            accepts without a heavy penalty.
-        dp_rot_weight [0.1]: DP cost per radian of rotation about z, added to the joint
-            motion (rad) so equal-motion choices prefer a steady brush.
-    Interpolation:
-        L [0.1 m]: characteristic length of the SE(3) distance sqrt(|dp|^2 + (L dtheta)^2).
-        max_step [0.0012 m], max_rot_step [0.5 deg]: bounds on the TCP step between samples.
-        standoff [0.030 m]: approach / retreat distance along the tool axis.
-        press_depth [0.001 m]: the TCP goes this far below the surface along the inward normal.
-        hop_height [0.030 m]: lift-off between raster pieces separated by a keep-out zone.
-    Joint trajectory and timing:
-        max_joint_step [1 deg]: bound on any joint's change between samples (rad).
-        qd_scale [0.5]: share of the RM65 joint speed limits used.
-        qdd_max [5.0 rad/s^2]: joint acceleration bound (the vendor publishes none; the JSON API
-            caps it at 52 rad/s^2).
-        tcp_speed [0.050 m/s]: TCP speed limit near the face; tcp_rot_speed [0.8 rad/s].
-        repair_iterations [6]: passes of the per-sample repair loop (ours only).
-    Collision:
-        clearance [0.010 m]: minimum distance of any arm link, the camera or the housing to
-            the head (the brush may touch).
-        head_model ["patches"]: the head for clearance queries, built from the fused cloud:
-            "patches" = overlapping convex pieces of ``head_voxel`` [0.012 m] cells (thickened
-            by 1 mm), "spheres" = spheres of ``head_sphere_radius`` [0.005 m] on a
-            ``head_voxel`` grid (use 0.005 m then). Either way clearances are lower bounds of
-            the clearance to the cloud's surface (see ``facewash.planning.head_model``).
-    Coverage:
-        coverage_min [0.95]: share of the region's cleanable points (those outside the
-            keep-out margin) within the brush radius of the contact path needed for ``valid``.
-    """
-
-    tool: ToolConfig = field(default_factory=ToolConfig)
+    # share of the brush diameter that neighbouring raster lines overlap (line spacing is
+    # 2 * brush_radius * (1 - overlap)), in [0, 1)
     overlap: float = 0.25
-    waypoint_step: float = 0.005
+    # spacing of waypoints along a raster line (m)
+    step: float = 0.005
+    # minimum distance from the brush edge to a keep-out zone (eyes, nostrils, mouth opening);
+    # measured in the region's PCA plane, which can only under-estimate it (m)
     keepout_margin: float = 0.008
+    # raster pieces shorter than this become a single waypoint (m)
     min_line_length: float = 0.004
-    normal_k: int = 30
-    normal_r0: float = 0.006
-    normal_dr: float = 0.001
-    normal_rmax: float = 0.03
-    normal_smoothing: float = 0.003
+
+    def __post_init__(self) -> None:
+        _check("waypoints", self, ("step",), ("keepout_margin", "min_line_length"))
+        if not (0.0 <= self.overlap < 1.0):
+            raise PlanningError(f"PlanConfig.waypoints.overlap={self.overlap} must be in [0, 1)")
+
+
+@dataclass(frozen=True)
+class NormalConfig:
+    """Surface normals: a growing spherical neighbourhood + PCA."""
+
+    # points the neighbourhood must hold (>= 3)
+    k: int = 30
+    # first radius of the neighbourhood (m)
+    r0: float = 0.006
+    # radius increment (m)
+    dr: float = 0.001
+    # largest radius (m)
+    rmax: float = 0.03
+    # sigma of the Gaussian smoothing of waypoint normals along a raster piece (m, 0 = off)
+    smoothing: float = 0.003
+
+    def __post_init__(self) -> None:
+        _check("normals", self, ("r0", "dr", "rmax"), ("smoothing",))
+        if self.k < 3:
+            raise PlanningError(f"PlanConfig.normals.k={self.k} must be >= 3")
+
+
+@dataclass(frozen=True)
+class AttitudeConfig:
+    """Tool attitude per waypoint: Slerp bisection, free brush rotation, tilt cone, ladder DP.
+
+    When no anchor view's attitude reaches a waypoint (or a repair knot) at all, tilted
+    attitudes on cones of ``tilt_steps`` angles up to ``max_tilt`` between the brush axis and
+    the inward normal, ``tilt_dirs`` directions each, are tried (smallest tilt first) as the
+    initial attitude, then bisected towards the ideal as usual (the soft round brush still
+    contacts the skin tilted this far). Waypoints an anchor attitude reaches keep the plain
+    bisection from it (its tilt is not capped: see ``waypoint_tilt_max`` in the metrics); a
+    region whose plan is invalid is re-planned with those anchor attitudes first turned to
+    within ``max_tilt`` of the normal, and the better plan is kept."""
+
+    # tolerance on the Slerp weight between the initial (anchor view) and the ideal
+    # (normal-aligned) attitude
     bisect_eps: float = 0.01
+    # samples of the free rotation about the brush axis (ours only)
     z_samples: int = 24
+    # largest tilt between brush axis and inward normal on the tilt cones, in (0, pi/2) (rad)
     max_tilt: float = math.radians(40.0)
+    # cone angles up to max_tilt (smallest first)
     tilt_steps: int = 8
+    # directions on each cone
     tilt_dirs: int = 12
+    # waypoint rungs keep |q5| and |q3| at least this far from 0 (rad)
     singularity_margin: float = math.radians(10.0)
+    # waypoint rungs stay this far inside the joint limits (rad)
     limit_margin: float = math.radians(3.0)
+    # largest joint change between consecutive waypoints the ladder DP takes unpenalised (rad)
     dp_max_jump: float = math.radians(10.0)
+    # DP cost per radian of rotation about the brush axis (rad of joint motion per rad)
     dp_rot_weight: float = 0.1
+
+    def __post_init__(self) -> None:
+        _check("attitude", self, ("bisect_eps",), ("singularity_margin", "limit_margin"))
+        if not (0.0 < self.max_tilt < math.pi / 2):
+            raise PlanningError(
+                f"PlanConfig.attitude.max_tilt={self.max_tilt} rad not in (0, pi/2)"
+            )
+        for name in ("tilt_steps", "tilt_dirs", "z_samples"):
+            if getattr(self, name) < 1:
+                raise PlanningError(f"PlanConfig.attitude.{name}={getattr(self, name)}: >= 1")
+
+
+@dataclass(frozen=True)
+class InterpolationConfig:
+    """SE(3) arc-length splines between knots, approach, press and hops."""
+
+    # characteristic length of the SE(3) distance sqrt(|dp|^2 + (L dtheta)^2) (m)
     L: float = 0.1
+    # largest TCP translation between samples (m)
     max_step: float = 0.0012
+    # largest TCP rotation between samples (rad)
     max_rot_step: float = math.radians(0.5)
+    # approach / retreat distance along the tool axis (m)
     standoff: float = 0.030
+    # the TCP goes this far below the surface along the inward normal (m)
     press_depth: float = 0.001
+    # lift-off between raster pieces separated by a keep-out zone (m)
     hop_height: float = 0.030
+
+    def __post_init__(self) -> None:
+        _check(
+            "interpolation",
+            self,
+            ("L", "max_step", "max_rot_step"),
+            ("standoff", "press_depth", "hop_height"),
+        )
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """Joint trajectory and its time parameterisation."""
+
+    # largest change of any joint between samples (rad)
     max_joint_step: float = math.radians(1.0)
+    # share of the RM65 joint speed limits used, in (0, 1]
     qd_scale: float = 0.5
+    # joint acceleration bound (rad/s^2; the vendor publishes none, the JSON API caps 52)
     qdd_max: float = 5.0
+    # TCP speed limit near the face (m/s)
     tcp_speed: float = 0.050
+    # TCP angular speed limit (rad/s)
     tcp_rot_speed: float = 0.8
-    repair_iterations: int = 6
+
+    def __post_init__(self) -> None:
+        _check("timing", self, ("max_joint_step", "qd_scale", "qdd_max", "tcp_speed"))
+        _check("timing", self, ("tcp_rot_speed",))
+        if self.qd_scale > 1.0:
+            raise PlanningError(f"PlanConfig.timing.qd_scale={self.qd_scale} must be <= 1")
+
+
+@dataclass(frozen=True)
+class CollisionConfig:
+    """Link-to-head clearance and the head model it is measured against. Either head model
+    gives lower bounds of the clearance to the fused cloud's surface (see
+    :mod:`facewash.planning.head_model`)."""
+
+    # least distance of any arm link, the camera or the housing to the head (m; the brush may
+    # touch)
     clearance: float = 0.010
+    # "patches" = overlapping convex pieces of head_voxel cells of the fused cloud (thickened
+    # by 1 mm); "spheres" = spheres of head_sphere_radius on a head_voxel grid (use 0.005 m)
     head_model: str = "patches"
+    # cell edge of the head pieces (m)
     head_voxel: float = 0.012
+    # sphere radius of the "spheres" head model (m)
     head_sphere_radius: float = 0.005
+
+    def __post_init__(self) -> None:
+        _check("collision", self, ("head_voxel", "head_sphere_radius"), ("clearance",))
+        if self.head_model not in ("patches", "spheres"):
+            raise PlanningError(
+                f"PlanConfig.collision.head_model={self.head_model!r}: patches or spheres"
+            )
+
+
+@dataclass(frozen=True)
+class VerifyConfig:
+    """Repair of failing samples and what makes a region valid."""
+
+    # passes of the per-sample repair loop (ours only)
+    repair_iterations: int = 6
+    # share of the region's cleanable points (outside the keep-out margin) within the brush
+    # radius of the contact path needed for a valid region, in (0, 1]
     coverage_min: float = 0.95
 
     def __post_init__(self) -> None:
-        positive = (
-            "waypoint_step",
-            "normal_r0",
-            "normal_dr",
-            "normal_rmax",
-            "bisect_eps",
-            "L",
-            "max_step",
-            "max_rot_step",
-            "max_joint_step",
-            "qd_scale",
-            "qdd_max",
-            "tcp_speed",
-            "tcp_rot_speed",
-            "head_voxel",
-            "head_sphere_radius",
-        )
-        for name in positive:
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise PlanningError(f"PlanConfig.{name}={v} must be > 0")
-        for name in ("keepout_margin", "standoff", "press_depth", "hop_height", "clearance"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise PlanningError(f"PlanConfig.{name}={v} must be >= 0")
-        if not (0.0 <= self.overlap < 1.0):
-            raise PlanningError(f"PlanConfig.overlap={self.overlap} must be in [0, 1)")
         if not (0.0 < self.coverage_min <= 1.0):
-            raise PlanningError(f"PlanConfig.coverage_min={self.coverage_min} not in (0, 1]")
-        if self.normal_k < 3:
-            raise PlanningError(f"PlanConfig.normal_k={self.normal_k} must be >= 3")
-        if not (0.0 < self.max_tilt < math.pi / 2):
-            raise PlanningError(f"PlanConfig.max_tilt={self.max_tilt} rad not in (0, pi/2)")
-        if self.tilt_steps < 1 or self.tilt_dirs < 1:
+            raise PlanningError(f"PlanConfig.verify.coverage_min={self.coverage_min} not in (0, 1]")
+        if self.repair_iterations < 0:
             raise PlanningError(
-                f"PlanConfig.tilt_steps={self.tilt_steps}, tilt_dirs={self.tilt_dirs}: >= 1"
+                f"PlanConfig.verify.repair_iterations={self.repair_iterations} must be >= 0"
             )
-        if self.z_samples < 1:
-            raise PlanningError(f"PlanConfig.z_samples={self.z_samples} must be >= 1")
-        if self.head_model not in ("patches", "spheres"):
-            raise PlanningError(f"PlanConfig.head_model={self.head_model!r}: patches or spheres")
-        if self.qd_scale > 1.0:
-            raise PlanningError(f"PlanConfig.qd_scale={self.qd_scale} must be <= 1")
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """Parameters of the cleaning-trajectory planner, one section per step (see each class)."""
+
+    # the brush device: radius, lengths, housing (facewash.robot.tool)
+    tool: ToolConfig = field(default_factory=ToolConfig)
+    # coverage raster
+    waypoints: WaypointConfig = field(default_factory=WaypointConfig)
+    # surface normals
+    normals: NormalConfig = field(default_factory=NormalConfig)
+    # tool attitudes
+    attitude: AttitudeConfig = field(default_factory=AttitudeConfig)
+    # SE(3) interpolation, approach, press, hops
+    interpolation: InterpolationConfig = field(default_factory=InterpolationConfig)
+    # joint steps and speed limits
+    timing: TimingConfig = field(default_factory=TimingConfig)
+    # link-to-head clearance
+    collision: CollisionConfig = field(default_factory=CollisionConfig)
+    # repair and validity
+    verify: VerifyConfig = field(default_factory=VerifyConfig)
 
     @property
     def line_spacing(self) -> float:
         """Raster line spacing (m): brush diameter times (1 - overlap)."""
-        return 2.0 * self.tool.brush_radius * (1.0 - self.overlap)
+        return 2.0 * self.tool.brush_radius * (1.0 - self.waypoints.overlap)
 
     def to_json(self) -> dict[str, Any]:
-        """The parameters as a JSON-ready dict (tool included)."""
-        d = asdict(self)
-        d["tool"] = asdict(self.tool)
-        return d
+        """The parameters as a JSON-ready dict, nested by section (tool included)."""
+        return asdict(self)

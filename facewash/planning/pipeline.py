@@ -20,28 +20,26 @@ Units: m, rad, s; every pose in the arm base {B}.
 
 from __future__ import annotations
 
-import argparse
 import gc
+import json
 import multiprocessing
 import os
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from facewash.io.capture import Capture, ensure_empty_dir, load_capture
-from facewash.io.plan_io import (
-    hash_files,
-    sha256_file,
-    write_plan_json,
-    write_trajectory_csv,
-)
+from facewash.io.plan_dir import write_plan_dir
+from facewash.perception.config import ReconConfig
 from facewash.planning.config import METHODS, PlanConfig, PlanningError
 from facewash.planning.head_model import HeadSphereChecker
 from facewash.planning.region_planner import PlanContext, RegionInput, plan_region_ours
 from facewash.planning.result import PlanResult, RegionPlan
+from facewash.regions.config import RegionConfig
 from facewash.robot.kinematics import config_flags
 
 if TYPE_CHECKING:
@@ -53,8 +51,6 @@ __all__ = [
     "default_workers",
     "plan_reconstruction",
     "plan",
-    "plan_from_cli",
-    "summary_table",
 ]
 
 # (planning function, {region: RegionInput}, PlanContext) for forked workers; set only while
@@ -237,9 +233,9 @@ def plan_reconstruction(
             recon.points_B,
             cfg.tool,
             X_EC,
-            voxel=cfg.head_voxel,
-            radius=cfg.head_sphere_radius,
-            representation=cfg.head_model,
+            voxel=cfg.collision.head_voxel,
+            radius=cfg.collision.head_sphere_radius,
+            representation=cfg.collision.head_model,
         )
     ctx = PlanContext(
         np.asarray(recon.points_B, dtype=float),
@@ -280,88 +276,6 @@ def plan_reconstruction(
     )
 
 
-def _region_json(rp: RegionPlan) -> dict[str, Any]:
-    d: dict[str, Any] = {
-        "name": rp.name,
-        "method": rp.method,
-        "valid": bool(rp.valid),
-        "failures": list(rp.failures),
-        "configuration": list(rp.config) if rp.config is not None else None,
-        "trajectory": f"trajectories/{rp.name}.csv" if rp.samples >= 2 else None,
-        "planning_time": rp.planning_time,
-    }
-    d.update(rp.metrics)
-    d["samples"] = rp.samples
-    d["duration"] = float(rp.t[-1] - rp.t[0]) if rp.samples else 0.0
-    d["waypoints_B"] = np.asarray(rp.waypoints_B).tolist()
-    if rp.knots_X_BT is not None and len(rp.knots_X_BT):
-        d["knots_X_BT"] = np.asarray(rp.knots_X_BT).tolist()
-    return d
-
-
-def write_plan_dir(
-    out: Path,
-    result: PlanResult,
-    recon: Reconstruction,
-    regions: FaceRegions,
-    cfg: PlanConfig,
-    capture_json: Path | None,
-    timings: dict[str, float],
-) -> list[Path]:
-    """Write the plan folder ``out`` (already checked empty); returns the files written."""
-    from facewash import __version__
-    from facewash.io.recon_io import write_cloud, write_landmarks
-    from facewash.io.regions_io import write_regions
-
-    out.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    written.append(write_cloud(out / "face.ply", recon.points_B, recon.normals_B, recon.colors))
-    written.append(write_landmarks(out / "landmarks.json", recon.landmarks_B, recon.landmark_view))
-    written += [Path(p) for p in write_regions(regions, recon, out, allow_existing_dir=True)]
-    (out / "trajectories").mkdir(exist_ok=True)
-    for rp in result.regions.values():
-        if rp.samples >= 2:
-            written.append(
-                write_trajectory_csv(out / "trajectories" / f"{rp.name}.csv", rp.t, rp.X_BT, rp.Q)
-            )
-    written = [p for p in written if p.is_file()]
-    doc = {
-        "format": "facewash.plan/1",
-        "version": __version__,
-        "software": "facewash",
-        "method": result.method,
-        "frame": "base",
-        "parameters": cfg.to_json(),
-        "tool": {
-            "T_flange_tool": cfg.tool.X_ET().tolist(),
-            "brush_radius": cfg.tool.brush_radius,
-            "brush_length": cfg.tool.brush_length,
-            "tool_length": cfg.tool.tool_length,
-            "housing_radius": cfg.tool.housing_radius,
-        },
-        "capture": {
-            "path": str(capture_json) if capture_json is not None else None,
-            "sha256": sha256_file(capture_json) if capture_json is not None else None,
-        },
-        "head_model": {
-            "kind": cfg.head_model,
-            "description": "overlapping convex pieces of the fused cloud (Drake Convex)"
-            if cfg.head_model == "patches"
-            else "union of spheres on the voxel-downsampled fused cloud",
-            "voxel": cfg.head_voxel,
-            "sphere_radius": cfg.head_sphere_radius if cfg.head_model == "spheres" else None,
-            "geometries": result.info.get("head_geometries"),
-        },
-        "regions": {k: _region_json(rp) for k, rp in result.regions.items()},
-        "valid": bool(result.valid),
-        "timings": timings,
-        "workers": result.info.get("workers"),
-        "files": hash_files(out, written),
-    }
-    written.append(write_plan_json(out / "plan.json", doc))
-    return written
-
-
 def plan(
     capture_dir: str | Path | Capture,
     out_dir: str | Path,
@@ -371,39 +285,31 @@ def plan(
     progress: bool = True,
     overwrite: bool = False,
     workers: int | None = None,
+    recon_config: ReconConfig | None = None,
+    region_config: RegionConfig | None = None,
 ) -> PlanResult:
     """Plan a capture end to end and write the plan directory ``out_dir`` (refused if not empty
-    unless ``overwrite``). ``regions``: cleaning region keys to plan (default all 9);
+    unless ``overwrite``): ``reconstruct`` with ``recon_config``, ``segment`` with
+    ``region_config``, plan with ``config`` (each default: the stage's defaults); the three are
+    embedded in plan.json ``config``. ``regions``: cleaning region keys to plan (default all 9);
     ``workers``: region planning processes (see :func:`plan_reconstruction`).
     Returns the :class:`PlanResult` (``out_dir`` set); an unreachable head gives invalid
     regions with their reasons, not an exception."""
-    from facewash.perception.config import ReconConfig
     from facewash.perception.pipeline import reconstruct
-    from facewash.regions.config import RegionConfig
     from facewash.regions.pipeline import segment
 
     cfg = config or PlanConfig()
-    if method not in METHODS:
-        raise PlanningError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+    rcfg = recon_config or ReconConfig()
+    scfg = region_config or RegionConfig()
     out = Path(out_dir)
-    # Refuse before any work, and create nothing until there is something to write.
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"{out}: plan path exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise FileExistsError(
-            f"{out}: plan folder is not empty; choose a new folder (nothing was overwritten)"
-        )
-    if regions is not None:
-        from facewash.regions.definitions import CLEANING_MEMBERS
-
-        _check_region_names(regions, list(CLEANING_MEMBERS))
+    _check_plan_request(out, method, regions, overwrite)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     cap = capture_dir if isinstance(capture_dir, Capture) else load_capture(capture_dir)
-    recon = reconstruct(cap, ReconConfig(), progress=progress)
+    recon = reconstruct(cap, rcfg, progress=progress)
     timings["reconstruct"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    fr = segment(recon, RegionConfig())
+    fr = segment(recon, scfg)
     timings["regions"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
@@ -414,65 +320,27 @@ def plan(
     timings["total"] = time.perf_counter() - t0
     result.info["timings"] = timings
     out = ensure_empty_dir(out, "plan", overwrite)
-    write_plan_dir(out, result, recon, fr, cfg, cap.json_path, timings)
+    effective = {"reconstruction": rcfg, "regions": scfg, "planning": cfg}
+    doc = {k: json.loads(json.dumps(asdict(v))) for k, v in effective.items()}
+    write_plan_dir(out, result, recon, fr, cfg, cap.json_path, timings, config=doc)
     result.out_dir = out
     return result
 
 
-def summary_table(result: PlanResult) -> str:
-    """A plain-text table of the per-region figures."""
-    cols = (
-        ("region", 18),
-        ("valid", 5),
-        ("samples", 7),
-        ("dur s", 6),
-        ("cover", 6),
-        ("clear mm", 8),
-        ("flips", 5),
-        ("IK fail", 7),
-        ("align deg", 9),
-        ("time s", 6),
-    )
-    lines = [" ".join(f"{c:>{w}}" for c, w in cols)]
-    for k, rp in result.regions.items():
-        m = rp.metrics
-        vals = (
-            k,
-            "yes" if rp.valid else "NO",
-            rp.samples,
-            f"{m.get('duration', 0):.1f}",
-            f"{m.get('coverage', 0) * 100:.1f}%",
-            f"{m.get('min_clearance', float('nan')) * 1e3:.1f}",
-            m.get("configuration_flips", "-"),
-            m.get("ik_failures", "-"),
-            f"{np.degrees(m.get('normal_alignment_error_mean', float('nan'))):.1f}",
-            f"{rp.planning_time:.1f}",
+def _check_plan_request(out: Path, method: str, regions: list[str] | None, overwrite: bool) -> None:
+    """Refuse before any work (and create nothing): an unknown method, a non-empty output
+    folder, an empty or unknown region list."""
+    if method not in METHODS:
+        raise PlanningError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out}: plan path exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise FileExistsError(
+            f"{out}: plan folder is not empty; choose a new folder (nothing was overwritten)"
         )
-        lines.append(" ".join(f"{str(v):>{w}}" for v, (_, w) in zip(vals, cols, strict=True)))
-    lines.append(f"plan valid: {'yes' if result.valid else 'NO'}")
-    for k, rp in result.regions.items():
-        if rp.failures:
-            lines.append(f"  {k}: " + "; ".join(rp.failures))
-    return "\n".join(lines)
+    if regions is not None:
+        from facewash.regions.definitions import CLEANING_MEMBERS
 
-
-def plan_from_cli(args: argparse.Namespace) -> int:
-    """``facewash plan CAPTURE --out PLAN [--method ours|paper] [--regions a,b]``.
-
-    ``args.workers`` (optional; absent or None: one process per CPU) sets the region planning
-    processes. Returns 0 when every planned region is valid, 1 when the plan was written but
-    is invalid (see the summary for which regions and why)."""
-    names = None
-    if getattr(args, "regions", None):
-        names = [n.strip() for n in args.regions.split(",") if n.strip()]
-    result = plan(
-        args.capture,
-        args.out,
-        PlanConfig(),
-        method=args.method,
-        regions=names,
-        workers=getattr(args, "workers", None),
-    )
-    print(summary_table(result))
-    print(f"plan written to {result.out_dir}")
-    return 0 if result.valid else 1
+        if not regions:
+            raise PlanningError("--regions: no region named (give at least one, or omit it)")
+        _check_region_names(regions, list(CLEANING_MEMBERS))

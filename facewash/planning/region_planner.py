@@ -114,10 +114,10 @@ class PlanContext:
             self.cloud_B,
             points_B,
             view_dir_B,
-            c.normal_k,
-            c.normal_r0,
-            c.normal_dr,
-            c.normal_rmax,
+            c.normals.k,
+            c.normals.r0,
+            c.normals.dr,
+            c.normals.rmax,
             tree=self.tree,
         )
         return N
@@ -245,17 +245,17 @@ def explain_dropped(
     dropped = np.asarray(dropped, dtype=int)
     X_ET = cfg.tool.X_ET()
     deficit, side = (
-        reach_deficit(Pc[dropped], N[dropped], X_ET, cfg.max_tilt, return_side=True)
+        reach_deficit(Pc[dropped], N[dropped], X_ET, cfg.attitude.max_tilt, return_side=True)
         if len(dropped)
         else (np.zeros(0), np.zeros(0, int))
     )
     far = deficit > 0
     blocked = no_ik = 0
-    tilts = np.linspace(0.0, cfg.max_tilt, cfg.tilt_steps + 1)
+    tilts = np.linspace(0.0, cfg.attitude.max_tilt, cfg.attitude.tilt_steps + 1)
     for i in dropped[~far]:
         cands = np.concatenate(
             [align_z(R_init, -N[i])[None]]
-            + [tilt_cone(R_init, -N[i], float(t), cfg.tilt_dirs) for t in tilts[1:]]
+            + [tilt_cone(R_init, -N[i], float(t), cfg.attitude.tilt_dirs) for t in tilts[1:]]
         )
         if reachable(int(i), np.einsum("cij,kjl->ckil", cands, Rz).reshape(-1, 3, 3)):
             blocked += 1
@@ -268,8 +268,8 @@ def explain_dropped(
         blocked=blocked,
         no_ik=no_ik,
         in_dropped_pieces=int(len(in_pieces)),
-        max_tilt=float(cfg.max_tilt),
-        clearance=float(cfg.clearance),
+        max_tilt=float(cfg.attitude.max_tilt),
+        clearance=float(cfg.collision.clearance),
     )
 
 
@@ -335,21 +335,21 @@ def _plan_region_ours(
             inp.keepouts_B,
             r,
             cfg.line_spacing,
-            cfg.waypoint_step,
-            cfg.keepout_margin,
+            cfg.waypoints.step,
+            cfg.waypoints.keepout_margin,
             ctx.cloud_B,
             outward_B=-np.asarray(inp.view_dir_B),
         )
         N = None
         if len(cp.points_B):
             N = ctx.normals(cp.points_B, inp.view_dir_B)
-            N = smooth_along_pieces(N, cp.points_B, cp.piece, cfg.normal_smoothing)
+            N = smooth_along_pieces(N, cp.points_B, cp.piece, cfg.normals.smoothing)
         shared["path"] = (cp, N)
     cp, N = shared["path"]
     if len(cp.points_B) == 0:
         return _failed(inp, "ours", "no waypoint clear of the keep-out zones", t0), None
     P = cp.points_B
-    Pc = P - cfg.press_depth * N
+    Pc = P - cfg.interpolation.press_depth * N
     R_init = np.asarray(inp.R_init, dtype=float)
     W = len(P)
     # Per-waypoint initial attitude (the region's anchor view; another anchor's where that one
@@ -358,17 +358,17 @@ def _plan_region_ours(
     R_ideal = np.stack([align_z(R_init, -n) for n in N])
     # Waypoints that no attitude within max_tilt of the normal can reach (closed-form proof):
     # the tilt cone is not searched for them.
-    beyond = reach_deficit(Pc, N, X_ET, cfg.max_tilt) > 0.0
-    K = cfg.z_samples
+    beyond = reach_deficit(Pc, N, X_ET, cfg.attitude.max_tilt) > 0.0
+    K = cfg.attitude.z_samples
     psi = np.linspace(0.0, 2 * np.pi, K, endpoint=False)
     Rz = np.stack([rot_z(a) for a in psi])
 
     def _reach_note() -> str:
-        d, side = reach_deficit(Pc, N, X_ET, cfg.max_tilt, return_side=True)
+        d, side = reach_deficit(Pc, N, X_ET, cfg.attitude.max_tilt, return_side=True)
         n = int(np.sum(side != 0))
         if n == 0:
             return ""
-        phrase = reach_phrase(n, int(np.sum(side > 0)), float(np.max(d)), cfg.max_tilt)
+        phrase = reach_phrase(n, int(np.sum(side > 0)), float(np.max(d)), cfg.attitude.max_tilt)
         return f" ({n} of {W} waypoints: {phrase})"
 
     def q_of(X: np.ndarray, config) -> np.ndarray:
@@ -378,8 +378,8 @@ def _plan_region_ours(
             X,
             X_ET,
             config,
-            limit_margin=cfg.limit_margin,
-            singularity_margin=cfg.singularity_margin,
+            limit_margin=cfg.attitude.limit_margin,
+            singularity_margin=cfg.attitude.singularity_margin,
         )
 
     def nodes_q(idx: np.ndarray, w: np.ndarray, config) -> np.ndarray:
@@ -401,7 +401,9 @@ def _plan_region_ours(
             if n_ok == 0:
                 scores[c] = (0, -np.inf, 0)
                 continue
-            _, cost = ladder_dp(Qc, psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
+            _, cost = ladder_dp(
+                Qc, psi, cfg.attitude.dp_rot_weight, max_jump=cfg.attitude.dp_max_jump
+            )
             hint_bonus = int(inp.config_hint is not None and tuple(inp.config_hint) == c)
             scores[c] = (n_ok, -round(cost, 1), hint_bonus)
         shared["scores"] = scores
@@ -440,9 +442,13 @@ def _plan_region_ours(
             found = np.zeros(len(idx), bool)
             # Waypoints proven beyond reach at every attitude of the cone have no start there.
             hopeless = beyond[idx]
-            tilts = np.linspace(cfg.max_tilt / cfg.tilt_steps, cfg.max_tilt, cfg.tilt_steps)
-            D = cfg.tilt_dirs
-            thr = cfg.clearance + 0.001
+            tilts = np.linspace(
+                cfg.attitude.max_tilt / cfg.attitude.tilt_steps,
+                cfg.attitude.max_tilt,
+                cfg.attitude.tilt_steps,
+            )
+            D = cfg.attitude.tilt_dirs
+            thr = cfg.collision.clearance + 0.001
             for tilt in tilts:
                 loc = np.flatnonzero(~found & ~hopeless)
                 if len(loc) == 0:
@@ -472,7 +478,7 @@ def _plan_region_ours(
                             np.isfinite(nodes_q(hi[j], ww, config)[:, :, 0]), axis=1
                         ),
                         len(hi),
-                        cfg.bisect_eps,
+                        cfg.attitude.bisect_eps,
                     )
                     good = np.isfinite(w)  # always (w = 0 is feasible), kept for safety
                     has, hi, d, w = has[good], hi[good], d[good], w[good]
@@ -493,7 +499,7 @@ def _plan_region_ours(
             rungs, and its new rungs are checked in the next round."""
             checked = np.zeros((W, K), bool)
             cone_tried = np.zeros(W, bool)
-            thr = cfg.clearance + 0.001
+            thr = cfg.collision.clearance + 0.001
             for _ in range(8 * W + 10):
                 live = np.isfinite(weights)[:, None] & np.isfinite(Qn[:, :, 0]) & ~checked
                 ii, kk = np.nonzero(live)
@@ -524,14 +530,14 @@ def _plan_region_ours(
             if len(todo) == 0:
                 break
             for i in todo:
-                R0[i] = clamp_tilt(R_alt, -N[i], cfg.max_tilt) if clamp else R_alt
+                R0[i] = clamp_tilt(R_alt, -N[i], cfg.attitude.max_tilt) if clamp else R_alt
                 R_ideal[i] = align_z(R0[i], -N[i])
             w = bisect_weights(
                 lambda loc, ww, todo=todo: np.any(
                     np.isfinite(nodes_q(todo[loc], ww, config)[:, :, 0]), axis=1
                 ),
                 len(todo),
-                cfg.bisect_eps,
+                cfg.attitude.bisect_eps,
             )
             got = np.isfinite(w)
             if np.any(got):
@@ -547,7 +553,9 @@ def _plan_region_ours(
         kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), axis=1))
         if len(kept) == 0:
             return kept, np.zeros(0, int), weights, Qn, R0.copy(), R_ideal.copy(), tilted
-        choice, _ = ladder_dp(Qn[kept], psi, cfg.dp_rot_weight, max_jump=cfg.dp_max_jump)
+        choice, _ = ladder_dp(
+            Qn[kept], psi, cfg.attitude.dp_rot_weight, max_jump=cfg.attitude.dp_max_jump
+        )
         good = choice >= 0
         return kept[good], choice[good], weights, Qn, R0.copy(), R_ideal.copy(), tilted
 

@@ -102,7 +102,7 @@ class TrajectoryBuilder:
         self.R_init = np.asarray(R_init, dtype=float)
         self.view = np.asarray(view_dir_B, dtype=float)
         self.X_ET = self.cfg.tool.X_ET()
-        K = self.cfg.z_samples
+        K = self.cfg.attitude.z_samples
         self.psi = np.linspace(0.0, 2 * np.pi, K, endpoint=False)
         self.Rz = np.stack([rot_z(a) for a in self.psi])
         self.stats = {"repairs": 0, "knots_dropped": 0, "lifts_reduced": [], "iterations": 0}
@@ -112,7 +112,12 @@ class TrajectoryBuilder:
         c = self.cfg
         if margins:
             return ik_in_config_batch(
-                X, self.X_ET, self.config, q_seed, c.limit_margin, c.singularity_margin
+                X,
+                self.X_ET,
+                self.config,
+                q_seed,
+                c.attitude.limit_margin,
+                c.attitude.singularity_margin,
             )
         return ik_in_config_batch(X, self.X_ET, self.config, q_seed)
 
@@ -124,7 +129,7 @@ class TrajectoryBuilder:
         ok = np.all(np.isfinite(Q), axis=1)
         if np.any(ok):
             out[ok] = self.ctx.checker.check_path(
-                Q[ok], self.cfg.clearance + 0.002, fail_below=fail_below
+                Q[ok], self.cfg.collision.clearance + 0.002, fail_below=fail_below
             )
         return out
 
@@ -139,7 +144,7 @@ class TrajectoryBuilder:
         if n == 0 or not np.all(np.isfinite(Q)):
             return fail
         out = np.full(n, np.nan)
-        c = self.cfg.clearance  # a row below it fails the transit: pass/fail queries
+        c = self.cfg.collision.clearance  # a row below it fails the transit: pass/fail queries
         # The middle row alone first (a transit through the head is deepest there), then
         # every 16th row, then the rest.
         mid = n // 2
@@ -153,7 +158,7 @@ class TrajectoryBuilder:
         rest = np.flatnonzero(np.isnan(out))
         if len(rest):
             out[rest] = self._clear(Q[rest], fail_below=c)
-        return fail if np.any(out < self.cfg.clearance) else out
+        return fail if np.any(out < self.cfg.collision.clearance) else out
 
     def _keepout_ok(self, p_B: np.ndarray) -> np.ndarray:
         """(N,) True where a brush centre (N,3) keeps its edge ``keepout_margin`` (less 0.5 mm
@@ -161,7 +166,7 @@ class TrajectoryBuilder:
         if not self.keepouts:
             return np.ones(len(p_B), bool)
         edge = keepout_distance(p_B, self.keepouts) - self.cfg.tool.brush_radius
-        return edge >= self.cfg.keepout_margin - 0.0005
+        return edge >= self.cfg.waypoints.keepout_margin - 0.0005
 
     def _lifted(self, X: np.ndarray, h: float) -> np.ndarray:
         Y = X.copy()
@@ -189,9 +194,9 @@ class TrajectoryBuilder:
             Q = self._ik(line, q)
             if not np.all(np.isfinite(Q)):
                 continue
-            if np.max(np.abs(np.diff(Q, axis=0))) > 4 * self.cfg.max_joint_step:
+            if np.max(np.abs(np.diff(Q, axis=0))) > 4 * self.cfg.timing.max_joint_step:
                 continue
-            thr = self.cfg.clearance + 0.001
+            thr = self.cfg.collision.clearance + 0.001
             if np.min(self._clear(Q, fail_below=thr)) < thr:
                 continue
             if h < h_max:
@@ -215,20 +220,20 @@ class TrajectoryBuilder:
             sg.s, sg.s_knots = np.array([0.0, 1.0]), np.array([0.0, 1.0])
             sg.dirty = False
             return
-        n = max(2, int(np.ceil(np.max(np.abs(qb - qa)) / (0.8 * cfg.max_joint_step))) + 1)
+        n = max(2, int(np.ceil(np.max(np.abs(qb - qa)) / (0.8 * cfg.timing.max_joint_step))) + 1)
         u = np.linspace(0.0, 1.0, n)
         for _ in range(8):
             Q = qa[None] * (1 - u[:, None]) + qb[None] * u[:, None]
             X = fk_flange_batch(Q) @ self.X_ET
             dp, dr = step_sizes(X)
-            over = (dp > cfg.max_step) | (dr > cfg.max_rot_step)
+            over = (dp > cfg.interpolation.max_step) | (dr > cfg.interpolation.max_rot_step)
             if not np.any(over):
                 break
             u = np.sort(np.concatenate([u, 0.5 * (u[:-1][over] + u[1:][over])]))
         flags = config_flags_batch(Q)
         bad = np.any(flags != np.asarray(self.config), axis=1)
         sg.clear = self._clear_transit(Q)
-        bad |= sg.clear < cfg.clearance
+        bad |= sg.clear < cfg.collision.clearance
         # The pose knots become FK of the joint ends (identical up to round-off).
         sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = X, Q, bad, u, np.array([0.0, 1.0])
         sg.dirty = False
@@ -278,7 +283,7 @@ class TrajectoryBuilder:
         tries = 0
         vias = self._via_poses(a, b)
         Qv = self._ik(np.stack(vias), 0.5 * (qa + qb), margins=True)  # every via in one call
-        c = self.cfg.clearance
+        c = self.cfg.collision.clearance
         clear_v = self._clear(Qv, fail_below=c)  # and their clearance (-inf without IK)
         for Xv, qv, cv in zip(vias, Qv, clear_v, strict=True):
             if not np.all(np.isfinite(qv)) or cv < c:
@@ -318,15 +323,20 @@ class TrajectoryBuilder:
 
     def _sample_cartesian(self, sg: _Segment) -> None:
         cfg = self.cfg
-        spline = fit_spline(np.stack(sg.knots), cfg.L)
-        s, X = sample_path(spline, cfg.max_step, cfg.max_rot_step, L=cfg.L)
+        spline = fit_spline(np.stack(sg.knots), cfg.interpolation.L)
+        s, X = sample_path(
+            spline,
+            cfg.interpolation.max_step,
+            cfg.interpolation.max_rot_step,
+            L=cfg.interpolation.L,
+        )
         seed = sg.q[0]
         Q = unwrap_j6(self._ik(X, seed))
         # Local refinement where the joints step more than the bound (near-singular spots).
         for _ in range(5):
             ok = np.all(np.isfinite(Q), axis=1)
             step = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
-            over = (step > cfg.max_joint_step) & ok[:-1] & ok[1:]
+            over = (step > cfg.timing.max_joint_step) & ok[:-1] & ok[1:]
             if not np.any(over):
                 break
             mids = 0.5 * (s[:-1][over] + s[1:][over])
@@ -336,11 +346,11 @@ class TrajectoryBuilder:
         bad = ~np.all(np.isfinite(Q), axis=1)
         if len(Q) > 1:
             step = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
-            jump = ~(step <= cfg.max_joint_step)
+            jump = ~(step <= cfg.timing.max_joint_step)
             bad[:-1] |= jump
             bad[1:] |= jump
         clear = self._clear_transit(Q) if sg.kind == "transit" else self._clear(Q)
-        bad |= clear < cfg.clearance
+        bad |= clear < cfg.collision.clearance
         if sg.contact:
             bad |= ~self._keepout_ok(X[:, :3, 3])
         sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = X, Q, bad, s, spline.s_knots
@@ -358,7 +368,7 @@ class TrajectoryBuilder:
         # Drop the midpoint onto the local surface, then press.
         p = p + ((ctx.cloud_B[i] - p) @ n0) * n0
         n = ctx.normals(p[None], self.view)[0]
-        pc = p - cfg.press_depth * n
+        pc = p - cfg.interpolation.press_depth * n
         if not self._keepout_ok(pc[None])[0]:
             return None  # the midpoint is too near a keep-out: drop a knot instead
         q_ref = 0.5 * (qa + qb)
@@ -373,9 +383,13 @@ class TrajectoryBuilder:
         if not reach(R_start):
             # The first cone attitude (smallest tilt first) with a feasible rung: every
             # candidate's rungs in one IK batch.
-            tilts = np.linspace(cfg.max_tilt / cfg.tilt_steps, cfg.max_tilt, cfg.tilt_steps)
+            tilts = np.linspace(
+                cfg.attitude.max_tilt / cfg.attitude.tilt_steps,
+                cfg.attitude.max_tilt,
+                cfg.attitude.tilt_steps,
+            )
             cands = np.concatenate(
-                [tilt_cone(self.R_init, -n, float(t), cfg.tilt_dirs) for t in tilts]
+                [tilt_cone(self.R_init, -n, float(t), cfg.attitude.tilt_dirs) for t in tilts]
             )
             X = rung_poses(cands, self.Rz, np.repeat(pc[None], len(cands), axis=0))
             ok = np.any(np.isfinite(self._ik(X, q_ref, margins=True)[..., 0]), axis=1)
@@ -392,16 +406,16 @@ class TrajectoryBuilder:
         def feas(w: float) -> bool:
             return bool(np.any(np.isfinite(rungs(w)[1][:, 0])))
 
-        w = bisect_weight(feas, cfg.bisect_eps)
+        w = bisect_weight(feas, cfg.attitude.bisect_eps)
         if w is None:
             return None
         X, Q = rungs(w)
         d = np.max(np.abs(Q - q_ref), axis=1)
         d[~np.isfinite(d)] = np.inf
         for k in np.argsort(d):
-            if not np.isfinite(d[k]) or d[k] > 2 * cfg.dp_max_jump:
+            if not np.isfinite(d[k]) or d[k] > 2 * cfg.attitude.dp_max_jump:
                 break
-            thr = cfg.clearance + 0.001
+            thr = cfg.collision.clearance + 0.001
             if self._clear(Q[k : k + 1], fail_below=thr)[0] >= thr:
                 return X[k], Q[k]
         return None
@@ -453,7 +467,7 @@ class TrajectoryBuilder:
     def _hop(self, Xa, qa, Xb, qb, pab: tuple) -> list[_Segment]:
         """Lift off at knot a (up to ``hop_height`` along the tool axis), transit, descend
         onto knot b."""
-        h = self.cfg.hop_height
+        h = self.cfg.interpolation.hop_height
         a = self._lifted(Xa, self._lift_height(Xa, qa, h))
         b = self._lifted(Xb, self._lift_height(Xb, qb, h))
         return [
@@ -493,10 +507,10 @@ class TrajectoryBuilder:
         out. Returns the segment, or the parts it was cut into, all sampled."""
         cfg = self.cfg
         used = 0
-        for it in range(cfg.repair_iterations + 1):
+        for it in range(cfg.verify.repair_iterations + 1):
             if sg.dirty:
                 self._sample(sg)
-            if it == cfg.repair_iterations or not (sg.contact and np.any(sg.bad)):
+            if it == cfg.verify.repair_iterations or not (sg.contact and np.any(sg.bad)):
                 break
             if not self._repair(sg):
                 break
@@ -553,7 +567,7 @@ class TrajectoryBuilder:
         """Segments from the knots (N,4,4), their IK (N,6) and piece ids (N,); sample, repair."""
         cfg = self.cfg
         segs: list[_Segment] = []
-        h0 = self._lift_height(X_knot[0], q_knot[0], cfg.standoff)
+        h0 = self._lift_height(X_knot[0], q_knot[0], cfg.interpolation.standoff)
         segs.append(
             _Segment(
                 [self._lifted(X_knot[0], h0), X_knot[0]],
@@ -573,7 +587,7 @@ class TrajectoryBuilder:
                     pab = (int(pieces[j - 1]), int(pieces[j]))
                     segs += self._hop(X_knot[j - 1], q_knot[j - 1], X_knot[j], q_knot[j], pab)
                 start = j
-        hn = self._lift_height(X_knot[-1], q_knot[-1], cfg.standoff)
+        hn = self._lift_height(X_knot[-1], q_knot[-1], cfg.interpolation.standoff)
         segs.append(
             _Segment(
                 [X_knot[-1], self._lifted(X_knot[-1], hn)],
@@ -598,7 +612,7 @@ class TrajectoryBuilder:
         # Segment junctions: the joint step across them is part of the check too.
         if len(Q) > 1:
             step = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
-            jump = ~(step <= cfg.max_joint_step)
+            jump = ~(step <= cfg.timing.max_joint_step)
             bad[:-1] |= jump
             bad[1:] |= jump
         self.stats["unrepaired_samples"] = int(np.sum(bad))
@@ -644,7 +658,12 @@ class TrajectoryBuilder:
                     Q[i] = Q[prev[-1]] if len(prev) else Q[good[0]]
         X = fk_flange_batch(Q) @ self.X_ET
         t = time_parameterize(
-            Q, X, QD_MAX * cfg.qd_scale, cfg.qdd_max, cfg.tcp_speed, cfg.tcp_rot_speed
+            Q,
+            X,
+            QD_MAX * cfg.timing.qd_scale,
+            cfg.timing.qdd_max,
+            cfg.timing.tcp_speed,
+            cfg.timing.tcp_rot_speed,
         )
         plan = RegionPlan(
             name=inp.name,
@@ -658,7 +677,11 @@ class TrajectoryBuilder:
             knots_X_BT=traj.knots,
         )
         clean = cleanable_mask(
-            region_points_B, inp.keepouts_B, ctx.cloud_B, cfg.tool.brush_radius, cfg.keepout_margin
+            region_points_B,
+            inp.keepouts_B,
+            ctx.cloud_B,
+            cfg.tool.brush_radius,
+            cfg.waypoints.keepout_margin,
         )
         m = region_metrics(
             plan,
@@ -671,7 +694,7 @@ class TrajectoryBuilder:
             ctx.tree,
             ik_failures=n_fail,
             clearance=traj.clearance if not np.any(fails) else None,
-            clearance_cutoff=cfg.clearance + 0.002,
+            clearance_cutoff=cfg.collision.clearance + 0.002,
         )
         m["cleanable_fraction"] = float(np.mean(clean)) if len(clean) else 0.0
         # Keep-outs: the brush edge of every contact sample vs. the keep-out polygons.
@@ -679,7 +702,7 @@ class TrajectoryBuilder:
         if inp.keepouts_B and len(C):
             edge = keepout_distance(C, inp.keepouts_B) - cfg.tool.brush_radius
             m["min_keepout_distance"] = float(edge.min())
-            m["keepout_violations"] = int(np.sum(edge < cfg.keepout_margin - 0.001))
+            m["keepout_violations"] = int(np.sum(edge < cfg.waypoints.keepout_margin - 0.001))
         for k, v in traj.stats.items():
             m[k] = v
         plan.metrics = m

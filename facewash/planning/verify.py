@@ -85,7 +85,7 @@ def region_metrics(
         # Nothing within the query range: the clearance is at least the cut-off.
         m["min_clearance"] = cutoff
         m["min_clearance_is_lower_bound"] = True
-    m["clearance_violations"] = int(np.sum(clear < cfg.clearance))
+    m["clearance_violations"] = int(np.sum(clear < cfg.collision.clearance))
     C = X[plan.contact, :3, 3]
     m["contact_samples"] = int(len(C))
     m["coverage"] = coverage(region_points_B, C, cfg.tool.brush_radius, cleanable)
@@ -117,31 +117,31 @@ def verify_region(m: dict[str, Any], cfg: PlanConfig) -> list[str]:
         )
     if m["fk_error_max"] > 1e-6:
         f.append(f"pose columns disagree with FK by {m['fk_error_max']:.2e} m")
-    if m["max_translation_step"] > cfg.max_step + _TOL:
+    if m["max_translation_step"] > cfg.interpolation.max_step + _TOL:
         f.append(f"translation step {m['max_translation_step'] * 1e3:.2f} mm > bound")
-    if m["max_rotation_step"] > cfg.max_rot_step + _TOL:
+    if m["max_rotation_step"] > cfg.interpolation.max_rot_step + _TOL:
         f.append(f"rotation step {np.degrees(m['max_rotation_step']):.2f} deg > bound")
-    if m["max_joint_step"] > cfg.max_joint_step + _TOL:
+    if m["max_joint_step"] > cfg.timing.max_joint_step + _TOL:
         f.append(f"joint step {np.degrees(m['max_joint_step']):.2f} deg > bound")
     if m["joint_limit_violations"]:
         f.append(f"{m['joint_limit_violations']} samples beyond joint limits")
-    if m.get("max_joint_speed_ratio", 0.0) > cfg.qd_scale + 1e-6:
+    if m.get("max_joint_speed_ratio", 0.0) > cfg.timing.qd_scale + 1e-6:
         f.append(f"joint speed {m['max_joint_speed_ratio']:.2f} of the limit > qd_scale")
-    if m.get("max_joint_acceleration", 0.0) > cfg.qdd_max * (1 + 1e-6):
+    if m.get("max_joint_acceleration", 0.0) > cfg.timing.qdd_max * (1 + 1e-6):
         f.append(f"joint acceleration {m['max_joint_acceleration']:.2f} rad/s^2 > qdd_max")
-    if m.get("max_tcp_speed", 0.0) > cfg.tcp_speed * (1 + 1e-6):
+    if m.get("max_tcp_speed", 0.0) > cfg.timing.tcp_speed * (1 + 1e-6):
         f.append(f"TCP speed {m['max_tcp_speed'] * 1e3:.1f} mm/s > limit")
     if m["clearance_violations"]:
         f.append(
             f"{m['clearance_violations']} samples with link-to-head clearance "
-            f"< {cfg.clearance * 1e3:.0f} mm (min {m['min_clearance'] * 1e3:.1f} mm)"
+            f"< {cfg.collision.clearance * 1e3:.0f} mm (min {m['min_clearance'] * 1e3:.1f} mm)"
         )
     if m.get("keepout_violations"):
         f.append(
             f"{m['keepout_violations']} contact samples bring the brush edge within "
-            f"{cfg.keepout_margin * 1e3:.0f} mm of a keep-out zone "
+            f"{cfg.waypoints.keepout_margin * 1e3:.0f} mm of a keep-out zone "
             f"(closest {m['min_keepout_distance'] * 1e3:.1f} mm)"
         )
-    if m["coverage"] < cfg.coverage_min:
-        f.append(f"coverage {m['coverage']:.1%} < {cfg.coverage_min:.0%}")
+    if m["coverage"] < cfg.verify.coverage_min:
+        f.append(f"coverage {m['coverage']:.1%} < {cfg.verify.coverage_min:.0%}")
     return f

@@ -185,7 +185,10 @@ def regions_from_cli(args: argparse.Namespace) -> int:
         ) from e
     recon_dir = Path(args.recon)
     recon = load_reconstruction(recon_dir)
-    regions = segment(recon, RegionConfig())
+    from facewash.config import load_config
+
+    cfg = load_config(getattr(args, "config", None), getattr(args, "set", None)).regions
+    regions = segment(recon, cfg)
     out = Path(args.out) if args.out is not None else recon_dir
     written = write_regions(
         regions,

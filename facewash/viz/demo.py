@@ -433,9 +433,9 @@ def build_report(
             tr.X_BT,
             tr.Q,
             figs / f"{n}_steps.png",
-            max_step=pc.get("max_step"),
-            max_rot_step=pc.get("max_rot_step"),
-            max_joint_step=pc.get("max_joint_step"),
+            max_step=pc.get("interpolation", {}).get("max_step"),
+            max_rot_step=pc.get("interpolation", {}).get("max_rot_step"),
+            max_joint_step=pc.get("timing", {}).get("max_joint_step"),
         )
         bar.step(f"{n} steps")
         sub.figures = [

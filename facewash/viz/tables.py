@@ -24,6 +24,7 @@ __all__ = [
     "plan_metrics_table",
     "method_comparison_table",
     "perception_table",
+    "summary_table",
 ]
 
 FEATURES = ("surface_variation", "mean_curvature", "gaussian_curvature")
@@ -211,3 +212,42 @@ def perception_table(stats: Mapping[str, Mapping[str, float]]) -> Table:
         rows.append(row)
     header = ["quantity", "count", "median mm", "mean mm", "p95 mm", "max mm"]
     return Table(header, rows, "Perception accuracy against the simulator's ground truth")
+
+
+def summary_table(result: Any) -> str:
+    """A plain-text table of the per-region figures of a ``PlanResult`` (``facewash plan``):
+    validity, samples, duration (s), coverage, clearance (mm), flips, IK failures, normal
+    alignment (deg), planning time (s); then the failures of every invalid region."""
+    cols = (
+        ("region", 18),
+        ("valid", 5),
+        ("samples", 7),
+        ("dur s", 6),
+        ("cover", 6),
+        ("clear mm", 8),
+        ("flips", 5),
+        ("IK fail", 7),
+        ("align deg", 9),
+        ("time s", 6),
+    )
+    lines = [" ".join(f"{c:>{w}}" for c, w in cols)]
+    for k, rp in result.regions.items():
+        m = rp.metrics
+        vals = (
+            k,
+            "yes" if rp.valid else "NO",
+            rp.samples,
+            f"{m.get('duration', 0):.1f}",
+            f"{m.get('coverage', 0) * 100:.1f}%",
+            f"{m.get('min_clearance', float('nan')) * 1e3:.1f}",
+            m.get("configuration_flips", "-"),
+            m.get("ik_failures", "-"),
+            f"{np.degrees(m.get('normal_alignment_error_mean', float('nan'))):.1f}",
+            f"{rp.planning_time:.1f}",
+        )
+        lines.append(" ".join(f"{str(v):>{w}}" for v, (_, w) in zip(vals, cols, strict=True)))
+    lines.append(f"plan valid: {'yes' if result.valid else 'NO'}")
+    for k, rp in result.regions.items():
+        if rp.failures:
+            lines.append(f"  {k}: " + "; ".join(rp.failures))
+    return "\n".join(lines)
