@@ -13,9 +13,8 @@ import pytest
 
 from facewash.planning.attitude import align_z, rot_z, tilt_cone
 from facewash.planning.config import PlanConfig
-from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch
+from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch, rung_poses
 from facewash.planning.reach import reach_deficit, wrist_band
-from facewash.planning.region_planner import _poses
 from facewash.robot.kinematics import fk_flange_batch
 from facewash.robot.rm65 import D1, D6, Q_LOWER, Q_UPPER
 
@@ -76,10 +75,10 @@ def test_a_positive_deficit_means_no_ik_at_any_attitude_of_the_cone():
         Rs = [align_z(R_ref, -n)]
         for t in np.linspace(tilt / 6, tilt, 6):
             Rs += list(tilt_cone(R_ref, -n, float(t), 16))
-        R = np.einsum("dij,kjl->dkil", np.stack(Rs), Rz).reshape(-1, 3, 3)
+        # every candidate attitude at every free rotation, as the planner's rungs
+        X = rung_poses(np.stack(Rs), Rz, np.repeat(p[None], len(Rs), 0)).reshape(-1, 4, 4)
         reached = any(
-            np.any(np.isfinite(ik_in_config_batch(_poses(R, p), X_ET, c)[:, 0]))
-            for c in ALL_CONFIGS
+            np.any(np.isfinite(ik_in_config_batch(X, X_ET, c)[:, 0])) for c in ALL_CONFIGS
         )
         assert reached == (di == 0.0), (p, di)
 

@@ -36,25 +36,20 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from facewash.planning.attitude import (
-    align_z,
-    angle_between,
-    bisect_weights,
-    clamp_tilt,
-    ladder_dp,
-    rot_z,
-    slerp,
-    slerp_batch,
-    tilt_cone,
+from facewash.planning.attitude import align_z, angle_between, tilt_cone
+from facewash.planning.attitude_search import (
+    AttitudeSearch,
+    Resolved,
+    configuration_order,
+    configuration_scores,
+    resolve_attitudes,
 )
 from facewash.planning.config import PlanConfig
-from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch, rung_poses
 from facewash.planning.normals import estimate_normals
 from facewash.planning.reach import reach_deficit
 from facewash.planning.result import RegionPlan
 from facewash.planning.trajectory_builder import TrajectoryBuilder
-from facewash.planning.waypoints import coverage_path
-from facewash.robot.transforms import make_pose
+from facewash.planning.waypoints import CoveragePath, coverage_path
 
 __all__ = [
     "RegionInput",
@@ -140,14 +135,6 @@ def smooth_along_pieces(
         m = w @ N[idx]
         out[idx] = m / np.linalg.norm(m, axis=1, keepdims=True)
     return out
-
-
-def _poses(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """(K,4,4) poses from rotations (K,3,3) and one position (3,)."""
-    X = np.broadcast_to(np.eye(4), (len(R), 4, 4)).copy()
-    X[:, :3, :3] = R
-    X[:, :3, 3] = p
-    return X
 
 
 def reach_phrase(beyond: int, too_far: int, deficit_max: float, max_tilt: float) -> str:
@@ -288,6 +275,40 @@ def _failed(inp: RegionInput, method: str, reason: str, t0: float) -> RegionPlan
     )
 
 
+@dataclass
+class RegionWaypoints:
+    """Steps 1-2 of a region, shared by both attempts: the coverage raster ``cp``
+    (:class:`facewash.planning.waypoints.CoveragePath`), the outward normals ``N`` (W,3) at
+    its waypoints ``P`` (W,3) and the pressed brush centres ``Pc`` = P - press_depth N, {B}."""
+
+    cp: CoveragePath
+    N: np.ndarray
+    P: np.ndarray
+    Pc: np.ndarray
+
+
+@dataclass
+class AttemptCache:
+    """What the attempts of one region share: the waypoints, the configuration scores (they
+    do not depend on the clamping) and the builder's memo of segments already built."""
+
+    waypoints: RegionWaypoints | None = None
+    scores: dict | None = None
+    memo: dict = field(default_factory=dict)
+
+
+@dataclass
+class BuiltPieces:
+    """Step 5's outcome: the trajectory and builder, and what is left of the knots."""
+
+    builder: TrajectoryBuilder
+    traj: object
+    kept: np.ndarray
+    X_knot: np.ndarray
+    pieces: np.ndarray
+    pieces_dropped: list[int]
+
+
 def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     """Plan, repair, time and verify one region with our method (see the module docstring).
 
@@ -296,13 +317,11 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     the bisection), and the better plan (valid first, then coverage) is returned; both went
     through the same verification. ``metrics['tilt_clamped']`` says which one it is."""
     t0 = time.perf_counter()
-    # What both attempts share: the waypoints, normals and configuration scores (they do not
-    # depend on the clamping) and the builder's segment memo. Each attempt's explanation of
-    # dropped waypoints is worked out only for the plan returned.
-    shared: dict = {}
-    rp, explain = _plan_region_ours(inp, ctx, clamp=False, shared=shared)
+    # Each attempt's explanation of dropped waypoints is worked out only for the plan returned.
+    cache = AttemptCache()
+    rp, explain = _plan_region_ours(inp, ctx, clamp=False, cache=cache)
     if not (rp.valid or rp.samples < 2):
-        rp2, explain2 = _plan_region_ours(inp, ctx, clamp=True, shared=shared)
+        rp2, explain2 = _plan_region_ours(inp, ctx, clamp=True, cache=cache)
 
         def rank(p: RegionPlan) -> tuple:
             return (bool(p.valid), p.samples >= 2, float(p.metrics.get("coverage", 0.0)))
@@ -317,338 +336,187 @@ def plan_region_ours(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
 
 
 def _plan_region_ours(
-    inp: RegionInput, ctx: PlanContext, clamp: bool, shared: dict | None = None
+    inp: RegionInput, ctx: PlanContext, clamp: bool, cache: AttemptCache | None = None
 ) -> tuple[RegionPlan, Callable[[RegionPlan], None] | None]:
     """One attempt of :func:`plan_region_ours`: the plan, and when its coverage falls short a
     function that adds the explanation of the dropped waypoints to it (or None)."""
     t0 = time.perf_counter()
-    shared = {} if shared is None else shared
-    cfg = ctx.cfg
-    X_ET = cfg.tool.X_ET()
-    r = cfg.tool.brush_radius
-    pts = np.asarray(inp.points_B, dtype=float)
-    if len(pts) < 10:
-        return _failed(inp, "ours", f"region {inp.name!r} has only {len(pts)} points", t0), None
-    if "path" not in shared:
-        cp = coverage_path(
-            pts,
-            inp.keepouts_B,
-            r,
-            cfg.line_spacing,
-            cfg.waypoints.step,
-            cfg.waypoints.keepout_margin,
-            ctx.cloud_B,
-            outward_B=-np.asarray(inp.view_dir_B),
-        )
-        N = None
-        if len(cp.points_B):
-            N = ctx.normals(cp.points_B, inp.view_dir_B)
-            N = smooth_along_pieces(N, cp.points_B, cp.piece, cfg.normals.smoothing)
-        shared["path"] = (cp, N)
-    cp, N = shared["path"]
-    if len(cp.points_B) == 0:
+    cache = AttemptCache() if cache is None else cache
+    if len(inp.points_B) < 10:
+        return _failed(
+            inp, "ours", f"region {inp.name!r} has only {len(inp.points_B)} points", t0
+        ), None
+    # 1-2. coverage raster outside the keep-outs, smoothed outward normals
+    cache.waypoints = cache.waypoints or waypoints_and_normals(inp, ctx)
+    wp = cache.waypoints
+    if len(wp.P) == 0:
         return _failed(inp, "ours", "no waypoint clear of the keep-out zones", t0), None
-    P = cp.points_B
-    Pc = P - cfg.interpolation.press_depth * N
-    R_init = np.asarray(inp.R_init, dtype=float)
-    W = len(P)
-    # Per-waypoint initial attitude (the region's anchor view; another anchor's where that one
-    # cannot reach the waypoint at all) and the ideal attitude turned minimally from it.
-    R0 = np.repeat(R_init[None], W, axis=0)
-    R_ideal = np.stack([align_z(R_init, -n) for n in N])
-    # Waypoints that no attitude within max_tilt of the normal can reach (closed-form proof):
-    # the tilt cone is not searched for them.
-    beyond = reach_deficit(Pc, N, X_ET, cfg.attitude.max_tilt) > 0.0
-    K = cfg.attitude.z_samples
-    psi = np.linspace(0.0, 2 * np.pi, K, endpoint=False)
-    Rz = np.stack([rot_z(a) for a in psi])
-
-    def _reach_note() -> str:
-        d, side = reach_deficit(Pc, N, X_ET, cfg.attitude.max_tilt, return_side=True)
-        n = int(np.sum(side != 0))
-        if n == 0:
-            return ""
-        phrase = reach_phrase(n, int(np.sum(side > 0)), float(np.max(d)), cfg.attitude.max_tilt)
-        return f" ({n} of {W} waypoints: {phrase})"
-
-    def q_of(X: np.ndarray, config) -> np.ndarray:
-        """IK of rung poses X (...,4,4) in ``config`` within the limit and singularity
-        margins (NaN rows where not)."""
-        return ik_in_config_batch(
-            X,
-            X_ET,
-            config,
-            limit_margin=cfg.attitude.limit_margin,
-            singularity_margin=cfg.attitude.singularity_margin,
-        )
-
-    def nodes_q(idx: np.ndarray, w: np.ndarray, config) -> np.ndarray:
-        """(M,K,6) IK of the K rungs of waypoints ``idx`` at Slerp weights ``w`` (M,) between
-        their initial and ideal attitudes, in one batch."""
-        idx = np.asarray(idx, dtype=int)
-        Ri = slerp_batch(R0[idx], R_ideal[idx], np.asarray(w, dtype=float))
-        return q_of(rung_poses(Ri, Rz, Pc[idx]), config)
-
-    # Region configuration: most waypoints with a feasible ideal rung (within the margins),
-    # then the least joint motion along the ladder (forced jumps, e.g. J4 wrapping past its
-    # +-178 deg limit, cost heavily), then the anchor pose's configuration.
-    # (The scores use the anchor attitude as it is, clamped or not: shared by both attempts.)
-    if "scores" not in shared:
-        scores = {}
-        for c in ALL_CONFIGS:
-            Qc = nodes_q(np.arange(W), np.ones(W), c)
-            n_ok = int(np.sum(np.any(np.isfinite(Qc[:, :, 0]), axis=1)))
-            if n_ok == 0:
-                scores[c] = (0, -np.inf, 0)
-                continue
-            _, cost = ladder_dp(
-                Qc, psi, cfg.attitude.dp_rot_weight, max_jump=cfg.attitude.dp_max_jump
-            )
-            hint_bonus = int(inp.config_hint is not None and tuple(inp.config_hint) == c)
-            scores[c] = (n_ok, -round(cost, 1), hint_bonus)
-        shared["scores"] = scores
-    scores = shared["scores"]
-    order = sorted(scores, key=scores.get, reverse=True)
-    if scores[order[0]][0] == 0:
-        # No ideal rung anywhere: the configurations reaching the initial attitude most often.
-        c2 = {
-            c: int(np.sum(np.any(np.isfinite(nodes_q(np.arange(W), np.zeros(W), c)[:, :, 0]), 1)))
-            for c in scores
-        }
-        order = sorted(c2, key=c2.get, reverse=True)
-        if c2[order[0]] == 0:
-            why = "unreachable: no IK solution at any waypoint" + _reach_note()
-            return _failed(inp, "ours", why, t0), None
-
-    def resolve(config):
-        """Weights (bisection), clear rungs and the DP choice, in ``config``."""
-
-        weights = np.full(W, np.nan)
-        Qn = np.full((W, K, 6), np.nan)
-        R0[:] = R_init
-        R_ideal[:] = np.stack([align_z(R_init, -n) for n in N])
-        tilted = np.zeros(W, bool)  # initial attitude from the tilt cone, not an anchor view
-
-        def cone_starts(idx: np.ndarray, need_clear: bool) -> np.ndarray:
-            """Tilted initial attitudes around the normal (smallest tilt first) for waypoints
-            ``idx`` that no anchor view's attitude reaches (or, with ``need_clear``, whose
-            rungs all collide): per waypoint the direction with the most feasible (clear)
-            rungs, then the bisection towards the ideal (without it for ``need_clear``: the
-            clear rungs are those of the cone attitude itself). Sets weights, Qn, R0, R_ideal
-            and tilted of each waypoint found; returns (len(idx),) bool. All waypoints go
-            through one tilt at a time in one IK batch and one clearance query (each one's
-            result is what it would get alone)."""
-            idx = np.asarray(idx, dtype=int)
-            found = np.zeros(len(idx), bool)
-            # Waypoints proven beyond reach at every attitude of the cone have no start there.
-            hopeless = beyond[idx]
-            tilts = np.linspace(
-                cfg.attitude.max_tilt / cfg.attitude.tilt_steps,
-                cfg.attitude.max_tilt,
-                cfg.attitude.tilt_steps,
-            )
-            D = cfg.attitude.tilt_dirs
-            thr = cfg.collision.clearance + 0.001
-            for tilt in tilts:
-                loc = np.flatnonzero(~found & ~hopeless)
-                if len(loc) == 0:
-                    break
-                ii = idx[loc]
-                Rc = np.stack([tilt_cone(R_init, -N[i], float(tilt), D) for i in ii])
-                X = rung_poses(Rc.reshape(-1, 3, 3), Rz, np.repeat(Pc[ii], D, axis=0))
-                Qc = q_of(X, config).reshape(len(ii), D, K, 6)
-                ok = np.isfinite(Qc[..., 0])
-                if need_clear and np.any(ok):
-                    ms, ds, ks = np.nonzero(ok)  # every feasible rung in one query
-                    c = ctx.checker.check_path(Qc[ms, ds, ks], thr, fail_below=thr)
-                    bad = c < thr
-                    ok[ms[bad], ds[bad], ks[bad]] = False
-                has = np.flatnonzero(np.any(ok, axis=(1, 2)))
-                if len(has) == 0:
-                    continue
-                hi = ii[has]
-                d = np.argmax(np.sum(ok[has], axis=2), axis=1)
-                R0[hi] = Rc[has, d]
-                R_ideal[hi] = np.stack([align_z(R0[i], -N[i]) for i in hi])
-                if need_clear:
-                    w = np.zeros(len(hi))
-                else:
-                    w = bisect_weights(
-                        lambda j, ww, hi=hi: np.any(
-                            np.isfinite(nodes_q(hi[j], ww, config)[:, :, 0]), axis=1
-                        ),
-                        len(hi),
-                        cfg.attitude.bisect_eps,
-                    )
-                    good = np.isfinite(w)  # always (w = 0 is feasible), kept for safety
-                    has, hi, d, w = has[good], hi[good], d[good], w[good]
-                if len(hi) == 0:
-                    continue
-                weights[hi] = w
-                Qn[hi] = nodes_q(hi, w, config)
-                if need_clear:
-                    Qn[hi] = np.where(ok[has, d][..., None], Qn[hi], np.nan)
-                tilted[hi] = True
-                found[loc[has]] = True
-            return found
-
-        def check_all_rungs() -> None:
-            """Remove (NaN) every rung closer to the head than the clearance (+1 mm), in one
-            batched pass/fail query per round; a waypoint left without rungs retries at a
-            Slerp weight 0.25 lower, then (once) at weight 0 on the tilt cone with clear
-            rungs, and its new rungs are checked in the next round."""
-            checked = np.zeros((W, K), bool)
-            cone_tried = np.zeros(W, bool)
-            thr = cfg.collision.clearance + 0.001
-            for _ in range(8 * W + 10):
-                live = np.isfinite(weights)[:, None] & np.isfinite(Qn[:, :, 0]) & ~checked
-                ii, kk = np.nonzero(live)
-                if len(ii) == 0:
-                    break
-                # Only pass/fail matters: pairs beyond thr need no query at all.
-                clear = ctx.checker.check_path(Qn[ii, kk], thr, fail_below=thr)
-                checked[ii, kk] = True
-                hit = clear < thr
-                Qn[ii[hit], kk[hit]] = np.nan
-                hit_i = np.unique(ii[hit])
-                empty = hit_i[~np.any(np.isfinite(Qn[hit_i, :, 0]), axis=1)]
-                lower = empty[weights[empty] > 0.0]
-                if len(lower):
-                    weights[lower] = np.maximum(0.0, weights[lower] - 0.25)
-                    Qn[lower] = nodes_q(lower, weights[lower], config)
-                    checked[lower] = False
-                cone = empty[(weights[empty] <= 0.0) & ~cone_tried[empty]]
-                if len(cone):
-                    cone_tried[cone] = True
-                    got = cone[cone_starts(cone, need_clear=True)]
-                    checked[got] = np.isfinite(Qn[got, :, 0])
-
-        # The anchor views' attitudes first (all waypoints bisect at once), then the tilt cone
-        # for the waypoints none of them reaches.
-        todo = np.arange(W)
-        for R_alt in [R_init, *inp.R_alternatives]:
-            if len(todo) == 0:
-                break
-            for i in todo:
-                R0[i] = clamp_tilt(R_alt, -N[i], cfg.attitude.max_tilt) if clamp else R_alt
-                R_ideal[i] = align_z(R0[i], -N[i])
-            w = bisect_weights(
-                lambda loc, ww, todo=todo: np.any(
-                    np.isfinite(nodes_q(todo[loc], ww, config)[:, :, 0]), axis=1
-                ),
-                len(todo),
-                cfg.attitude.bisect_eps,
-            )
-            got = np.isfinite(w)
-            if np.any(got):
-                weights[todo[got]] = w[got]
-                Qn[todo[got]] = nodes_q(todo[got], w[got], config)
-            todo = todo[~got]
-        cone_starts(todo, need_clear=False)
-        # Clearance of every rung (one batched pass/fail query, then again for the rungs that
-        # replaced colliding ones), then one ladder DP over the clear rungs: the same choice
-        # as a lazy DP that checks only the rungs it picks (its optimum over a superset uses
-        # clear rungs only), and nearly every rung got checked that way anyway.
-        check_all_rungs()
-        kept = np.flatnonzero(np.isfinite(weights) & np.any(np.isfinite(Qn[:, :, 0]), axis=1))
-        if len(kept) == 0:
-            return kept, np.zeros(0, int), weights, Qn, R0.copy(), R_ideal.copy(), tilted
-        choice, _ = ladder_dp(
-            Qn[kept], psi, cfg.attitude.dp_rot_weight, max_jump=cfg.attitude.dp_max_jump
-        )
-        good = choice >= 0
-        return kept[good], choice[good], weights, Qn, R0.copy(), R_ideal.copy(), tilted
-
-    # Try the best-scoring configurations until one keeps 95% of the waypoints (at most 3).
-    best = None
-    for config in order[:3]:
-        if best is not None and scores.get(config, (W,))[0] <= len(best[1]):
-            continue  # cannot keep more waypoints than the best so far
-        res = resolve(config)
-        if best is None or len(res[0]) > len(best[1]):
-            best = (config, *res)
-        if len(res[0]) >= 0.95 * W:
-            break
-    config, kept, choice, weights, Qn, R0_, Ri_, tilted = best
-    if len(kept) == 0:
-        why = f"unreachable: none of {W} waypoints has a collision-free IK" + _reach_note()
-        return _failed(inp, "ours", why, t0), None
-    q_knot = Qn[kept, choice]
-    X_knot = np.stack(
-        [
-            make_pose(
-                (slerp(R0_[i], Ri_[i], weights[i]) if weights[i] < 1 else Ri_[i]) @ rot_z(psi[k]),
-                Pc[i],
-            )
-            for i, k in zip(kept, choice, strict=True)
-        ]
+    search = AttitudeSearch(
+        wp.Pc,
+        wp.N,
+        inp.R_init,
+        inp.R_alternatives,
+        ctx.cfg.tool.X_ET(),
+        ctx.cfg,
+        ctx.checker,
+        clamp,
     )
-    pieces = cp.piece[kept]
-    kept_resolved = kept.copy()
-    # Build; as a last resort, pieces that still fail after repair (e.g. a hop that cannot be
-    # flown in this configuration) are left out and the rest rebuilt: coverage may drop (and
-    # is then reported), but nothing unexecutable is kept.
-    pieces_dropped = []
+    # 3. rank the arm configurations, then resolve every waypoint's attitude in the best ones
+    cache.scores = cache.scores or configuration_scores(search, inp.config_hint)
+    order = configuration_order(search, cache.scores)
+    if not order:
+        why = "unreachable: no IK solution at any waypoint" + _reach_note(wp, ctx.cfg)
+        return _failed(inp, "ours", why, t0), None
+    res = resolve_attitudes(search, order, cache.scores)
+    if len(res.kept) == 0:
+        why = f"unreachable: none of {search.W} waypoints has a collision-free IK"
+        return _failed(inp, "ours", why + _reach_note(wp, ctx.cfg), t0), None
+    # 4-5. knots -> splines -> verified joints; pieces that still fail are left out
+    built = build_pieces(inp, ctx, res, search, wp, cache.memo)
+    # 6. the plan, its metrics, and (if coverage falls short) the reasons to add
+    plan = built.builder.finish(
+        inp, "ours", built.traj, wp.P[built.kept], np.asarray(inp.points_B, float)
+    )
+    region_metrics(plan, wp, res, built, clamp)
+    explain = _explanation(plan, wp, res, built, search, ctx.cfg)
+    plan.planning_time = time.perf_counter() - t0
+    plan.metrics["planning_time"] = plan.planning_time
+    return plan, explain
+
+
+def waypoints_and_normals(inp: RegionInput, ctx: PlanContext) -> RegionWaypoints:
+    """Steps 1-2: the coverage raster on the region (brush centres ``brush_radius +
+    keepout_margin`` clear of the keep-outs, gaps filled) and its outward normals, smoothed
+    along each raster piece; the pressed centres ``press_depth`` inside the surface."""
+    cfg = ctx.cfg
+    cp = coverage_path(
+        np.asarray(inp.points_B, dtype=float),
+        inp.keepouts_B,
+        cfg.tool.brush_radius,
+        cfg.line_spacing,
+        cfg.waypoints.step,
+        cfg.waypoints.keepout_margin,
+        ctx.cloud_B,
+        outward_B=-np.asarray(inp.view_dir_B),
+    )
+    if len(cp.points_B) == 0:
+        empty = np.zeros((0, 3))
+        return RegionWaypoints(cp, empty, empty, empty)
+    N = ctx.normals(cp.points_B, inp.view_dir_B)
+    N = smooth_along_pieces(N, cp.points_B, cp.piece, cfg.normals.smoothing)
+    P = cp.points_B
+    return RegionWaypoints(cp, N, P, P - cfg.interpolation.press_depth * N)
+
+
+def _reach_note(wp: RegionWaypoints, cfg: PlanConfig) -> str:
+    """'(n of W waypoints: ... beyond the arm's reach ...)' or '' when none is proven so."""
+    max_tilt = cfg.attitude.max_tilt
+    d, side = reach_deficit(wp.Pc, wp.N, cfg.tool.X_ET(), max_tilt, return_side=True)
+    n = int(np.sum(side != 0))
+    if n == 0:
+        return ""
+    phrase = reach_phrase(n, int(np.sum(side > 0)), float(np.max(d)), max_tilt)
+    return f" ({n} of {len(wp.P)} waypoints: {phrase})"
+
+
+def build_pieces(
+    inp: RegionInput,
+    ctx: PlanContext,
+    res: Resolved,
+    search: AttitudeSearch,
+    wp: RegionWaypoints,
+    memo: dict,
+) -> BuiltPieces:
+    """Build the trajectory through the knots; as a last resort, raster pieces that still
+    fail after repair (e.g. a hop that cannot be flown in this configuration) are left out
+    and the rest rebuilt: coverage may drop (and is then reported), but nothing unexecutable
+    is kept. Segments unchanged between rebuilds (and attempts) come from ``memo``."""
+    X_knot, q_knot = search.knots(res)
+    kept, pieces = res.kept, wp.cp.piece[res.kept]
+    dropped: list[int] = []
     fail_count: dict[int, int] = {}
-    # Segments unchanged between the rebuilds (and the two attempts) are not built again.
-    memo: dict = shared.setdefault("memo", {})
     for _ in range(max(6, len(np.unique(pieces)))):
-        builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B, inp.keepouts_B, memo=memo)
-        traj = builder.build(X_knot, q_knot, pieces, N[kept], P[kept])
+        builder = TrajectoryBuilder(
+            ctx, res.config, search.R_init, inp.view_dir_B, inp.keepouts_B, memo=memo
+        )
+        traj = builder.build(X_knot, q_knot, pieces, wp.N[kept], wp.P[kept])
         if not builder.failing_pieces or len(np.unique(pieces)) <= 1:
             break
-        size = {int(p): int(np.sum(pieces == p)) for p in np.unique(pieces)}
-        for group in builder.failing_pieces:
-            for p in set(group):
-                fail_count[p] = fail_count.get(p, 0) + 1
-        drop = set()
-        for group in builder.failing_pieces:
-            g = [p for p in group if p in size]
-            if g:
-                # The piece that keeps failing (e.g. the far end of every hop into it), else
-                # the smaller one.
-                drop.add(min(g, key=lambda p: (-fail_count[p], size[p])))
-        if len(drop) >= len(size):
+        drop = _pieces_to_drop(builder.failing_pieces, pieces, fail_count)
+        if drop is None:
             break
         keep = ~np.isin(pieces, list(drop))
-        pieces_dropped += sorted(drop)
+        dropped += sorted(drop)
         kept, X_knot, q_knot, pieces = kept[keep], X_knot[keep], q_knot[keep], pieces[keep]
-    plan = builder.finish(inp, "ours", traj, P[kept], pts)
-    m = plan.metrics
+    return BuiltPieces(builder, traj, kept, X_knot, pieces, dropped)
+
+
+def _pieces_to_drop(failing: list, pieces: np.ndarray, fail_count: dict[int, int]) -> set | None:
+    """Of each failing group of pieces, the one that keeps failing (e.g. the far end of every
+    hop into it), else the smaller one; None when that would drop every piece."""
+    size = {int(p): int(np.sum(pieces == p)) for p in np.unique(pieces)}
+    for group in failing:
+        for p in set(group):
+            fail_count[p] = fail_count.get(p, 0) + 1
+    drop = set()
+    for group in failing:
+        g = [p for p in group if p in size]
+        if g:
+            drop.add(min(g, key=lambda p: (-fail_count[p], size[p])))
+    return None if len(drop) >= len(size) else drop
+
+
+def region_metrics(
+    plan: RegionPlan, wp: RegionWaypoints, res: Resolved, built: BuiltPieces, clamp: bool
+) -> None:
+    """Add the waypoint-level metrics of the attempt to ``plan.metrics``: waypoints kept and
+    dropped, the least alignment weight, the planned brush tilt from the inward normal at
+    the kept waypoints (the knots as built may differ after repair; the samples' figure is
+    ``normal_alignment_error_*``), tilt-cone starts, pieces."""
+    m, kept, W = plan.metrics, built.kept, len(wp.P)
     m["waypoints"] = int(W)
     m["waypoints_dropped"] = int(W - len(kept))
-    m["waypoints_dropped_keepout"] = int(cp.dropped_keepout)
-    m["waypoint_alignment_weight_min"] = float(np.nanmin(weights[kept]))
-    # Planned brush tilt from the inward normal at the kept waypoints (the knots as built may
-    # differ after repair; the samples' figure is normal_alignment_error_*).
-    tilt = angle_between(X_knot[:, :3, 2], -N[kept])
+    m["waypoints_dropped_keepout"] = int(wp.cp.dropped_keepout)
+    m["waypoint_alignment_weight_min"] = float(np.nanmin(res.att.weights[kept]))
+    tilt = angle_between(built.X_knot[:, :3, 2], -wp.N[kept])
     m["waypoint_tilt_mean"] = float(np.mean(tilt)) if len(tilt) else 0.0
     m["waypoint_tilt_max"] = float(np.max(tilt)) if len(tilt) else 0.0
-    m["waypoints_tilt_cone"] = int(np.sum(tilted[kept]))
+    m["waypoints_tilt_cone"] = int(np.sum(res.att.tilted[kept]))
     m["tilt_clamped"] = bool(clamp)
-    m["pieces"] = int(len(np.unique(pieces)))
-    m["pieces_dropped"] = [int(p) for p in pieces_dropped]
-    explain = None
-    if any(f.startswith("coverage") for f in plan.failures):
-        dropped = np.setdiff1d(np.arange(W), kept_resolved)
-        in_pieces = np.setdiff1d(kept_resolved, kept)
+    m["pieces"] = int(len(np.unique(built.pieces)))
+    m["pieces_dropped"] = [int(p) for p in built.pieces_dropped]
 
-        def explain(plan: RegionPlan) -> None:
-            why = explain_dropped(
-                dropped,
-                in_pieces,
-                Pc,
-                N,
-                R_init,
-                lambda i, R: bool(np.any(np.isfinite(q_of(_poses(R, Pc[i]), config)[:, 0]))),
-                Rz,
-                cfg,
-            )
-            plan.metrics.update(why.metrics)
-            plan.failures = [
-                f"{f}: {why.text(W)}" if f.startswith("coverage") else f for f in plan.failures
-            ]
 
-    plan.planning_time = time.perf_counter() - t0
-    m["planning_time"] = plan.planning_time
-    return plan, explain
+def _explanation(
+    plan: RegionPlan,
+    wp: RegionWaypoints,
+    res: Resolved,
+    built: BuiltPieces,
+    search: AttitudeSearch,
+    cfg: PlanConfig,
+) -> Callable[[RegionPlan], None] | None:
+    """When the coverage falls short: a function that adds to a plan why its waypoints were
+    dropped (worked out only for the attempt that is returned); else None."""
+    if not any(f.startswith("coverage") for f in plan.failures):
+        return None
+    W = len(wp.P)
+    dropped = np.setdiff1d(np.arange(W), res.kept)
+    in_pieces = np.setdiff1d(res.kept, built.kept)
+
+    def explain(plan: RegionPlan) -> None:
+        why = explain_dropped(
+            dropped,
+            in_pieces,
+            wp.Pc,
+            wp.N,
+            search.R_init,
+            lambda i, R: search.reachable(i, R, res.config),
+            search.Rz,
+            cfg,
+        )
+        plan.metrics.update(why.metrics)
+        plan.failures = [
+            f"{f}: {why.text(W)}" if f.startswith("coverage") else f for f in plan.failures
+        ]
+
+    return explain
