@@ -8,20 +8,20 @@ Rows:
 - ``baseline all pairs``: ``build_cell(head_only=False)``; every unfiltered pair (arm self
   pairs included), no distance cut-off; the minimum over head-vs-non-brush pairs is taken
   afterwards. The last column says whether the checker's answers equal it.
-- ``checker check_path``: ``HeadClearanceChecker.check_path`` (head-only filter, 0.10 m cut-off).
-- ``checker in_collision``: ``HeadClearanceChecker.in_collision`` (cut-off at the clearance).
+- ``checker check_path``: ``CellClearanceChecker.check_path`` (head-only filter, 0.10 m cut-off).
+- ``checker in_collision``: ``CellClearanceChecker.in_collision`` (cut-off at the clearance).
 - ``checker self_clearance`` / ``self_in_collision``: the device/wrist-vs-proximal-links
   self check (signed distances / boolean).
 
 Second table (``--planner``, on by default): the planner's head model
-(:class:`facewash.planning.head_model.HeadSphereChecker`, convex pieces of a fused cloud) on
+(:class:`facewash.planning.clearance.CloudClearanceChecker`, convex pieces of a fused cloud) on
 real planner rows. A capture is simulated (or ``--capture`` used), reconstructed, segmented and
 two regions planned while every ``check_path`` call is recorded (rung checks: unrelated rows;
 trajectory checks: consecutive samples); then the calls are replayed with the fast
 ``check_path`` (numpy bounds + Drake pair queries) and with ``check_path_drake`` (Drake's
 all-pairs query per row, the baseline), in the same run, plus the executed samples at the
 verification cut-off and at 50 mm. The last column says whether every value is identical.
-Third table: the candidate search alone (:func:`~facewash.planning.clearance_bounds.candidate_pairs`
+Third table: the candidate search alone (``lower_bounds.candidate_pairs``
 vs its straightforward reference) on the recorded calls and on their rows in single large calls.
 
 Run: ``.venv/bin/python bench/collision.py [--n 500] [--capture DIR | --no-planner]``.
@@ -39,7 +39,7 @@ import numpy as np
 from facewash.models.cell import build_cell
 from facewash.models.cell_config import CellConfig
 from facewash.robot import kinematics
-from facewash.robot.collision import HeadClearanceChecker
+from facewash.robot.collision import CellClearanceChecker
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER
 from facewash.robot.transforms import make_pose
 
@@ -62,8 +62,8 @@ def planner_rows(capture: Path | None, regions: list[str], frames: int) -> None:
     """Fast vs all-pairs ``check_path`` of the planner's head model on recorded planner rows."""
     from facewash.io.capture import load_capture
     from facewash.perception.pipeline import reconstruct
+    from facewash.planning.clearance import CloudClearanceChecker
     from facewash.planning.config import PlanConfig
-    from facewash.planning.head_model import HeadSphereChecker
     from facewash.planning.pipeline import plan_reconstruction
     from facewash.regions.pipeline import segment
 
@@ -78,7 +78,7 @@ def planner_rows(capture: Path | None, regions: list[str], frames: int) -> None:
     X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
     cfg = PlanConfig()
     t0 = time.perf_counter()
-    chk = HeadSphereChecker(recon.points_B, cfg.tool, X_EC, voxel=cfg.collision.head_voxel)
+    chk = CloudClearanceChecker(recon.points_B, cfg.tool, X_EC, voxel=cfg.collision.head_voxel)
     t_build = time.perf_counter() - t0
     calls: list[tuple[str, np.ndarray, float | None]] = []
     fast = chk.check_path
@@ -135,7 +135,12 @@ def candidate_search(chk, calls: list[tuple[np.ndarray, float | None]], rounds: 
     same bounds) on the recorded calls and on their rows in one call (the size of the
     planner's batched rung checks), min of ``rounds`` alternating rounds; ``subset``: every
     pair the fast search keeps is a reference candidate."""
-    from facewash.planning.clearance_bounds import candidate_pairs, candidate_pairs_reference
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from clearance_reference import candidate_pairs_reference  # the tests' oracle
+
+    from facewash.planning.clearance.lower_bounds import candidate_pairs
 
     chain, shapes, pieces = chk._bounds
     items = [(Q, chk.max_distance if md is None else md) for Q, md in calls]
@@ -205,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
                     out[i] = min(out[i], p.distance)
         return out
 
-    chk = HeadClearanceChecker(cfg)
+    chk = CellClearanceChecker(cfg)
     rows = []
     for name, Q in sets.items():
         t0 = time.perf_counter()

@@ -1,10 +1,10 @@
-"""Build time of the planner's head model (:class:`facewash.planning.head_model.HeadSphereChecker`)
+"""Build time of the planner's head model (``planning.clearance.CloudClearanceChecker``)
 against the previous build, same cloud, same run.
 
 Baseline (implemented here): the convex pieces by a per-cell loop (one ``query_ball_point``,
 mean, covariance, ``eigh`` and ``ConvexHull`` per cell), registered in the SceneGraph *model*
 (``RegisterAnchoredGeometry`` + ``AssignRole``) before ``Build``/``CreateDefaultContext``, so the
-context copies them. Current: :func:`facewash.planning.head_model._patch_pieces` (batched point
+context copies them. Current: :func:`facewash.planning.clearance.pieces.patch_pieces` (batched
 selection and ``eigh``) and the pieces registered in the checker's context only.
 
 Rows: the pieces alone; the Drake part alone (pieces given); the constructor, eager (the
@@ -40,16 +40,17 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from facewash.models.cell import CLEARANCE_ROLES, add_cell
 from facewash.models.cell_config import CellConfig
-from facewash.planning import head_model
+from facewash.planning.clearance import checker as head_model
+from facewash.planning.clearance import pieces as head_pieces
 from facewash.planning.config import PlanConfig
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER
 from facewash.robot.tool import CameraMount
 
 
 def baseline_pieces(P: np.ndarray, voxel: float, overlap: float, thickness: float) -> list:
-    """The per-cell loop (the previous ``_patch_pieces``)."""
+    """The per-cell loop (the previous ``patch_pieces``)."""
     P = P[np.all(np.isfinite(P), axis=1)]
-    cells, _, _ = head_model._unique_cells(np.floor(P / voxel).astype(np.int64))
+    cells, _, _ = head_pieces.unique_cells(np.floor(P / voxel).astype(np.int64))
     tree = cKDTree(P)
     out = []
     for cell in cells:
@@ -104,7 +105,7 @@ def current_drake(pieces: list, cfg: CellConfig):
     context = builder.Build().CreateDefaultContext()
     sg_context = sg.GetMyMutableContextFromRoot(context)
     for i, (c, pts) in enumerate(pieces):
-        v = head_model._hull_vertices(pts)  # the checker takes each piece's hull on registration
+        v = head_pieces.hull_vertices(pts)  # the checker takes each piece's hull on registration
         g = GeometryInstance(
             RigidTransform(c), Convex((v - c).T.copy(), f"head_piece_{i}"), f"head_piece_{i}"
         )
@@ -150,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = {k: ([], []) for k in names}
     for _ in range(args.rounds):
         tb, ref = _timed(baseline_pieces, P, v, ov, th)
-        tc, got = _timed(head_model._patch_pieces, P, v, ov, th)
+        tc, got = _timed(head_pieces.patch_pieces, P, v, ov, th)
         rows["pieces"][0].append(tb)
         rows["pieces"][1].append(tc)
         tb, _ = _timed(baseline_drake, ref, cfg)
@@ -158,15 +159,15 @@ def main(argv: list[str] | None = None) -> int:
         rows["Drake registration + context"][0].append(tb)
         rows["Drake registration + context"][1].append(tc)
         t0 = time.perf_counter()
-        eager = head_model.HeadSphereChecker(P, pcfg.tool, X_EC, v)
+        eager = head_model.CloudClearanceChecker(P, pcfg.tool, X_EC, v)
         eager.ensure_all_registered()
         tb = time.perf_counter() - t0
-        tc, chk = _timed(head_model.HeadSphereChecker, P, pcfg.tool, X_EC, v)
+        tc, chk = _timed(head_model.CloudClearanceChecker, P, pcfg.tool, X_EC, v)
         rows["constructor (eager -> lazy)"][0].append(tb)
         rows["constructor (eager -> lazy)"][1].append(tc)
     base = baseline_drake(ref, cfg)
     same_pieces = len(ref) == len(got) and all(
-        np.array_equal(a[0], b[0]) and np.array_equal(a[1], head_model._hull_vertices(b[1]))
+        np.array_equal(a[0], b[0]) and np.array_equal(a[1], head_pieces.hull_vertices(b[1]))
         for a, b in zip(ref, got, strict=True)
     )
     rng = np.random.default_rng(0)

@@ -8,7 +8,7 @@ import pytest
 from facewash.models.cell import build_cell
 from facewash.models.cell_config import CellConfig, head_pose
 from facewash.robot import kinematics
-from facewash.robot.collision import MOVING_ROLES, CollisionQueryError, HeadClearanceChecker
+from facewash.robot.collision import MOVING_ROLES, CellClearanceChecker, CollisionQueryError
 from facewash.robot.drake_ik import DrakeIk, rotation_error, solve_ik_drake
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER
 from facewash.robot.transforms import make_pose
@@ -22,7 +22,7 @@ R_INTO_FACE = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
 
 @pytest.fixture(scope="module")
 def checker():
-    return HeadClearanceChecker(CellConfig(), clearance=0.010, max_distance=0.3)
+    return CellClearanceChecker(CellConfig(), clearance=0.010, max_distance=0.3)
 
 
 def _q_for_tcp(X_BT: np.ndarray, config: CellConfig, seed=None) -> np.ndarray:
@@ -38,7 +38,7 @@ def test_clear_pose_arm_up(checker):
     assert all(v == np.inf for v in d.values())  # all beyond max_distance = 0.3 m
     assert checker.min_clearance(np.zeros(6)) == (np.inf, "")
     assert not checker.in_collision(np.zeros(6))
-    far = HeadClearanceChecker(checker.config, max_distance=1.0)
+    far = CellClearanceChecker(checker.config, max_distance=1.0)
     dmin, role = far.min_clearance(np.zeros(6))
     assert dmin == pytest.approx(FACE_X - 0.05, abs=1e-6)
     assert role == "link_2"
@@ -47,7 +47,7 @@ def test_clear_pose_arm_up(checker):
 def test_exact_distance_to_an_ellipsoid_beside_the_forearm():
     """At q = 0 the forearm is a vertical capsule r = 45 mm on the base axis. A head whose
     front (c = 0.10 m) faces it from x = 0.30 m is 0.30 - 0.10 - 0.045 = 0.155 m away."""
-    chk = HeadClearanceChecker(CellConfig(X_BH=head_pose(0.30, 0.0, 0.60)), max_distance=0.3)
+    chk = CellClearanceChecker(CellConfig(X_BH=head_pose(0.30, 0.0, 0.60)), max_distance=0.3)
     d = chk.distances(np.zeros(6))
     assert d["link_3"] == pytest.approx(0.155, abs=1e-6)
     dmin, role = chk.min_clearance(np.zeros(6))
@@ -56,7 +56,7 @@ def test_exact_distance_to_an_ellipsoid_beside_the_forearm():
 
 
 def test_head_on_the_forearm_is_a_collision():
-    chk = HeadClearanceChecker(CellConfig(X_BH=head_pose(0.0, 0.0, 0.60)))
+    chk = CellClearanceChecker(CellConfig(X_BH=head_pose(0.0, 0.0, 0.60)))
     d = chk.distances(np.zeros(6))
     assert d["link_3"] < -0.05
     assert chk.in_collision(np.zeros(6))
@@ -128,7 +128,7 @@ def test_mesh_head_uses_the_hull(tmp_path):
         "".join(f"v {a} {b} {c}\n" for a, b, c in v)
         + "".join("f " + " ".join(map(str, f)) + "\n" for f in faces)
     )
-    chk = HeadClearanceChecker(
+    chk = CellClearanceChecker(
         CellConfig(X_BH=head_pose(0.30, 0.0, 0.60), head_mesh=obj), max_distance=0.3
     )
     # Convex-vs-cylinder goes through GJK (FCL): ~3e-5 m here.
@@ -172,7 +172,7 @@ def test_bad_input_is_rejected(checker):
     with pytest.raises(CollisionQueryError, match="Q"):
         checker.check_path(np.zeros((4, 7)))
     with pytest.raises(CollisionQueryError, match="max_distance"):
-        HeadClearanceChecker(CellConfig(), clearance=0.2, max_distance=0.1)
+        CellClearanceChecker(CellConfig(), clearance=0.2, max_distance=0.1)
 
 
 # ------------------------------------------------------------------------------ Drake IK

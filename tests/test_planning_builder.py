@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from facewash.planning.attitude import align_z
+from facewash.planning.clearance import CloudClearanceChecker
 from facewash.planning.config import PlanConfig
-from facewash.planning.head_model import HeadCloudChecker
 from facewash.planning.interpolation import step_sizes
 from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch
 from facewash.planning.region_planner import PlanContext
@@ -29,7 +29,7 @@ def scene():
     cloud = np.stack([np.full(yy.size, 0.45), 0.1 + yy.ravel(), 0.45 + zz.ravel()], axis=1)
     normals = np.tile([-1.0, 0.0, 0.0], (len(cloud), 1))
     cfg = PlanConfig()
-    checker = HeadCloudChecker(cloud, cfg.tool, voxel=cfg.collision.head_voxel)
+    checker = CloudClearanceChecker(cloud, cfg.tool, voxel=cfg.collision.head_voxel)
     ctx = PlanContext(cloud, normals, checker, cfg)
     R_init = align_z(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), [1, 0, 0])
     return ctx, R_init, R_init[:, 2].copy()

@@ -3,8 +3,8 @@
 A synthetic reconstruction (canonical face at the default head pose) is planned for one region;
 every ``check_path`` call the planner makes (lazy rung checks: unrelated rows; trajectory
 checks: consecutive samples) is recorded, and the fast check (numpy bounds + Drake pair queries)
-must equal :meth:`HeadSphereChecker.check_path_drake` exactly. Rows are also probed with cut-offs
-just above and below their own clearance, and far apart in joint space.
+must equal :meth:`CloudClearanceChecker.check_path_drake` exactly. Rows are also probed with
+cut-offs just above and below their own clearance, and far apart in joint space.
 """
 
 from __future__ import annotations
@@ -14,15 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from clearance_reference import candidate_pairs_reference
 
 from facewash.models.cell_config import head_pose
-from facewash.planning.clearance_bounds import (
-    candidate_pairs,
-    candidate_pairs_reference,
-    geometry_poses,
-)
+from facewash.planning.clearance.checker import ClearanceQueryError, CloudClearanceChecker
+from facewash.planning.clearance.lower_bounds import candidate_pairs, geometry_poses
 from facewash.planning.config import PlanConfig
-from facewash.planning.head_model import ClearanceQueryError, HeadSphereChecker
 from facewash.planning.pipeline import plan_reconstruction
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER
 
@@ -41,7 +38,7 @@ def recon():
 @pytest.fixture(scope="module")
 def checker(recon):
     cfg = PlanConfig()
-    return HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
+    return CloudClearanceChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
 
 
 @pytest.fixture(scope="module")
@@ -222,7 +219,7 @@ def test_nan_rows_and_bad_shapes(checker, planner_calls):
 
 def test_sphere_head_model_agrees_too(recon, planner_calls):
     _, rp = planner_calls
-    chk = HeadSphereChecker(recon.points_B, voxel=0.012, radius=0.009, representation="spheres")
+    chk = CloudClearanceChecker(recon.points_B, voxel=0.012, radius=0.009, representation="spheres")
     Q = rp.Q[:: max(1, len(rp.Q) // 100)]
     for md in (0.012, 0.03):
         np.testing.assert_array_equal(chk.check_path(Q, md), chk.check_path_drake(Q, md))
@@ -275,7 +272,7 @@ def test_worker_exception_names_the_region(recon):
     from facewash.regions.pipeline import segment
 
     regions = segment(recon)
-    broken = HeadSphereChecker(recon.points_B, PlanConfig().tool, voxel=0.02)
+    broken = CloudClearanceChecker(recon.points_B, PlanConfig().tool, voxel=0.02)
     del broken._bounds
     for workers in (1, 2):
         with pytest.raises(AttributeError) as info:
@@ -326,13 +323,13 @@ def test_planner_system_plans_in_process_by_default(recon):
 
 
 def test_voxel_cells_equal_numpy_unique_rows():
-    from facewash.planning.head_model import _unique_cells
+    from facewash.planning.clearance.pieces import unique_cells
 
     rng = np.random.default_rng(4)
     for P in (rng.normal(size=(5000, 3)) * 0.1, rng.normal(size=(3, 3)), np.zeros((4, 3))):
         key = np.floor(P / 0.012).astype(np.int64)
         cells, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-        c2, i2, n2 = _unique_cells(key)
+        c2, i2, n2 = unique_cells(key)
         np.testing.assert_array_equal(c2, cells)
         np.testing.assert_array_equal(i2, inv.reshape(-1))
         np.testing.assert_array_equal(n2, counts)
@@ -389,8 +386,8 @@ def test_lazy_registration_equals_an_eagerly_registered_checker(recon, planner_c
     register the rest first and agree too."""
     calls, rp = planner_calls
     cfg = PlanConfig()
-    lazy = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
-    eager = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
+    lazy = CloudClearanceChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
+    eager = CloudClearanceChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
     eager.ensure_all_registered()
     assert lazy.n_registered == 0 and lazy.n_pieces == eager.n_registered > 50
     for Q, md in calls:
@@ -413,8 +410,8 @@ def test_lazy_registration_in_a_forked_worker(recon, planner_calls):
 
     _, rp = planner_calls
     cfg = PlanConfig()
-    lazy = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
-    eager = HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
+    lazy = CloudClearanceChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
+    eager = CloudClearanceChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
     md = 0.03
     ctx = multiprocessing.get_context("fork")
     recv, send = ctx.Pipe(duplex=False)
@@ -446,3 +443,24 @@ def test_fail_below_stops_early_and_keeps_passing_rows_exact(checker, planner_ca
     np.testing.assert_array_equal(got[passing], exact[passing])
     assert np.all(got[~passing] < fb) and np.all(got[~passing] >= exact[~passing])
     assert np.any(got[~passing] > exact[~passing]), "no failing row stopped before its minimum"
+
+
+def test_both_checkers_implement_the_clearance_protocol(recon):
+    """The planner's cloud checker and the cell model's checker share one interface."""
+    from facewash.models.cell_config import CellConfig
+    from facewash.planning.clearance import ClearanceChecker
+    from facewash.robot.collision import CellClearanceChecker
+    from facewash.robot.kinematics import ik_tool
+    from facewash.robot.transforms import make_pose
+
+    cell = CellClearanceChecker(CellConfig(X_BH=head_pose(0.52, 0.0, 0.37)))
+    # the brush just in front of the forehead, looking at it: the housing within the cut-off
+    R = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
+    X_BT = make_pose(R, [0.40, 0.0, 0.45])
+    q = ik_tool(X_BT, PlanConfig().tool.X_ET())[0].q
+    cloud = CloudClearanceChecker(recon.points_B, PlanConfig().tool, max_distance=0.1)
+    for chk in (cloud, cell):
+        assert isinstance(chk, ClearanceChecker)
+        d, role = chk.min_clearance(q)
+        assert role in chk.distances(q) and d == min(chk.distances(q).values())
+        assert np.isfinite(d) and chk.check_path(q[None])[0] == pytest.approx(d)

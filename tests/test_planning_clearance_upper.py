@@ -25,10 +25,10 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
 from facewash.models.cell_config import head_pose
-from facewash.planning.clearance_bounds import ArmShapes, geometry_poses
-from facewash.planning.clearance_upper import point_signed_distance
+from facewash.planning.clearance import CloudClearanceChecker
+from facewash.planning.clearance.lower_bounds import ArmShapes, geometry_poses
+from facewash.planning.clearance.upper_bounds import point_signed_distance
 from facewash.planning.config import PlanConfig
-from facewash.planning.head_model import HeadSphereChecker
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -40,7 +40,7 @@ def checker():
 
     recon = synthetic_recon(head_pose(0.52, 0.0, 0.37), 6000, seed=4)
     cfg = PlanConfig()
-    return HeadSphereChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
+    return CloudClearanceChecker(recon.points_B, cfg.tool, voxel=cfg.collision.head_voxel)
 
 
 def test_point_distance_equals_drake_for_every_arm_geometry(checker):

@@ -15,8 +15,8 @@ import pytest
 from facewash.hardware.plan_file import load_plan
 from facewash.io.capture import load_truth
 from facewash.io.plan_io import read_trajectory_csv, sha256_file
+from facewash.planning.clearance import CloudClearanceChecker
 from facewash.planning.config import PlanConfig
-from facewash.planning.head_model import HeadSphereChecker
 from facewash.planning.interpolation import step_sizes
 from facewash.planning.pipeline import plan, plan_reconstruction
 from facewash.robot.kinematics import config_flags_batch, fk_flange_batch
@@ -120,7 +120,7 @@ def test_clearance_against_the_true_head(planned, capture):
     truth = load_truth(capture)
     mesh = o3d.io.read_triangle_mesh(str(truth.mesh_path))
     P_H = np.asarray(mesh.sample_points_uniformly(60000).points)
-    checker = HeadSphereChecker(transform_points(truth.X_BH, P_H))
+    checker = CloudClearanceChecker(transform_points(truth.X_BH, P_H))
     for name in REGIONS:
         _, _, Q = _read(ours.out_dir, name)
         clear = checker.check_path(Q[::3])

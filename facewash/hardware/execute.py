@@ -286,7 +286,7 @@ def transfer_clearances(
 ) -> list[float]:
     """Minimum link-to-head clearance (m; ``inf`` beyond the checker's range) along each
     joint-interpolated move ``(q_from, q_to)`` (rad), sampled every ``step`` rad (max joint).
-    ``checker`` is a :class:`facewash.robot.collision.HeadClearanceChecker`. A controller
+    ``checker`` is a :class:`facewash.robot.collision.CellClearanceChecker`. A controller
     movej interpolates in joint space, so these samples are the arm's path."""
     out = []
     for qa, qb in transfers:
@@ -338,21 +338,21 @@ def transfer_checker(
     transfer_voxel: float = 0.01,
 ) -> tuple[Any, str]:
     """A clearance checker for the movej transfers and where its head comes from, or
-    ``(None, reason)``. In order: ``cell_config`` (its head, :class:`HeadClearanceChecker`);
+    ``(None, reason)``. In order: ``cell_config`` (its head, :class:`CellClearanceChecker`);
     the plan's fused face cloud ``face.ply`` as the planner's union of spheres
-    (:class:`facewash.planning.head_model.HeadSphereChecker`, ``head_model`` voxel/radius, at
+    (:class:`facewash.planning.clearance.CloudClearanceChecker`, ``head_model`` voxel/radius, at
     least ``transfer_voxel`` m);
     plan.json ``T_base_head`` (the CellConfig head ellipsoid there)."""
-    from facewash.robot.collision import HeadClearanceChecker
+    from facewash.robot.collision import CellClearanceChecker
     from facewash.robot.transforms import is_rigid
 
     if cell_config is not None:
-        return HeadClearanceChecker(cell_config, max_distance=max_distance), "cell_config"
+        return CellClearanceChecker(cell_config, max_distance=max_distance), "cell_config"
     tool = _plan_tool(plan)
     ply = plan.root / "face.ply"
     if ply.is_file():
         from facewash.io.recon_io import read_cloud
-        from facewash.planning.head_model import HeadSphereChecker
+        from facewash.planning.clearance import CloudClearanceChecker
 
         hm = plan.meta.get("head_model") or {}
         # coarser than the planner's model (build time grows with the sphere count) but still
@@ -361,14 +361,14 @@ def transfer_checker(
         radius = max(float(hm.get("sphere_radius") or 0.005), voxel / np.sqrt(2.0) + 1e-4)
         pts, _, _ = read_cloud(ply)
         # many spheres: only pairs within 5 cm matter for a 1 cm clearance bound
-        chk = HeadSphereChecker(pts, tool=tool, voxel=voxel, radius=radius, max_distance=0.05)
+        chk = CloudClearanceChecker(pts, tool=tool, voxel=voxel, radius=radius, max_distance=0.05)
         return chk, f"{ply} (union of {radius * 1000:.0f} mm spheres)"
     X_BH = plan.meta.get("T_base_head")
     if X_BH is not None:
         X_BH = np.asarray(X_BH, dtype=float)
         if X_BH.shape != (4, 4) or not is_rigid(X_BH, tol=1e-5):
             raise PlanRefused(f"{plan.root / 'plan.json'}: T_base_head is not a rigid 4x4")
-        chk = HeadClearanceChecker(CellConfig(tool=tool, X_BH=X_BH), max_distance=max_distance)
+        chk = CellClearanceChecker(CellConfig(tool=tool, X_BH=X_BH), max_distance=max_distance)
         return chk, "plan.json T_base_head (head ellipsoid)"
     return None, "no face.ply, no T_base_head in plan.json"
 

@@ -189,7 +189,7 @@ class TimingConfig:
 class CollisionConfig:
     """Link-to-head clearance and the head model it is measured against. Either head model
     gives lower bounds of the clearance to the fused cloud's surface (see
-    :mod:`facewash.planning.head_model`)."""
+    :mod:`facewash.planning.clearance.checker`)."""
 
     # least distance of any arm link, the camera or the housing to the head (m; the brush may
     # touch)

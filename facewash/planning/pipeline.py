@@ -5,7 +5,7 @@ views in {B}) -> regions ``segment`` (9 cleaning regions, keep-out polygons) -> 
 planning (``ours``: :func:`facewash.planning.region_planner.plan_region_ours`; ``paper``: the
 published method, :func:`facewash.planning.baseline.plan_region_paper`) -> the plan directory
 (``facewash.plan/1``, see :mod:`facewash.io.plan_io`). The head geometry for clearance queries
-is the fused cloud as overlapping convex pieces (:mod:`facewash.planning.head_model`).
+is the fused cloud as overlapping convex pieces (:mod:`facewash.planning.clearance.checker`).
 
 Regions are independent once the head model is built, so :func:`plan_reconstruction` plans them
 in ``workers`` processes (default: one per core, at most one per region): the context (cloud,
@@ -35,8 +35,8 @@ import numpy as np
 from facewash.io.capture import Capture, ensure_empty_dir, load_capture
 from facewash.io.plan_dir import write_plan_dir
 from facewash.perception.config import ReconConfig
+from facewash.planning.clearance import CloudClearanceChecker
 from facewash.planning.config import METHODS, PlanConfig, PlanningError
-from facewash.planning.head_model import HeadSphereChecker
 from facewash.planning.region_planner import PlanContext, RegionInput, plan_region_ours
 from facewash.planning.result import PlanResult, RegionPlan
 from facewash.regions.config import RegionConfig
@@ -229,7 +229,7 @@ def plan_reconstruction(
         inputs = {n: inputs[n] for n in names}
     t0 = time.perf_counter()
     if checker is None:
-        checker = HeadSphereChecker(
+        checker = CloudClearanceChecker(
             recon.points_B,
             cfg.tool,
             X_EC,

@@ -40,8 +40,8 @@ def region_metrics(
 ) -> dict[str, Any]:
     """The figures of one region trajectory (see :func:`verify_region` for the checks).
 
-    ``checker`` has ``check_path(Q) -> (N,)`` clearances in m (``HeadSphereChecker`` or
-    ``facewash.robot.collision.HeadClearanceChecker``); ``cloud_normals_B`` are outward
+    ``checker`` has ``check_path(Q) -> (N,)`` clearances in m (``CloudClearanceChecker`` or
+    ``facewash.robot.collision.CellClearanceChecker``); ``cloud_normals_B`` are outward
     normals of the cloud used for the alignment error at contact samples. ``clearance``: the
     per-sample clearances (m) already measured with the same checker on exactly these joints
     (exact up to ``clearance_cutoff``, ``inf`` beyond), so they are not queried twice.

@@ -1,8 +1,8 @@
 """Link-to-head clearance queries on the Drake cell model.
 
-Only the brush may touch the person: :class:`HeadClearanceChecker` reports the signed distance
+Only the brush may touch the person: :class:`CellClearanceChecker` reports the signed distance
 (m) from every moving arm link, the device housing and the camera case to the head, with the
-brush excluded; the brush gets its own query (:meth:`HeadClearanceChecker.brush_head_distance`)
+brush excluded; the brush gets its own query (:meth:`CellClearanceChecker.brush_head_distance`)
 to check press depth. The scene-graph context carries a collision filter that leaves only the
 head-vs-(link/housing/camera) pairs, queries use a ``max_distance`` cut-off and one context is
 reused, so a query costs tens of microseconds.
@@ -10,7 +10,7 @@ reused, so a query costs tens of microseconds.
 ``base_link`` is welded to the world like the head, so Drake never pairs them; it cannot move,
 and a head that overlaps the base is a cell-setup error, not a planning one.
 
-Self-collision (:meth:`HeadClearanceChecker.self_clearance`, ``self_in_collision``) uses a
+Self-collision (:meth:`CellClearanceChecker.self_clearance`, ``self_in_collision``) uses a
 second context of the same diagram with its own filter: the device and the wrist against the
 proximal links (:data:`SELF_PAIRS`). Speeds: ``bench/collision.py``.
 
@@ -27,7 +27,7 @@ from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 from facewash.models.cell import CLEARANCE_ROLES, build_cell
 from facewash.models.cell_config import CellConfig
 
-__all__ = ["CollisionQueryError", "HeadClearanceChecker", "MOVING_ROLES", "SELF_PAIRS"]
+__all__ = ["CollisionQueryError", "CellClearanceChecker", "MOVING_ROLES", "SELF_PAIRS"]
 
 # The roles whose head distance is reported (base_link is static, see the module docstring).
 MOVING_ROLES: tuple[str, ...] = tuple(r for r in CLEARANCE_ROLES if r != "base_link")
@@ -57,7 +57,7 @@ def _as_q(q: np.ndarray, name: str = "q") -> np.ndarray:
     return q
 
 
-class HeadClearanceChecker:
+class CellClearanceChecker:
     """Signed distances from the arm / housing / camera to the head, for joint vectors ``q``.
 
     Parameters

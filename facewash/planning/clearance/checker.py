@@ -23,13 +23,13 @@ geometry (an ellipsoid stand-in, parked far below the base) is filtered out of e
 only link/housing/camera-vs-sphere pairs are computed; the brush is excluded (it may touch).
 
 ``check_path`` (the planner's hot loop) does not run Drake's all-pairs query per row: numpy
-bounds (:mod:`facewash.planning.clearance_bounds`: the arm's FK from the plant's joints,
+bounds (:mod:`facewash.planning.clearance.lower_bounds`: the arm's FK from the plant's joints,
 support functions of the arm primitives and of each piece's bounding box) certify most pairs
 farther than the cut-off, and only the remaining (geometry, piece) pairs are asked with
 ``ComputeSignedDistancePairClosestPoints``, nearest bound first. The values are Drake's, equal
 to ``check_path_drake`` (the all-pairs reference); on the planner's rows ~5-9x faster. A
 pass/fail query (``fail_below``) also rejects rows that a piece's centre proves too close
-(:mod:`facewash.planning.clearance_upper`), without Drake.
+(:mod:`facewash.planning.clearance.upper_bounds`), without Drake.
 
 The pieces are registered with Drake lazily: a piece's hull is taken and the piece registered
 the first time a pair query needs it (Drake's registration of a ``Convex`` costs ~1-2 ms, and
@@ -39,8 +39,6 @@ Joint vectors ``q`` in rad, poses 4x4 in {B}.
 """
 
 from __future__ import annotations
-
-import itertools
 
 import numpy as np
 from pydrake.geometry import (
@@ -58,11 +56,10 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import RevoluteJoint
 from pydrake.systems.framework import DiagramBuilder
-from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from facewash.models.cell import CLEARANCE_ROLES, add_cell
 from facewash.models.cell_config import CellConfig
-from facewash.planning.clearance_bounds import (
+from facewash.planning.clearance.lower_bounds import (
     ArmShapes,
     HeadPieces,
     JointChain,
@@ -70,105 +67,19 @@ from facewash.planning.clearance_bounds import (
     chain_poses,
     geometry_poses,
 )
-from facewash.planning.clearance_upper import point_signed_distance
+from facewash.planning.clearance.pieces import (
+    hull_vertices,
+    patch_pieces,
+    voxel_centres,
+)
+from facewash.planning.clearance.upper_bounds import point_signed_distance
 from facewash.robot.rm65 import JOINT_NAMES, LINK_NAMES
 from facewash.robot.tool import ToolConfig
 from facewash.robot.transforms import invert, make_pose
 
-__all__ = ["voxel_centres", "ClearanceQueryError", "HeadSphereChecker", "HeadCloudChecker"]
+__all__ = ["ClearanceQueryError", "CloudClearanceChecker"]
 
 _PARKED_HEAD = make_pose(p=[0.0, 0.0, -20.0])  # the cell's stand-in head, out of the way
-
-
-def _unique_cells(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``np.unique(key, axis=0, return_inverse=True, return_counts=True)`` for integer cell
-    keys (N,3), through one scalar code per row that sorts like the rows (several times
-    faster; the same cells in the same lexicographic order)."""
-    if len(key) == 0:
-        return key.reshape(0, 3), np.zeros(0, np.int64), np.zeros(0, np.int64)
-    lo = key.min(axis=0)
-    k = key - lo
-    n = k.max(axis=0) + 1
-    code = (k[:, 0] * n[1] + k[:, 1]) * n[2] + k[:, 2]
-    _, first, inv, counts = np.unique(
-        code, return_index=True, return_inverse=True, return_counts=True
-    )
-    return key[first], inv.reshape(-1), counts
-
-
-def voxel_centres(points_B: np.ndarray, voxel: float) -> np.ndarray:
-    """Centroids (M,3) of the points (N,3) falling into each cubic voxel of edge ``voxel`` m."""
-    P = np.asarray(points_B, dtype=float)
-    P = P[np.all(np.isfinite(P), axis=1)]
-    key = np.floor(P / voxel).astype(np.int64)
-    _, inv, counts = _unique_cells(key)
-    out = np.zeros((len(counts), 3))
-    np.add.at(out, inv, P)
-    return out / counts[:, None]
-
-
-def _cell_points(
-    P: np.ndarray, cells: np.ndarray, voxel: float, overlap: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """The points of each grown cell ``[k voxel - overlap, (k + 1) voxel + overlap]`` (m, {B}):
-    ``(idx, starts)``, cell ``ci`` holds ``P[idx[starts[ci]:starts[ci + 1]]]``, in the order of
-    one ``cKDTree.query_ball_point`` per cell (one batched query, one vectorised box test)."""
-    lo = cells * voxel - overlap
-    hi = (cells + 1) * voxel + overlap
-    lists = cKDTree(P).query_ball_point(
-        0.5 * (lo + hi), 0.5 * np.sqrt(3) * (voxel + 2 * overlap), return_sorted=False
-    )
-    sizes = np.fromiter(map(len, lists), np.int64, len(lists))
-    idx = np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(sizes.sum()))
-    owner = np.repeat(np.arange(len(cells)), sizes)
-    Q = P[idx]
-    inside = np.all((Q >= lo[owner]) & (Q <= hi[owner]), axis=1)
-    idx, owner = idx[inside], owner[inside]
-    return idx, np.searchsorted(owner, np.arange(len(cells) + 1))
-
-
-def _patch_pieces(
-    points_B: np.ndarray, voxel: float, overlap: float, thickness: float
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(centre (3,), points (M,3)) of each convex piece in {B} (see the module docstring): the
-    piece is the convex hull of its points (the cell's points moved +-``thickness`` / 2 along
-    the cell's normal), computed when the piece is registered with Drake
-    (:func:`_hull_vertices`), so pieces that no query reaches never pay for it. Cells whose
-    points are (nearly) collinear have no solid hull and give no piece. The point selection
-    and the normals' ``eigh`` are batched over all cells; the means and covariances stay per
-    cell (numpy's per-array summation order: the same floats as a per-cell loop)."""
-    P = np.asarray(points_B, dtype=float)
-    P = P[np.all(np.isfinite(P), axis=1)]
-    key = np.floor(P / voxel).astype(np.int64)
-    cells, _, _ = _unique_cells(key)
-    idx, starts = _cell_points(P, cells, voxel, overlap)
-    Qs, cs, covs = [], [], []
-    for ci in np.flatnonzero(np.diff(starts) >= 3):
-        Q = P[idx[starts[ci] : starts[ci + 1]]]
-        c = Q.mean(axis=0)
-        Qs.append(Q)
-        cs.append(c)
-        covs.append(np.cov((Q - c).T) if len(Q) > 3 else np.eye(3))
-    if not Qs:
-        return []
-    w, V = np.linalg.eigh(np.stack(covs))  # same vectors as per-matrix calls
-    normals = V[:, :, 0]
-    # Collinear points (second variance ~0) thicken to a flat set: no solid piece.
-    solid = w[:, 1] > 1e-12 * np.maximum(w[:, 2], 1e-300)
-    out = []
-    for Q, c, n, ok in zip(Qs, cs, normals, solid, strict=True):
-        if ok:
-            out.append((c, np.vstack([Q + 0.5 * thickness * n, Q - 0.5 * thickness * n])))
-    return out
-
-
-def _hull_vertices(pts: np.ndarray) -> np.ndarray:
-    """The vertices (M,3) of the convex hull of ``pts`` (N,3) (all of them if qhull cannot
-    separate them; Drake then takes the hull itself)."""
-    try:
-        return pts[ConvexHull(pts).vertices]
-    except QhullError:
-        return pts
 
 
 class ClearanceQueryError(ValueError):
@@ -210,14 +121,14 @@ def _shape_dims(shape) -> tuple | None:
     return None
 
 
-class HeadSphereChecker:
+class CloudClearanceChecker:
     """Clearance (m) from links 1-6, the housing and the camera to the head pieces.
 
     Parameters: ``points_B`` the fused face cloud (N,3) in {B}; ``tool`` the device; ``X_EC``
     the camera mount (4x4, flange frame); ``voxel``/``radius`` the head model (m, see the module
     docstring); ``max_distance`` (m): pairs farther apart are not computed (reported as
     ``inf``); ``fast`` (default True): :meth:`check_path` asks Drake only about the (arm
-    geometry, head piece) pairs that :func:`facewash.planning.clearance_bounds.candidate_pairs`
+    geometry, head piece) pairs that ``lower_bounds.candidate_pairs``
     cannot certify farther than the cut-off (same results as :meth:`check_path_drake`, the
     all-pairs query, several times faster); ``bound_tol`` (m) the margin by which a certified
     pair must clear the cut-off.
@@ -256,7 +167,7 @@ class HeadSphereChecker:
         self.representation = representation
         self.centres_B = voxel_centres(points_B, voxel)
         if len(self.centres_B) == 0:
-            raise ValueError("HeadSphereChecker: the face cloud has no finite points")
+            raise ValueError("CloudClearanceChecker: the face cloud has no finite points")
         self.radius = float(radius)
         self.max_distance = float(max_distance)
         self.fast = bool(fast)
@@ -281,12 +192,12 @@ class HeadSphereChecker:
             piece_vertices = [c[None, :] for c in self.centres_B]
             inflate = np.full(len(self.centres_B), self.radius)
         else:
-            self.pieces = _patch_pieces(points_B, voxel, overlap, thickness)
+            self.pieces = patch_pieces(points_B, voxel, overlap, thickness)
             self._piece_centres = [c for c, _ in self.pieces]
             piece_vertices = [pts for _, pts in self.pieces]
             inflate = np.zeros(len(self.pieces))
         if not self._piece_centres:
-            raise ValueError("HeadSphereChecker: the face cloud gave no head pieces")
+            raise ValueError("CloudClearanceChecker: the face cloud gave no head pieces")
         keep = [g for g, r in cell.roles.items() if r in CLEARANCE_ROLES and r != "base_link"]
         self._role_of = dict(cell.roles)
         self._not_kept = GeometrySet([g for g in cell.roles if g not in set(keep)])
@@ -339,7 +250,7 @@ class HeadSphereChecker:
             shape, name = Sphere(self.radius), f"head_sphere_{i}"
         else:
             name = f"head_piece_{i}"
-            shape = Convex((_hull_vertices(self.pieces[i][1]) - c).T.copy(), name)
+            shape = Convex((hull_vertices(self.pieces[i][1]) - c).T.copy(), name)
         g = GeometryInstance(RigidTransform(c), shape, name)
         g.set_proximity_properties(ProximityProperties())
         gid = sg.RegisterGeometry(self.sg_context, self._src, sg.world_frame_id(), g)
@@ -473,13 +384,13 @@ class HeadSphereChecker:
 
         ``fail_below`` (m, optional) makes it a pass/fail check: a row that a head piece's
         centre proves closer than it (a rigorous upper bound of the signed distance,
-        :mod:`facewash.planning.clearance_upper`) fails without a Drake query and reports
+        :mod:`facewash.planning.clearance.upper_bounds`) fails without a Drake query and reports
         that bound; otherwise a row stops at the first Drake pair distance below it and
         reports that distance (either way below ``fail_below``, not necessarily the row's
         minimum); rows at or above ``fail_below`` get their exact values as without it.
 
         Equal to :meth:`check_path_drake`: only the pairs that the bounds of
-        :mod:`facewash.planning.clearance_bounds` cannot place beyond ``max_distance +
+        :mod:`facewash.planning.clearance.lower_bounds` cannot place beyond ``max_distance +
         bound_tol`` are asked (``ComputeSignedDistancePairClosestPoints``), nearest bound
         first, stopping once the next bound exceeds the smallest distance found. A head piece
         is registered with Drake the first time a pair query needs it."""
@@ -501,7 +412,7 @@ class HeadSphereChecker:
         starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
         if fail_below is not None:
             # Rows that a piece centre proves closer than fail_below fail without Drake
-            # (facewash.planning.clearance_upper); they report that upper bound.
+            # (facewash.planning.clearance.upper_bounds); they report that upper bound.
             X_WG = geometry_poses(chain, shapes, Q[ok], X_WL)
             ub = point_signed_distance(shapes, g, X_WG[rows, g], self._centre_array[p])
             row_ub = np.minimum.reduceat(ub, starts)
@@ -540,5 +451,4 @@ class HeadSphereChecker:
         return out
 
 
-HeadCloudChecker = HeadSphereChecker
 """Alias: the checker is not sphere-only (default representation: convex patches)."""

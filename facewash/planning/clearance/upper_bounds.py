@@ -1,6 +1,6 @@
 """Rigorous upper bounds on arm-to-head-piece signed distances, to reject rows without Drake.
 
-A pass/fail clearance check (``HeadSphereChecker.check_path(..., fail_below=...)``) only needs
+A pass/fail clearance check (``CloudClearanceChecker.check_path(..., fail_below=...)``) only needs
 to know that a row comes closer than a threshold. For convex sets G (an arm geometry) and P (a
 head piece) and any point x of P, the signed distance satisfies ``sd(G, P) <= sd_G(x)``, where
 ``sd_G(x)`` is the signed distance of the point to G (negative inside):
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from facewash.planning.clearance_bounds import SHAPE_KINDS, ArmShapes
+from facewash.planning.clearance.lower_bounds import SHAPE_KINDS, ArmShapes
 
 __all__ = ["point_signed_distance"]
 
