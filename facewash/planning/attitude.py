@@ -276,69 +276,90 @@ def ladder_dp(
     the layers is sequential.
     """
     Q = np.asarray(Q, dtype=float)
-    W, K, J = Q.shape
-    INF = np.inf
+    W = len(Q)
     if W == 0:
         return np.zeros(0, int), 0.0
-    psi = np.asarray(psi, dtype=float)
     feas = np.all(np.isfinite(Q), axis=2)
-    infeas = ~feas
+    pair_of, edge, masked = _ladder_edges(Q, feas, np.asarray(psi, float), rot_weight, max_jump)
+    if start_q is not None:
+        d0 = np.max(np.abs(Q[0] - start_q), axis=1)
+        cost = np.where(feas[0], np.nan_to_num(d0, nan=np.inf), np.inf)
+    else:
+        cost = np.where(feas[0], 0.0, np.inf)
+    cost, back, last_ok = _ladder_forward(feas, cost, pair_of, edge, masked)
+    if last_ok < 0 or not np.isfinite(cost).any():
+        return np.full(W, -1, dtype=int), np.inf
+    k = int(np.argmin(cost))
+    return _ladder_backtrack(feas, back, last_ok, k), float(cost[k])
+
+
+def _ladder_edges(Q, feas, psi, rot_weight: float, max_jump: float):
+    """The edges (prev, i) between each reachable layer after the first and the reachable
+    layer before it: {i: edge index}, their costs (P,K,K) and the costs with jumps beyond
+    ``max_jump`` forbidden (inf)."""
     any_feas = np.any(feas, axis=1).tolist()
-    all_feas = np.all(feas, axis=1).tolist()
     dpsi = np.abs(np.angle(np.exp(1j * (psi[:, None] - psi[None, :]))))
-    # Edges (prev, i): each reachable layer after the first and the reachable layer before it.
     pairs = []
     prev = 0 if any_feas[0] else -1
-    for i in range(1, W):
+    for i in range(1, len(Q)):
         if any_feas[i]:
             if prev >= 0:
                 pairs.append((prev, i))
             prev = i
     pair_of = {i: n for n, (_, i) in enumerate(pairs)}
-    if pairs:
-        dq = _max_abs_change(Q, np.array(pairs))  # (P, K, K), NaN where a rung is out
-        np.nan_to_num(dq, copy=False, nan=INF)
-        edge = dq + rot_weight * dpsi
-        masked = np.where(dq <= max_jump, edge, INF)
+    if not pairs:
+        return pair_of, None, None
+    dq = _max_abs_change(Q, np.array(pairs))  # (P, K, K), NaN where a rung is out
+    np.nan_to_num(dq, copy=False, nan=np.inf)
+    edge = dq + rot_weight * dpsi
+    return pair_of, edge, np.where(dq <= max_jump, edge, np.inf)
+
+
+def _ladder_forward(feas, cost, pair_of, edge, masked):
+    """The DP over the layers from the first layer's ``cost`` (K,): the last costs, the back
+    pointers (W,K) (-1: no predecessor) and the last reachable layer (-1: none)."""
+    W, K = feas.shape
+    INF = np.inf
+    infeas = ~feas
+    any_feas = np.any(feas, axis=1).tolist()
+    all_feas = np.all(feas, axis=1).tolist()
     cols = np.arange(K)
-    if start_q is not None:
-        d0 = np.max(np.abs(Q[0] - start_q), axis=1)
-        cost = np.where(feas[0], np.nan_to_num(d0, nan=INF), INF)
-    else:
-        cost = np.where(feas[0], 0.0, INF)
     back = np.full((W, K), -1, dtype=int)
     last_ok = 0 if any_feas[0] else -1
     cost_finite = bool(np.isfinite(cost).any())
     for i in range(1, W):
-        if any_feas[i]:
-            n = pair_of.get(i)
-            if n is None or not cost_finite:
-                cost = np.where(feas[i], 0.0, INF)
-                cost_finite = True
-            else:
-                # Costs are finite or +inf (never NaN): a finite total exists iff a column
-                # minimum is.
-                total = cost[:, None] + masked[n]
+        if not any_feas[i]:
+            continue  # an unreachable layer is skipped: the previous costs carry over
+        n = pair_of.get(i)
+        if n is None or not cost_finite:
+            cost = np.where(feas[i], 0.0, INF)
+            cost_finite = True
+        else:
+            # Costs are finite or +inf (never NaN): a finite total exists iff a column
+            # minimum is.
+            total = cost[:, None] + masked[n]
+            best_prev = total.argmin(axis=0)
+            new = total[best_prev, cols]
+            if not np.isfinite(new).any():
+                total = cost[:, None] + edge[n] + 10.0  # forced jump, heavily penalised
                 best_prev = total.argmin(axis=0)
                 new = total[best_prev, cols]
-                if not np.isfinite(new).any():
-                    total = cost[:, None] + edge[n] + 10.0  # forced jump, heavily penalised
-                    best_prev = total.argmin(axis=0)
-                    new = total[best_prev, cols]
-                if not all_feas[i]:
-                    out = infeas[i]
-                    new[out] = INF
-                    best_prev[out] = -1
-                back[i] = best_prev
-                cost = new
-                cost_finite = bool(np.isfinite(new).any())
-            last_ok = i
-        # (an unreachable layer is skipped: the previous costs carry over)
-    choice = np.full(W, -1, dtype=int)
-    if last_ok < 0 or not cost_finite:
-        return choice, INF
-    k = int(np.argmin(cost))
-    total_cost = float(cost[k])
+            if not all_feas[i]:
+                out = infeas[i]
+                new[out] = INF
+                best_prev[out] = -1
+            back[i] = best_prev
+            cost = new
+            cost_finite = bool(np.isfinite(new).any())
+        last_ok = i
+    return cost, back, last_ok
+
+
+def _ladder_backtrack(feas, back, last_ok: int, k: int) -> np.ndarray:
+    """The chosen rung per layer (W,) (-1: unreachable layer), from rung ``k`` of the last
+    reachable layer ``last_ok`` back along the pointers ``back``."""
+    any_feas = np.any(feas, axis=1).tolist()
+    choice = np.full(len(feas), -1, dtype=int)
     i = last_ok
     while i >= 0:
         if not any_feas[i]:
@@ -355,7 +376,7 @@ def ladder_dp(
             # Restarted chain (no finite predecessor): pick the best rung of the earlier layer.
             kp = int(np.flatnonzero(feas[i])[0])
         k = int(kp)
-    return choice, total_cost
+    return choice
 
 
 def _max_abs_change(Q: np.ndarray, pairs: np.ndarray, block: int = 256) -> np.ndarray:

@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 from facewash.planning.attitude import align_z, bisect_weight, slerp
+from facewash.planning.config import PlanConfig
 from facewash.planning.interpolation import fit_spline, sample_path
 from facewash.planning.joint_trajectory import ALL_CONFIGS, ik_in_config_batch
 from facewash.planning.region_planner import PlanContext, RegionInput, _failed
@@ -59,86 +60,23 @@ def plan_region_paper(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     """Plan one region with the published method (see the module docstring)."""
     t0 = time.perf_counter()
     cfg = ctx.cfg
-    X_ET = cfg.tool.X_ET()
     pts = np.asarray(inp.points_B, dtype=float)
     if len(pts) < 10:
         return _failed(inp, "paper", f"region {inp.name!r} has only {len(pts)} points", t0)
+    # landmark waypoints, their normals and pressed centres
     P = landmark_path(inp.landmarks_B, pts)
     if len(P) < 2:
         return _failed(inp, "paper", f"only {len(P)} landmarks in the region", t0)
     N = ctx.normals(P, inp.view_dir_B)
     Pc = P - cfg.interpolation.press_depth * N
     R_init = np.asarray(inp.R_init, dtype=float)
-    if inp.config_hint is not None:
-        config = tuple(inp.config_hint)
-    else:
-        # The configuration of the anchor attitude at the first waypoint (closest solution to 0).
-        counts = {
-            c: int(
-                np.sum(
-                    np.isfinite(
-                        ik_in_config_batch(np.stack([make_pose(R_init, p) for p in Pc]), X_ET, c)[
-                            :, 0
-                        ]
-                    )
-                )
-            )
-            for c in ALL_CONFIGS
-        }
-        config = max(counts, key=counts.get)
-
-    def pose(i: int, w: float) -> np.ndarray:
-        return make_pose(slerp(R_init, align_z(R_init, -N[i]), w), Pc[i])
-
-    def dual(i: int, w: float) -> bool:
-        return bool(np.all(np.isfinite(ik_in_config_batch(pose(i, w)[None], X_ET, config))))
-
-    knots, normals, kept = [], [], []
-    for i in range(len(P)):
-        w = bisect_weight(lambda w, i=i: dual(i, w), cfg.attitude.bisect_eps)
-        if w is None:
-            continue
-        knots.append(pose(i, w))
-        normals.append(N[i])
-        kept.append(i)
-    if len(knots) < 2:
+    config = _paper_config(inp, R_init, Pc, cfg.tool.X_ET())
+    # one Slerp bisection per waypoint (ideal attitude if it has IK, else the largest weight)
+    K, kept = _paper_knots(R_init, N, Pc, config, cfg)
+    if len(K) < 2:
         return _failed(inp, "paper", "unreachable: fewer than 2 landmark waypoints pass", t0)
-    K = np.stack(knots)
-
-    def lifted(X: np.ndarray) -> np.ndarray:
-        Y = X.copy()
-        Y[:3, 3] -= cfg.interpolation.standoff * Y[:3, 2]
-        return Y
-
-    parts = []
-    contact = []
-    for seg, c in (
-        ([lifted(K[0]), K[0]], False),
-        (list(K), True),
-        ([K[-1], lifted(K[-1])], False),
-    ):
-        _, X = sample_path(
-            fit_spline(np.stack(seg), cfg.interpolation.L),
-            cfg.interpolation.max_step,
-            cfg.interpolation.max_rot_step,
-            L=cfg.interpolation.L,
-        )
-        if parts:
-            X = X[1:]
-        parts.append(X)
-        contact.append(np.full(len(X), c))
-    X_all = np.concatenate(parts)
-    contact_all = np.concatenate(contact)
-    q0 = ik_in_config_batch(K[:1], X_ET, config)[0]
-    Q, fails = pointwise_ik(X_all, X_ET, q0)
-    traj = Trajectory(
-        X=X_all,
-        Q=Q,
-        contact=contact_all,
-        bad=~np.all(np.isfinite(Q), axis=1),
-        stats={"waypoint_source": "landmarks"},
-        knots=K,
-    )
+    # approach, the spline through the knots, retreat; point-wise IK of every sample
+    traj, fails = _paper_trajectory(K, config, cfg)
     builder = TrajectoryBuilder(ctx, config, R_init, inp.view_dir_B)
     plan = builder.finish(inp, "paper", traj, P[kept], pts, ik_failures=fails)
     m = plan.metrics
@@ -147,3 +85,66 @@ def plan_region_paper(inp: RegionInput, ctx: PlanContext) -> RegionPlan:
     plan.planning_time = time.perf_counter() - t0
     m["planning_time"] = plan.planning_time
     return plan
+
+
+def _paper_config(inp: RegionInput, R_init: np.ndarray, Pc: np.ndarray, X_ET: np.ndarray):
+    """The anchor pose's configuration, else the one in which the anchor attitude reaches the
+    most waypoints."""
+    if inp.config_hint is not None:
+        return tuple(inp.config_hint)
+    X = np.stack([make_pose(R_init, p) for p in Pc])
+    counts = {
+        c: int(np.sum(np.isfinite(ik_in_config_batch(X, X_ET, c)[:, 0]))) for c in ALL_CONFIGS
+    }
+    return max(counts, key=counts.get)
+
+
+def _paper_knots(R_init, N, Pc, config, cfg: PlanConfig) -> tuple[np.ndarray, list[int]]:
+    """Knot poses (M,4,4) of the waypoints that some Slerp weight reaches, and their indices."""
+    X_ET = cfg.tool.X_ET()
+
+    def pose(i: int, w: float) -> np.ndarray:
+        return make_pose(slerp(R_init, align_z(R_init, -N[i]), w), Pc[i])
+
+    def dual(i: int, w: float) -> bool:
+        return bool(np.all(np.isfinite(ik_in_config_batch(pose(i, w)[None], X_ET, config))))
+
+    knots, kept = [], []
+    for i in range(len(Pc)):
+        w = bisect_weight(lambda w, i=i: dual(i, w), cfg.attitude.bisect_eps)
+        if w is not None:
+            knots.append(pose(i, w))
+            kept.append(i)
+    return (np.stack(knots) if knots else np.zeros((0, 4, 4))), kept
+
+
+def _paper_trajectory(K: np.ndarray, config, cfg: PlanConfig) -> tuple[Trajectory, int]:
+    """Approach along -z, the SE(3) spline through the knots K, retreat; point-wise IK from the
+    first knot's solution (the method's interpolation, no configuration control)."""
+    ip = cfg.interpolation
+
+    def lifted(X: np.ndarray) -> np.ndarray:
+        Y = X.copy()
+        Y[:3, 3] -= ip.standoff * Y[:3, 2]
+        return Y
+
+    parts, contact = [], []
+    for seg, c in (([lifted(K[0]), K[0]], False), (list(K), True), ([K[-1], lifted(K[-1])], False)):
+        _, X = sample_path(fit_spline(np.stack(seg), ip.L), ip.max_step, ip.max_rot_step, L=ip.L)
+        if parts:
+            X = X[1:]
+        parts.append(X)
+        contact.append(np.full(len(X), c))
+    X_all = np.concatenate(parts)
+    X_ET = cfg.tool.X_ET()
+    q0 = ik_in_config_batch(K[:1], X_ET, config)[0]
+    Q, fails = pointwise_ik(X_all, X_ET, q0)
+    traj = Trajectory(
+        X=X_all,
+        Q=Q,
+        contact=np.concatenate(contact),
+        bad=~np.all(np.isfinite(Q), axis=1),
+        stats={"waypoint_source": "landmarks"},
+        knots=K,
+    )
+    return traj, fails

@@ -315,6 +315,16 @@ def coverage_path(
     proj = _CloudProjector(np.asarray(cloud_B, dtype=float), fr, (lo - 0.01, hi + 0.01), support)
     region_tree = cKDTree(uvh[:, :2])
     need = r + margin
+    W, pc, dropped = _raster(uvh, lo, hi, spacing, step, r, need, fr, proj, region_tree, keepouts_B)
+    if fill:
+        W, pc = _fill_gaps(P, W, pc, keepouts_B, cloud_B, r, margin, fr, proj, step, spacing)
+    return CoveragePath(W, pc, fr, dropped)
+
+
+def _raster(uvh, lo, hi, spacing, step, r, need, fr, proj, region_tree, keepouts_B):
+    """The boustrophedon lines of :func:`coverage_path`: waypoints (M,3) {B}, their piece
+    index (M,) and how many on-surface samples the keep-outs dropped. Consecutive runs are
+    joined in contact when the straight join, dropped onto the cloud, stays clear."""
     # Lines cover the region's v extent; the outermost sit half a spacing inside it.
     v_lo, v_hi = uvh[:, 1].min(), uvh[:, 1].max()
     n_lines = max(1, int(np.ceil((v_hi - v_lo) / spacing)))
@@ -359,10 +369,7 @@ def coverage_path(
             pieces.extend([piece] * len(seg))
             prev_end = seg[-1]
     W = np.vstack(pts) if pts else np.zeros((0, 3))
-    pc = np.asarray(pieces, dtype=int)
-    if fill:
-        W, pc = _fill_gaps(P, W, pc, keepouts_B, cloud_B, r, margin, fr, proj, step, spacing)
-    return CoveragePath(W, pc, fr, dropped)
+    return W, np.asarray(pieces, dtype=int), dropped
 
 
 def _fill_gaps(P, W, pieces, keepouts, cloud_B, r, margin, fr, proj, step, spacing):

@@ -443,26 +443,53 @@ def candidate_pairs(
     ``X_WL`` (N,n,4,4): the chain bodies' poses of ``Q`` (:func:`chain_poses`), when the
     caller has them already.
 
-    Every bound of :func:`candidate_pairs_reference` (so its candidates' bounds up to
-    rounding, and no candidate it rules out), computed cheaper: components as contiguous (M,)
-    arrays (no einsum on small axes); the arm's rotations only for boxes/ellipsoids (a
-    cylinder's or capsule's support along ``u`` needs only ``u . axis``); the cluster sphere
-    test as one matrix product; closed forms along the piece normal and the arm axis. One more
-    level prunes before the pieces are expanded: sub-clusters (cells of half the cluster
-    edge), each bounded by its sphere, its box along the core axis, along (closest core point
-    -> box centre) and along its thinnest axis. So it may certify more pairs than the
-    reference, never fewer."""
+    Every bound of the straightforward reference (``tests/clearance_reference.py``; so its
+    candidates' bounds up to rounding, and no candidate it rules out), computed cheaper:
+    components as contiguous (M,) arrays (no einsum on small axes); the arm's rotations only
+    for boxes/ellipsoids (a cylinder's or capsule's support along ``u`` needs only
+    ``u . axis``); the cluster sphere test as one matrix product; closed forms along the piece
+    normal and the arm axis. One more level prunes before the pieces are expanded:
+    sub-clusters (cells of half the cluster edge), each bounded by its sphere, its box along
+    the core axis, along (closest core point -> box centre) and along its thinnest axis. So it
+    may certify more pairs than the reference, never fewer."""
     Q = np.asarray(Q, dtype=float)
-    N = len(Q)
-    G = len(shapes.kind)
     empty = (np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), np.zeros(0))
-    if N == 0:
+    if len(Q) == 0:
         return empty
     cut = float(max_distance) + float(tol)
-    if X_WL is None:
-        X_WL = chain_poses(chain, Q)
+    X_WL = chain_poses(chain, Q) if X_WL is None else X_WL
+    # 1. each geometry's capsule vs the head's bounding sphere
+    sel, c, ax = _head_level(X_WL, shapes, pieces, cut)
+    if len(sel) == 0:
+        return empty
+    gs = sel % len(shapes.kind)
+    bounds = (c, ax, gs, sel, X_WL, shapes, cut)
+    # 2. ... vs the clusters (spheres, boxes), then their sub-clusters
+    si, k = _cluster_spheres(c, gs, shapes, pieces, cut)
+    if len(si):
+        si, k = _box_level(
+            si, k, pieces.cluster_centres, pieces.cluster_radius, pieces.cluster_box, bounds, False
+        )
+    if len(si) == 0:
+        return empty
+    si, k = _expand_ptr(si, k, pieces.cluster_sub_ptr)
+    si, k = _box_level(si, k, pieces.sub_centres, pieces.sub_radius, pieces.sub_box, bounds)
+    if len(si) == 0:
+        return empty
+    # 3. ... vs the member pieces' spheres and flat cylinders along the geometry's axis
+    pairs = _piece_level(si, k, bounds, pieces)
+    if pairs is None:
+        return empty
+    # 4. separating directions: closest core point -> piece centre, piece normal, core axis
+    rows, g, p, lb = _piece_directions(pairs, bounds, pieces)
+    order = np.lexsort((lb, rows))
+    return rows[order], g[order], p[order], lb[order]
+
+
+def _head_level(X_WL: np.ndarray, shapes: ArmShapes, pieces: HeadPieces, cut: float):
+    """Step 1: the (row x geometry) slots ``sel`` whose capsule (core segment, radius; axial
+    extent) may come within ``cut`` of the head sphere, with their origins and axes (3,S)."""
     c3, ax3 = _geometry_frames(X_WL, shapes)
-    # 1. Each geometry's capsule (core segment, radius; axial extent) vs the head sphere.
     h, r, e = shapes.seg, shapes.cap_radius, shapes.axial
     dx, dy, dz = (pieces.head_centre[i] - c3[i] for i in range(3))
     along = dx * ax3[0] + dy * ax3[1] + dz * ax3[2]
@@ -471,13 +498,12 @@ def candidate_pairs(
     seg = np.sqrt(wx * wx + wy * wy + wz * wz) - r
     d = np.maximum(seg, np.abs(along) - e) - pieces.head_radius
     sel = np.flatnonzero((d < cut).reshape(-1))
-    if len(sel) == 0:
-        return empty
-    gs = sel % G
-    c = c3.reshape(3, -1)[:, sel]
-    ax = ax3.reshape(3, -1)[:, sel]
-    # 2. ... vs the cluster spheres (per geometry: |c - C|^2 < reach^2 as one product), then
-    #    each cluster's sphere and its box along the geometry's axis.
+    return sel, c3.reshape(3, -1)[:, sel], ax3.reshape(3, -1)[:, sel]
+
+
+def _cluster_spheres(c, gs, shapes: ArmShapes, pieces: HeadPieces, cut: float):
+    """Step 2a: (slot index, cluster) pairs whose geometry sphere may reach the cluster sphere
+    (per geometry: |c - C|^2 < reach^2 as one matrix product)."""
     C = pieces.cluster_centres
     K = len(C)
     Bk = np.vstack([-2.0 * C.T, np.ones((1, K))])  # (4,K)
@@ -498,29 +524,21 @@ def candidate_pairs(
             i, k = np.nonzero((A.T @ Bk) < thr[gg][None])
             si_l.append(idx[i])
             k_l.append(k)
-    si = np.concatenate(si_l)
-    k = np.concatenate(k_l)
-    if len(si) == 0:
-        return empty
-    bounds = (c, ax, gs, sel, X_WL, shapes, cut)
-    si, k = _box_level(
-        si, k, pieces.cluster_centres, pieces.cluster_radius, pieces.cluster_box, bounds, False
-    )
-    if len(si) == 0:
-        return empty
-    # ... then their sub-clusters (cells of half the edge), the same bounds.
-    si, k = _expand_ptr(si, k, pieces.cluster_sub_ptr)
-    si, k = _box_level(si, k, pieces.sub_centres, pieces.sub_radius, pieces.sub_box, bounds)
-    if len(si) == 0:
-        return empty
-    # 3. ... vs the member pieces: their spheres, and along the geometry's axis each piece's
-    #    box inside a flat cylinder (axis the piece normal, radius its in-plane half diagonal).
+    return np.concatenate(si_l), np.concatenate(k_l)
+
+
+def _piece_level(si, k, bounds, pieces: HeadPieces):
+    """Step 3: the (slot, piece) pairs of the sub-clusters ``k`` whose piece sphere, or the
+    piece's box inside a flat cylinder (axis its normal, radius its in-plane half diagonal)
+    along the geometry's axis, may come within the cut-off; None when none does. Returns the
+    per-pair arrays step 4 needs."""
+    c, ax, gs, _, _, shapes, cut = bounds
     s, j = _expand_ptr(si, k, pieces.sub_ptr)
     p = pieces.members[j]
     g = gs[s]
     a0, a1, a2 = c[0, s], c[1, s], c[2, s]
     x0, x1, x2 = ax[0, s], ax[1, s], ax[2, s]
-    hg, rg, eg = h[g], r[g], e[g]
+    hg, rg, eg = shapes.seg[g], shapes.cap_radius[g], shapes.axial[g]
     cen, nrm, hp, inf = pieces.centres, pieces.normals, pieces.half, pieces.inflate
     q0, q1, q2 = cen[p, 0] - a0, cen[p, 1] - a1, cen[p, 2] - a2
     along = q0 * x0 + q1 * x1 + q2 * x2
@@ -535,14 +553,21 @@ def candidate_pairs(
     lb = np.maximum(lb, wn - rg - pieces.radius[p])
     keep = np.flatnonzero(lb < cut)
     if len(keep) == 0:
-        return empty
-    s, p, g, lb = s[keep], p[keep], g[keep], lb[keep]
-    q0, q1, q2, w0, w1, w2, wn = (v[keep] for v in (q0, q1, q2, w0, w1, w2, wn))
-    x0, x1, x2, cn, along = (v[keep] for v in (x0, x1, x2, cn, along))
-    # 4. Separating directions (exact arm support, the piece's box support): the closest
-    #    core-segment point -> piece centre (u1 = w/|w|), the piece normal, the core axis.
+        return None
+    names = (s, p, g, lb, q0, q1, q2, w0, w1, w2, wn, x0, x1, x2, cn, along)
+    return tuple(v[keep] for v in names)
+
+
+def _piece_directions(pairs, bounds, pieces: HeadPieces):
+    """Step 4: each pair's bound along three separating directions (exact arm support, the
+    piece's box support): the closest core-segment point -> piece centre (w/|w|), the piece
+    normal, the core axis; returns (rows, g, p, lower bound) of the pairs still within the
+    cut-off."""
+    s, p, g, lb, q0, q1, q2, w0, w1, w2, wn, x0, x1, x2, cn, along = pairs
+    _, _, _, sel, X_WL, shapes, cut = bounds
+    G = len(shapes.kind)
     A = pieces.axes[p]  # (M,3,3) columns: normal, second, third box axis
-    hp, inf = hp[p], inf[p]
+    hp, inf = pieces.half[p], pieces.inflate[p]
 
     def R_of(idx):
         rows = sel[s[idx]] // G
@@ -568,10 +593,7 @@ def candidate_pairs(
     sup = np.abs(cn) * hp[:, 0]
     sup += np.abs(x0 * A[:, 0, 1] + x1 * A[:, 1, 1] + x2 * A[:, 2, 1]) * hp[:, 1]
     sup += np.abs(x0 * A[:, 0, 2] + x1 * A[:, 1, 2] + x2 * A[:, 2, 2]) * hp[:, 2]
-    b = np.abs(along) - e[g] - sup - inf
+    b = np.abs(along) - shapes.axial[g] - sup - inf
     lb = np.maximum(lb, b)
     keep = lb < cut
-    rows = sel[s[keep]] // G
-    g, p, lb = g[keep], p[keep], lb[keep]
-    order = np.lexsort((lb, rows))
-    return rows[order], g[order], p[order], lb[order]
+    return sel[s[keep]] // G, g[keep], p[keep], lb[keep]
