@@ -39,6 +39,7 @@ from facewash.planning.clearance import CloudClearanceChecker
 from facewash.planning.config import METHODS, PlanConfig, PlanningError
 from facewash.planning.region_planner import PlanContext, RegionInput, plan_region_ours
 from facewash.planning.result import PlanResult, RegionPlan
+from facewash.planning.waypoints import Keepouts
 from facewash.regions.config import RegionConfig
 from facewash.robot.kinematics import config_flags
 
@@ -173,7 +174,8 @@ def region_inputs(
     ``recon`` (``Reconstruction``): points, keep-out polygons, the anchor view's attitude as the
     initial attitude, its optical axis for normal orientation, the anchor pose's configuration
     (from the capture's joint readings when present), and the region's landmarks."""
-    keepouts = [np.asarray(v, dtype=float) for v in regions.keepout.values()]
+    # one Keepouts for all regions: it remembers what is derived from the polygons
+    keepouts = Keepouts([np.asarray(v, dtype=float) for v in regions.keepout.values()])
     cap_anchors = capture.anchors() if capture is not None else {}
     lm = np.asarray(recon.landmarks_B, dtype=float)
     out = {}

@@ -30,7 +30,7 @@ Frames: everything in the arm base {B}; tool {T} z into the skin; m, rad, s.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,6 +44,7 @@ from facewash.planning.attitude_search import (
     configuration_scores,
     resolve_attitudes,
 )
+from facewash.planning.clearance.protocol import ClearanceChecker
 from facewash.planning.config import PlanConfig
 from facewash.planning.normals import estimate_normals
 from facewash.planning.reach import reach_deficit
@@ -76,7 +77,7 @@ class RegionInput:
 
     name: str
     points_B: np.ndarray
-    keepouts_B: list[np.ndarray]
+    keepouts_B: Sequence[np.ndarray]  # a waypoints.Keepouts in plans
     R_init: np.ndarray
     view_dir_B: np.ndarray
     config_hint: tuple[int, int, int] | None = None
@@ -87,11 +88,12 @@ class RegionInput:
 @dataclass
 class PlanContext:
     """Shared by all regions of one plan: the fused cloud (N,3) with outward normals (N,3) in
-    {B}, its KD-tree, a clearance checker (``check_path(Q) -> (N,)`` m) and the config."""
+    {B}, its KD-tree, a clearance checker (``check_path(Q) -> (N,)`` m; the planner's is a
+    :class:`~facewash.planning.clearance.CloudClearanceChecker`) and the config."""
 
     cloud_B: np.ndarray
     cloud_normals_B: np.ndarray
-    checker: object
+    checker: ClearanceChecker
     cfg: PlanConfig
     tree: cKDTree | None = None
 

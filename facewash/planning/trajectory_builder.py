@@ -31,7 +31,7 @@ from facewash.planning.joint_trajectory import ik_in_config_batch, rung_poses, u
 from facewash.planning.result import RegionPlan
 from facewash.planning.timing import time_parameterize
 from facewash.planning.verify import region_metrics, verify_region
-from facewash.planning.waypoints import cleanable_mask, keepout_distance
+from facewash.planning.waypoints import as_keepouts, cleanable_mask, keepout_distance
 from facewash.robot.kinematics import config_flags_batch, fk_flange_batch
 from facewash.robot.rm65 import QD_MAX
 
@@ -96,7 +96,7 @@ class TrajectoryBuilder:
         # Keep-out polygons (M,3) in {B}: contact samples whose brush edge comes within
         # keepout_margin of one fail like a collision (the spline between two knots that
         # keep the margin can cut the corner of a keep-out zone).
-        self.keepouts = list(keepouts_B or [])
+        self.keepouts = as_keepouts(keepouts_B or [])
         self.cfg = ctx.cfg
         self.config = tuple(int(v) for v in config)
         self.R_init = np.asarray(R_init, dtype=float)

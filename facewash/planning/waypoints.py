@@ -14,6 +14,8 @@ when the straight join stays clear, otherwise the caller lifts the brush (a hop)
 
 from __future__ import annotations
 
+import hashlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import chain
 
@@ -31,6 +33,8 @@ __all__ = [
     "landmark_path",
     "allowed_centres",
     "cleanable_mask",
+    "Keepouts",
+    "as_keepouts",
 ]
 
 
@@ -117,7 +121,7 @@ def keepout_distance(p_B: np.ndarray, polygons_B: list[np.ndarray]) -> np.ndarra
     """
     p = np.atleast_2d(np.asarray(p_B, dtype=float))
     out = np.full(len(p), np.inf)
-    polys = [q for q in (_polygon(poly) for poly in polygons_B) if len(q[0]) >= 2]
+    polys = [q for q in as_keepouts(polygons_B).geometry if len(q[0]) >= 2]
     if not polys or len(p) == 0:
         return out
     diffs = [p - q[4] for q in polys]
@@ -136,8 +140,7 @@ def _keepout_clear(p_B: np.ndarray, polygons_B: list[np.ndarray], need: float) -
     polygon only for the points within ``need`` of its bounding ball (or possibly inside it)."""
     p = np.atleast_2d(np.asarray(p_B, dtype=float))
     ok = np.ones(len(p), bool)
-    for poly in polygons_B:
-        q = _polygon(poly)
+    for q in as_keepouts(polygons_B).geometry:
         if len(q[0]) < 2:
             continue
         diff = p - q[4]
@@ -181,12 +184,7 @@ def _polygon(poly: np.ndarray) -> tuple:
     """A keep-out polygon's finite vertices V, V rolled by one (the edge ends), its best-fit
     frame and its outline in that frame's (u, v) (None, None below 3 vertices), then the centre
     of its bounding ball (the frame's origin), that ball's radius (every edge inside it) and the
-    radius of the ball holding its inside slab (the outline's ball, 25 mm off the plane). Cached
-    per polygon array (the same keep-outs are asked about for every raster line); an entry is
-    used only while the array still holds the values it was computed from."""
-    for entry in _POLY_CACHE:
-        if entry[0] is poly and np.array_equal(entry[1], poly, equal_nan=True):
-            return entry[2]
+    radius of the ball holding its inside slab (the outline's ball, 25 mm off the plane)."""
     V = np.asarray(poly, dtype=float)
     V = V[np.all(np.isfinite(V), axis=1)]
     fr = path = None
@@ -197,13 +195,53 @@ def _polygon(poly: np.ndarray) -> tuple:
         path = MplPath(fr.to_uvh(V)[:, :2])
     r_edge = float(np.max(np.linalg.norm(V - c, axis=1))) if len(V) else 0.0
     r_in = float(np.hypot(r_edge, 0.025))
-    out = (V, np.roll(V, -1, axis=0), fr, path, c, r_edge, r_in)
-    _POLY_CACHE.insert(0, (poly, np.array(poly, dtype=float, copy=True), out))
-    del _POLY_CACHE[64:]
-    return out
+    return (V, np.roll(V, -1, axis=0), fr, path, c, r_edge, r_in)
 
 
-_POLY_CACHE: list = []
+class Keepouts(Sequence):
+    """The keep-out polygons (eyes, nostrils, mouth opening; each (M,3) m in {B}) with what is
+    derived from them and asked for again and again: each polygon's frame, outline and bounding
+    balls (at construction), and, on first use, the allowed brush centres on a cloud and the
+    cleanable masks of regions. It is a read-only sequence of the polygons (copies, flagged
+    read-only), so what it remembers cannot go stale; build one per plan
+    (:func:`facewash.planning.pipeline.region_inputs` does) and pass it wherever keep-outs go.
+    A plain list of polygons works everywhere too (nothing is then remembered)."""
+
+    def __init__(self, polygons_B) -> None:
+        self._polys = []
+        for poly in polygons_B:
+            a = np.array(poly, dtype=float, copy=True)
+            a.setflags(write=False)
+            self._polys.append(a)
+        self.geometry = [_polygon(a) for a in self._polys]
+        self._memo: dict = {}
+
+    def __len__(self) -> int:
+        return len(self._polys)
+
+    def __getitem__(self, i):
+        return self._polys[i]
+
+    def remember(self, key: tuple, compute):
+        """The value for ``key`` (computed by ``compute()`` the first time)."""
+        if key not in self._memo:
+            self._memo[key] = compute()
+        return self._memo[key]
+
+
+def as_keepouts(polygons_B) -> Keepouts:
+    """``polygons_B`` as :class:`Keepouts` (itself when it already is one)."""
+    return polygons_B if isinstance(polygons_B, Keepouts) else Keepouts(polygons_B)
+
+
+def _digest(*arrays: np.ndarray) -> bytes:
+    """A value key of arrays (shape, dtype and bytes), for :meth:`Keepouts.remember`."""
+    h = hashlib.sha1()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(str((a.shape, a.dtype.str)).encode())
+        h.update(a.tobytes())
+    return h.digest()
 
 
 class _CloudProjector:
@@ -267,20 +305,6 @@ def _within(tree: cKDTree, p: np.ndarray, radius: float) -> np.ndarray:
     return out
 
 
-def _tree_of(C: np.ndarray) -> cKDTree:
-    """k-d tree of an allowed-centre set returned by :func:`allowed_centres` (cached with it)."""
-    for entry in _TREE_CACHE:
-        if entry[0] is C:
-            return entry[1]
-    tree = cKDTree(C)
-    _TREE_CACHE.insert(0, (C, tree))
-    del _TREE_CACHE[4:]
-    return tree
-
-
-_TREE_CACHE: list = []
-
-
 def coverage_path(
     points_B: np.ndarray,
     keepouts_B: list[np.ndarray],
@@ -307,6 +331,7 @@ def coverage_path(
     P = np.asarray(points_B, dtype=float)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) < 10:
         raise ValueError(f"region points: expected (N>=10, 3), got {P.shape}")
+    keepouts_B = as_keepouts(keepouts_B)
     fr = region_frame(P, outward_B)
     uvh = fr.to_uvh(P)
     r = brush_radius
@@ -481,51 +506,43 @@ def cleanable_mask(
     P = np.asarray(points_B, dtype=float)
     if not keepouts_B:
         return np.ones(len(P), bool)
-    key = (brush_radius, margin)
-    for entry in _CLEAN_CACHE:
-        p_ref, c_ref, k_ref, key_ref, p_copy, out = entry
-        if (
-            p_ref is P
-            and c_ref is cloud_B
-            and key_ref == key
-            and len(k_ref) == len(keepouts_B)
-            and all(a is b for a, b in zip(k_ref, keepouts_B, strict=True))
-            and np.array_equal(p_copy, P)
-        ):
-            return out.copy()
-    C = allowed_centres(cloud_B, keepouts_B, brush_radius + margin)
+    ko = as_keepouts(keepouts_B)
+    key = ("cleanable", float(brush_radius), float(margin), _digest(P, np.asarray(cloud_B)))
+    # The region's mask is asked for by the gap fill and again by the metrics.
+    return ko.remember(key, lambda: _cleanable(P, ko, cloud_B, brush_radius, margin)).copy()
+
+
+def _cleanable(P, ko: Keepouts, cloud_B, brush_radius: float, margin: float) -> np.ndarray:
+    """:func:`cleanable_mask` computed (no memory)."""
+    C, tree = allowed_centres(cloud_B, ko, brush_radius + margin, with_tree=True)
     if len(C) == 0:
         return np.zeros(len(P), bool)
-    near = _within(_tree_of(C), P, brush_radius)
-    out = near & _keepout_clear(P, keepouts_B, margin)
-    # The region's mask is asked for by the gap fill and again by the metrics.
-    _CLEAN_CACHE.insert(0, (P, cloud_B, list(keepouts_B), key, P.copy(), out.copy()))
-    del _CLEAN_CACHE[4:]
-    return out
+    return _within(tree, P, brush_radius) & _keepout_clear(P, ko, margin)
 
 
 def allowed_centres(
-    cloud_B: np.ndarray, keepouts_B: list[np.ndarray], need: float, voxel: float = 0.002
-) -> np.ndarray:
+    cloud_B: np.ndarray,
+    keepouts_B: list[np.ndarray],
+    need: float,
+    voxel: float = 0.002,
+    with_tree: bool = False,
+):
     """Cloud points (voxel-thinned, {B}) where a brush centre keeps ``need`` (m) from every
-    keep-out polygon: the brush centres that are allowed at all."""
-    for entry in _ALLOWED_CACHE:
-        c_ref, k_ref, n_ref, v_ref, out = entry
-        if (
-            c_ref is cloud_B
-            and n_ref == need
-            and v_ref == voxel
-            and len(k_ref) == len(keepouts_B)
-            and all(a is b for a, b in zip(k_ref, keepouts_B, strict=True))
-        ):
-            return out
+    keep-out polygon: the brush centres that are allowed at all (and, ``with_tree``, their
+    k-d tree). Remembered by a :class:`Keepouts` (the same cloud is asked about once per
+    region and again by the metrics)."""
+    ko = as_keepouts(keepouts_B)
     P = np.asarray(cloud_B, dtype=float)
-    C = P[_first_of_each_voxel(np.floor(P / voxel).astype(np.int64))]
-    if keepouts_B:
-        C = C[_keepout_clear(C, keepouts_B, need)]
-    _ALLOWED_CACHE.insert(0, (cloud_B, list(keepouts_B), need, voxel, C))
-    del _ALLOWED_CACHE[4:]
-    return C
+    key = ("allowed", float(need), float(voxel), _digest(P))
+
+    def compute():
+        C = P[_first_of_each_voxel(np.floor(P / voxel).astype(np.int64))]
+        if len(ko):
+            C = C[_keepout_clear(C, ko, need)]
+        return C, (cKDTree(C) if len(C) else None)
+
+    C, tree = ko.remember(key, compute)
+    return (C, tree) if with_tree else C
 
 
 def _first_of_each_voxel(key: np.ndarray) -> np.ndarray:
@@ -544,13 +561,6 @@ def _first_of_each_voxel(key: np.ndarray) -> np.ndarray:
     flat = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
     _, first = np.unique(flat, return_index=True)
     return np.sort(first)
-
-
-# Recent allowed-centre sets, keyed by the identity of the cloud and keep-out arrays (the same
-# reconstruction is queried once per region and again by the metrics).
-_ALLOWED_CACHE: list = []
-# Recent cleanable masks (region points, cloud, keep-outs by identity; the points by value too).
-_CLEAN_CACHE: list = []
 
 
 def landmark_path(
