@@ -122,6 +122,42 @@ def _cell_config(capture: Capture, truth: Truth | None) -> CellConfig:
     return CellConfig(X_BH=truth.X_BH, head_mesh=truth.mesh_path)
 
 
+def _add_other_tool_poses(meshcat: Any, others: Mapping[str, PlanData], every: int) -> None:
+    """The tool poses of the other methods' plans, green, hidden at first (under
+    ``tool_poses_NAME``; toggle them in the Meshcat controls)."""
+    from facewash.viz.meshcat_scene import add_tool_poses
+
+    for m, other in others.items():
+        for tr in other.trajectories.values():
+            if len(tr.t):
+                add_tool_poses(
+                    meshcat,
+                    f"tool_poses_{m}/{tr.name}",
+                    tr.X_BT,
+                    rgb=(0.1, 0.8, 0.2),
+                    arrow_rgb=(0.1, 0.5, 0.1),
+                    every=every,
+                )
+        meshcat.SetProperty(f"tool_poses_{m}", "visible", False)  # toggle on in the controls
+
+
+def _animate_trajectories(
+    scene: Any, trajs: list[Trajectory], config: DemoConfig
+) -> tuple[int, list[Any], float]:
+    """Record the arm playing ``trajs`` in turn (joined by display-only transit moves),
+    sped up so that it fits ``max_animation_frames``. Returns (frames, each trajectory's
+    span in the animation, playback speed-up)."""
+    from facewash.viz.meshcat_scene import animate_joint_trajectory, chain_trajectories
+
+    frames, spans, speed = 0, [], float(config.animation_speed)
+    if trajs:
+        t, Q, spans = chain_trajectories([(tr.t, tr.Q) for tr in trajs], transit=config.transit)
+        total = float(t[-1] - t[0])
+        speed = max(speed, total * config.animation_rate / max(config.max_animation_frames, 1))
+        frames = animate_joint_trajectory(scene, t / speed, Q, frame_rate=config.animation_rate)
+    return frames, spans, speed
+
+
 def build_scene(
     path: str | Path,
     plan: PlanData,
@@ -140,8 +176,6 @@ def build_scene(
         add_point_cloud,
         add_regions,
         add_tool_poses,
-        animate_joint_trajectory,
-        chain_trajectories,
         export_html,
         set_view,
         start_meshcat,
@@ -150,32 +184,19 @@ def build_scene(
     config = config or DemoConfig()
     meshcat = start_meshcat()
     trajs = [tr for tr in plan.trajectories.values() if len(tr.t) >= 2]
+    # The cell at the first planned joints, the cloud, landmarks and regions.
     q0 = trajs[0].Q[0] if trajs else np.zeros(6)
     scene = add_cell_scene(meshcat, cell_config, q=q0)
     add_point_cloud(meshcat, "face_cloud", plan.cloud_B, colors=plan.colors)
     n_lm = add_landmarks(meshcat, "landmarks", plan.landmarks_B)
     if plan.cleaning:
         add_regions(meshcat, "cleaning_regions", plan.cleaning)
+    # The tool poses of this plan, then of the others.
     for tr in trajs:
         add_tool_poses(meshcat, f"tool_poses/{tr.name}", tr.X_BT, every=config.pose_every)
-    for m, other in (others or {}).items():
-        for tr in other.trajectories.values():
-            if len(tr.t):
-                add_tool_poses(
-                    meshcat,
-                    f"tool_poses_{m}/{tr.name}",
-                    tr.X_BT,
-                    rgb=(0.1, 0.8, 0.2),
-                    arrow_rgb=(0.1, 0.5, 0.1),
-                    every=config.pose_every,
-                )
-        meshcat.SetProperty(f"tool_poses_{m}", "visible", False)  # toggle on in the controls
-    frames, spans, speed = 0, [], float(config.animation_speed)
-    if trajs:
-        t, Q, spans = chain_trajectories([(tr.t, tr.Q) for tr in trajs], transit=config.transit)
-        total = float(t[-1] - t[0])
-        speed = max(speed, total * config.animation_rate / max(config.max_animation_frames, 1))
-        frames = animate_joint_trajectory(scene, t / speed, Q, frame_rate=config.animation_rate)
+    _add_other_tool_poses(meshcat, others or {}, config.pose_every)
+    # The arm animation, the camera and the standalone HTML.
+    frames, spans, speed = _animate_trajectories(scene, trajs, config)
     p_head = np.asarray(cell_config.X_BH)[:3, 3]
     set_view(meshcat, p_head + np.array([-0.12, 0.0, 0.0]), p_head + np.array([-0.35, -0.5, 0.2]))
     out = export_html(meshcat, path)
@@ -260,39 +281,37 @@ class _Progress:
             self.bar.close()
 
 
-def build_report(
-    out_dir: str | Path,
-    capture_dir: str | Path,
-    plan_dirs: Mapping[str, str | Path],
-    timings: Mapping[str, float] | None = None,
-    config: DemoConfig | None = None,
-    progress: bool = True,
-    results: Mapping[str, Any] | None = None,
-) -> tuple[Path, dict[str, Any]]:
-    """Figures (``out_dir/figures``), the Meshcat scene (``scene.html``) and ``report.html``
-    from a capture and plan directories keyed by method (the first is ours). ``out_dir`` may
-    already hold the capture/plan folders, but ``figures/``, ``scene.html`` and
-    ``report.html`` must not exist. ``results`` (optional, by method) are the in-memory
-    ``PlanResult``s, used for what the plan directory does not hold (the pre-interpolation
-    poses). Returns the report path and the numbers shown."""
-    from facewash.viz.plots import (
-        plot_bars,
-        plot_joint_sequence,
-        plot_pose_sequence,
-        plot_regions_over_photos,
-        plot_step_deltas,
-    )
-    from facewash.viz.tables import (
-        anatomical_table,
-        cleaning_table,
-        method_comparison_table,
-        perception_table,
-        plan_metrics_table,
-        threshold_table,
-    )
+@dataclass
+class _ReportInputs:
+    """What every section of the report reads: the loaded capture, truth and plans (by
+    method, ours first), their per-region entries of plan.json and the output folders."""
 
-    config = config or DemoConfig()
-    out = Path(out_dir)
+    out: Path
+    figs: Path
+    capture: Capture
+    truth: Truth | None
+    plans: dict[str, PlanData]
+    metas: dict[str, dict[str, Any]]
+    detail: list[str]
+    config: DemoConfig
+
+    @property
+    def methods(self) -> list[str]:
+        return list(self.plans)
+
+    @property
+    def ours(self) -> PlanData:
+        return self.plans[self.methods[0]]
+
+    def figure(self, path: Path, caption: str) -> Figure:
+        """A figure written under ``out`` (linked relative to it)."""
+        return Figure(_rel(path, self.out), caption)
+
+
+def _load_report_inputs(
+    out: Path, capture_dir: str | Path, plan_dirs: Mapping[str, str | Path], config: DemoConfig
+) -> _ReportInputs:
+    """Refuse an existing scene/report, load the capture, truth and plans, make ``figures/``."""
     for name in ("scene.html", "report.html"):
         if (out / name).exists():
             raise OutputExistsError(f"{out / name}: exists; choose a new output folder")
@@ -301,64 +320,71 @@ def build_report(
     capture = load_capture(capture_dir)
     truth = load_truth(capture_dir) if (Path(capture_dir) / "truth.json").is_file() else None
     plans = {m: load_plan_dir(d) for m, d in plan_dirs.items()}
-    methods = list(plans)
-    ours = plans[methods[0]]
+    ours = plans[next(iter(plans))]
     figs = ensure_empty_dir(out / "figures", "figures")
     metas = {m: p.region_meta() for m, p in plans.items()}
     detail = [
         n for n in ours.trajectories if config.detail_regions is None or n in config.detail_regions
     ]
-    bar = _Progress(7 + 3 * len(detail), "report", progress)
-    summary: dict[str, Any] = {"methods": {}}
+    return _ReportInputs(out, figs, capture, truth, plans, metas, detail, config)
 
-    # Perception.
-    perception_sec = Section("Perception", anchor="perception")
-    acc = None
-    if truth is not None:
-        acc = accuracy(ours, truth)
-        summary["accuracy"] = acc["table"]
-        areas = [a for a, s in acc["areas"].items() if s.get("n")]
-        f = plot_bars(
-            areas,
-            {
-                "median": [1e3 * acc["areas"][a]["median"] for a in areas],
-                "p95": [1e3 * acc["areas"][a]["p95"] for a in areas],
-            },
-            figs / "landmark_error_by_area.png",
-            ylabel="3D landmark error (mm)",
-            title="landmark error against the true landmarks, by face area",
-        )
-        perception_sec.tables = [perception_table(acc["table"])]
-        perception_sec.figures = [Figure(_rel(f, out), "3D landmark error by face area")]
-        perception_sec.paragraphs = [
-            f"{468 - acc['missing']} of 468 landmarks located; {acc['missing']} left out "
-            "(null in landmarks.json). Errors are Euclidean distances in the base frame.",
-        ]
-    else:
-        perception_sec.paragraphs = ["No truth.json in the capture: accuracy not measured."]
-    bar.step("perception")
 
-    # Regions.
-    rdoc = ours.regions_doc
+def _perception_section(inp: _ReportInputs, summary: dict[str, Any]) -> Section:
+    """Landmark and cloud accuracy against truth.json (recorded in ``summary``), if any."""
+    from facewash.viz.plots import plot_bars
+    from facewash.viz.tables import perception_table
+
+    sec = Section("Perception", anchor="perception")
+    if inp.truth is None:
+        sec.paragraphs = ["No truth.json in the capture: accuracy not measured."]
+        return sec
+    acc = accuracy(inp.ours, inp.truth)
+    summary["accuracy"] = acc["table"]
+    areas = [a for a, s in acc["areas"].items() if s.get("n")]
+    f = plot_bars(
+        areas,
+        {
+            "median": [1e3 * acc["areas"][a]["median"] for a in areas],
+            "p95": [1e3 * acc["areas"][a]["p95"] for a in areas],
+        },
+        inp.figs / "landmark_error_by_area.png",
+        ylabel="3D landmark error (mm)",
+        title="landmark error against the true landmarks, by face area",
+    )
+    sec.tables = [perception_table(acc["table"])]
+    sec.figures = [inp.figure(f, "3D landmark error by face area")]
+    sec.paragraphs = [
+        f"{468 - acc['missing']} of 468 landmarks located; {acc['missing']} left out "
+        "(null in landmarks.json). Errors are Euclidean distances in the base frame.",
+    ]
+    return sec
+
+
+def _regions_section(inp: _ReportInputs, bar: _Progress) -> Section:
+    """Tables 1-3 (ours beside the method's) and the regions drawn over the anchor photos."""
+    from facewash.viz.plots import plot_regions_over_photos
+    from facewash.viz.tables import anatomical_table, cleaning_table, threshold_table
+
+    ours, rdoc = inp.ours, inp.ours.regions_doc
     t1, t2, t3 = anatomical_table(rdoc), threshold_table(rdoc), cleaning_table(rdoc)
-    regions_figs = []
-    views = _views(capture)
+    figures = []
+    views = _views(inp.capture)
     if views and (ours.anatomical or ours.cleaning):
         groups = {}
         if ours.anatomical:
             groups["anatomical"] = ours.anatomical
         if ours.cleaning:
             groups["cleaning"] = ours.cleaning
-        f = plot_regions_over_photos(views, groups, figs / "regions_over_photos.png")
-        regions_figs.append(
-            Figure(_rel(f, out), "anatomical (16) and cleaning (9) regions over each anchor photo")
+        f = plot_regions_over_photos(views, groups, inp.figs / "regions_over_photos.png")
+        figures.append(
+            inp.figure(f, "anatomical (16) and cleaning (9) regions over each anchor photo")
         )
     bar.step("regions")
     for i, t in enumerate((t1, t2, t3)):
-        f = _table_figure(t, figs / f"table{i + 1}.png")
-        regions_figs.append(Figure(_rel(f, out), t.caption))
+        f = _table_figure(t, inp.figs / f"table{i + 1}.png")
+        figures.append(inp.figure(f, t.caption))
     bar.step("tables")
-    regions_sec = Section(
+    return Section(
         "Regions and curvature",
         paragraphs=[
             "Our features are computed on the fused cloud; the method's values are its "
@@ -366,98 +392,121 @@ def build_report(
             *[str(w) for w in rdoc.get("warnings", [])],
         ],
         tables=[t1, t2, t3],
-        figures=regions_figs,
+        figures=figures,
         anchor="regions",
     )
 
-    # Plans.
-    plan_tables = [plan_metrics_table(metas[m], m) for m in methods]
-    if len(methods) > 1:
-        plan_tables.insert(0, method_comparison_table(metas))
-    plan_figs = []
-    names = list(ours.trajectories)
-    if names:
-        cov = {
-            m: [
-                100.0
-                * float(
-                    metas[m].get(n, {}).get("metrics", metas[m].get(n, {})).get("coverage")
-                    or np.nan
-                )
-                for n in names
-            ]
-            for m in methods
-        }
-        f = plot_bars(
-            names,
-            cov,
-            figs / "coverage.png",
-            ylabel="coverage (%)",
-            title="coverage per cleaning region",
+
+def _coverage_figures(inp: _ReportInputs) -> list[Figure]:
+    """The coverage of every cleaning region by method (none without trajectories)."""
+    from facewash.viz.plots import plot_bars
+
+    names = list(inp.ours.trajectories)
+    if not names:
+        return []
+    cov = {
+        m: [
+            100.0
+            * float(
+                inp.metas[m].get(n, {}).get("metrics", inp.metas[m].get(n, {})).get("coverage")
+                or np.nan
+            )
+            for n in names
+        ]
+        for m in inp.methods
+    }
+    f = plot_bars(
+        names,
+        cov,
+        inp.figs / "coverage.png",
+        ylabel="coverage (%)",
+        title="coverage per cleaning region",
+    )
+    return [inp.figure(f, "coverage of the cleanable region points")]
+
+
+def _region_subsection(inp: _ReportInputs, n: str, region_plan: Any, bar: _Progress) -> Section:
+    """Region ``n``: our tool poses before/after interpolation, the joints (the other
+    method's dashed), the step sizes and, for the first detailed region, the other method's
+    poses."""
+    from facewash.viz.plots import plot_joint_sequence, plot_pose_sequence, plot_step_deltas
+
+    methods, figs = inp.methods, inp.figs
+    tr = inp.ours.trajectories[n]
+    Xb, lbl = pre_interpolation_poses(inp.metas[methods[0]].get(n, {}), tr, region_plan)
+    sub = Section(n.replace("_", " "))
+    f1 = plot_pose_sequence(
+        tr.X_BT,
+        figs / f"{n}_poses.png",
+        X_before=Xb,
+        labels=(lbl, "interpolated poses"),
+        title=f"{n}: tool poses ({methods[0]})",
+    )
+    bar.step(f"{n} poses")
+    other = next(
+        (inp.plans[m].trajectories.get(n) for m in methods[1:] if n in inp.plans[m].trajectories),
+        None,
+    )
+    f2 = plot_joint_sequence(
+        tr.Q,
+        figs / f"{n}_joints.png",
+        t=tr.t,
+        Q_other=None if other is None else other.Q,
+        t_other=None if other is None else other.t,
+        labels=(methods[0], methods[1] if len(methods) > 1 else ""),
+        title=f"{n}: joint sequence ({methods[0]} solid"
+        + (f", {methods[1]} dashed)" if other is not None else ")"),
+    )
+    bar.step(f"{n} joints")
+    pc = inp.ours.meta.get("parameters", {})
+    f3 = plot_step_deltas(
+        tr.X_BT,
+        tr.Q,
+        figs / f"{n}_steps.png",
+        max_step=pc.get("max_step"),
+        max_rot_step=pc.get("max_rot_step"),
+        max_joint_step=pc.get("max_joint_step"),
+    )
+    bar.step(f"{n} steps")
+    sub.figures = [
+        inp.figure(f1, f"{n}: position and attitude, before ({lbl}) and after interpolation"),
+        inp.figure(f2, f"{n}: joints vs time"),
+        inp.figure(f3, f"{n}: per-step translation, rotation and joint changes"),
+    ]
+    if n == inp.detail[0] and other is not None:  # the method's figure beside ours, once
+        m1 = methods[1]
+        Xo, lo = pre_interpolation_poses(inp.plans[m1].region_meta().get(n, {}), other)
+        f4 = plot_pose_sequence(
+            other.X_BT,
+            figs / f"{n}_poses_{m1}.png",
+            X_before=Xo,
+            labels=(lo, "interpolated poses"),
+            title=f"{n}: tool poses ({m1})",
         )
-        plan_figs.append(Figure(_rel(f, out), "coverage of the cleanable region points"))
+        sub.figures.insert(1, inp.figure(f4, f"{n}: the same for method '{m1}'"))
+    return sub
+
+
+def _plans_section(
+    inp: _ReportInputs, results: Mapping[str, Any] | None, bar: _Progress
+) -> Section:
+    """The plan metrics tables, the coverage figure and one subsection per detailed region
+    (``results``: the in-memory plans by method, for the pre-interpolation poses)."""
+    from facewash.viz.tables import method_comparison_table, plan_metrics_table
+
+    methods, plans = inp.methods, inp.plans
+    plan_tables = [plan_metrics_table(inp.metas[m], m) for m in methods]
+    if len(methods) > 1:
+        plan_tables.insert(0, method_comparison_table(inp.metas))
+    plan_figs = _coverage_figures(inp)
     bar.step("metrics")
     region_subs = []
-    for n in detail:
-        tr = ours.trajectories[n]
-        entry = metas[methods[0]].get(n, {})
+    for n in inp.detail:
         rp = None
         if results is not None and methods[0] in results:
             rp = getattr(results[methods[0]], "regions", {}).get(n)
-        Xb, lbl = pre_interpolation_poses(entry, tr, rp)
-        sub = Section(n.replace("_", " "))
-        f1 = plot_pose_sequence(
-            tr.X_BT,
-            figs / f"{n}_poses.png",
-            X_before=Xb,
-            labels=(lbl, "interpolated poses"),
-            title=f"{n}: tool poses ({methods[0]})",
-        )
-        bar.step(f"{n} poses")
-        other = next(
-            (plans[m].trajectories.get(n) for m in methods[1:] if n in plans[m].trajectories), None
-        )
-        f2 = plot_joint_sequence(
-            tr.Q,
-            figs / f"{n}_joints.png",
-            t=tr.t,
-            Q_other=None if other is None else other.Q,
-            t_other=None if other is None else other.t,
-            labels=(methods[0], methods[1] if len(methods) > 1 else ""),
-            title=f"{n}: joint sequence ({methods[0]} solid"
-            + (f", {methods[1]} dashed)" if other is not None else ")"),
-        )
-        bar.step(f"{n} joints")
-        pc = ours.meta.get("parameters", {})
-        f3 = plot_step_deltas(
-            tr.X_BT,
-            tr.Q,
-            figs / f"{n}_steps.png",
-            max_step=pc.get("max_step"),
-            max_rot_step=pc.get("max_rot_step"),
-            max_joint_step=pc.get("max_joint_step"),
-        )
-        bar.step(f"{n} steps")
-        sub.figures = [
-            Figure(
-                _rel(f1, out), f"{n}: position and attitude, before ({lbl}) and after interpolation"
-            ),
-            Figure(_rel(f2, out), f"{n}: joints vs time"),
-            Figure(_rel(f3, out), f"{n}: per-step translation, rotation and joint changes"),
-        ]
-        if n == detail[0] and other is not None:  # the method's figure beside ours, once
-            m1 = methods[1]
-            Xo, lo = pre_interpolation_poses(plans[m1].region_meta().get(n, {}), other)
-            f4 = plot_pose_sequence(
-                other.X_BT,
-                figs / f"{n}_poses_{m1}.png",
-                X_before=Xo,
-                labels=(lo, "interpolated poses"),
-                title=f"{n}: tool poses ({m1})",
-            )
-            sub.figures.insert(1, Figure(_rel(f4, out), f"{n}: the same for method '{m1}'"))
-        region_subs.append(sub)
-    plans_sec = Section(
+        region_subs.append(_region_subsection(inp, n, rp, bar))
+    return Section(
         "Motion plans",
         paragraphs=[
             f"Plan '{m}': {'VALID' if plans[m].valid else 'NOT valid'}, "
@@ -470,23 +519,25 @@ def build_report(
         anchor="plans",
         subsections=region_subs,
     )
-    for m in methods:
-        summary["methods"][m] = {
-            "valid": plans[m].valid,
-            "regions": {n: metas[m].get(n, {}) for n in metas[m]},
-            "duration": sum(t.duration for t in plans[m].trajectories.values()),
-        }
 
-    # Scene.
-    scene_path, scene_info = build_scene(
-        out / "scene.html",
-        ours,
-        _cell_config(capture, truth),
-        config,
-        others={m: plans[m] for m in methods[1:]},
-    )
-    summary["scene"] = scene_info
-    bar.step("scene")
+
+def _method_summaries(inp: _ReportInputs) -> dict[str, Any]:
+    """Validity, per-region entries of plan.json and total duration (s) of every plan."""
+    return {
+        m: {
+            "valid": inp.plans[m].valid,
+            "regions": {n: inp.metas[m].get(n, {}) for n in inp.metas[m]},
+            "duration": sum(t.duration for t in inp.plans[m].trajectories.values()),
+        }
+        for m in inp.methods
+    }
+
+
+def _scene_section(
+    inp: _ReportInputs, plan_dirs: Mapping[str, str | Path], scene_info: Mapping[str, Any]
+) -> Section:
+    """What the 3D scene shows, with links to it and to each plan.json."""
+    out, config = inp.out, inp.config
     links = [("scene.html", "3D scene with the arm animation (Meshcat, standalone)")]
     for m, d in plan_dirs.items():
         d = Path(d)
@@ -494,7 +545,7 @@ def build_report(
             links.append((_rel(d.resolve(), out.resolve()) + "/plan.json", f"plan.json ({m})"))
         except ValueError:
             pass
-    scene_sec = Section(
+    return Section(
         "3D scene",
         paragraphs=[
             "The cell (RM65-6F, cleaning device, D435, the true head), the fused cloud, the "
@@ -510,32 +561,48 @@ def build_report(
         anchor="scene",
     )
 
-    # Would the executor accept the plans (facewash.hardware.plan_file checks)?
+
+def _execute_checks(plan_dirs: Mapping[str, str | Path]) -> list[list[object]]:
+    """One row per plan: would ``facewash execute`` accept it (hardware.plan_file checks)?"""
     from facewash.hardware.plan_file import load_plan
 
-    exec_rows = []
+    rows: list[list[object]] = []
     for m, d in plan_dirs.items():
         try:
             load_plan(Path(d))
-            exec_rows.append([m, "yes", ""])
+            rows.append([m, "yes", ""])
         except ValueError as e:
-            exec_rows.append([m, "no", str(e)])
-    summary["execute_ready"] = {r[0]: r[1] == "yes" for r in exec_rows}
+            rows.append([m, "no", str(e)])
+    return rows
 
-    # Summary.
+
+def _timing_rows(inp: _ReportInputs, timings: Mapping[str, float] | None) -> list[list[object]]:
+    """The run's stage times (s); under "plan (m)", the planner's own stage times."""
     rows: list[list[object]] = []
     for k, v in (timings or {}).items():
         rows.append([k, v])
-        for m in methods:  # under "plan (m)": the planner's own stage times (plan.json)
+        for m in inp.methods:  # under "plan (m)": the planner's own stage times (plan.json)
             if k == f"plan ({m})":
-                for a, b in (plans[m].meta.get("timings") or {}).items():
+                for a, b in (inp.plans[m].meta.get("timings") or {}).items():
                     if isinstance(b, int | float) and a != "total":
                         rows.append([f"  of which {a}", float(b)])
-    summ = Section(
+    return rows
+
+
+def _summary_section(
+    inp: _ReportInputs,
+    capture_dir: str | Path,
+    exec_rows: list[list[object]],
+    timings: Mapping[str, float] | None,
+) -> Section:
+    """The capture and plan validity, the executor's checks and the run times."""
+    rows = _timing_rows(inp, timings)
+    plans = inp.plans
+    return Section(
         "Summary",
         paragraphs=[
-            f"Capture {Path(capture_dir).name}: {len(capture.frames)} frames; plans: "
-            + ", ".join(f"{m} {'valid' if plans[m].valid else 'NOT valid'}" for m in methods)
+            f"Capture {Path(capture_dir).name}: {len(inp.capture.frames)} frames; plans: "
+            + ", ".join(f"{m} {'valid' if plans[m].valid else 'NOT valid'}" for m in inp.methods)
         ],
         tables=[
             Table(
@@ -549,11 +616,54 @@ def build_report(
         links=[("scene.html", "open the 3D scene")],
         anchor="summary",
     )
+
+
+def build_report(
+    out_dir: str | Path,
+    capture_dir: str | Path,
+    plan_dirs: Mapping[str, str | Path],
+    timings: Mapping[str, float] | None = None,
+    config: DemoConfig | None = None,
+    progress: bool = True,
+    results: Mapping[str, Any] | None = None,
+) -> tuple[Path, dict[str, Any]]:
+    """Figures (``out_dir/figures``), the Meshcat scene (``scene.html``) and ``report.html``
+    from a capture and plan directories keyed by method (the first is ours). ``out_dir`` may
+    already hold the capture/plan folders, but ``figures/``, ``scene.html`` and
+    ``report.html`` must not exist. ``results`` (optional, by method) are the in-memory
+    ``PlanResult``s, used for what the plan directory does not hold (the pre-interpolation
+    poses). Returns the report path and the numbers shown."""
+    config = config or DemoConfig()
+    out = Path(out_dir)
+    # Load the capture, truth and plans; refuse an existing report.
+    inp = _load_report_inputs(out, capture_dir, plan_dirs, config)
+    bar = _Progress(7 + 3 * len(inp.detail), "report", progress)
+    summary: dict[str, Any] = {"methods": {}}
+    # Perception accuracy against the truth (if the capture has one).
+    perception_sec = _perception_section(inp, summary)
+    bar.step("perception")
+    # Regions over the photos and tables 1-3.
+    regions_sec = _regions_section(inp, bar)
+    # Plan metrics and the per-region figures.
+    plans_sec = _plans_section(inp, results, bar)
+    summary["methods"] = _method_summaries(inp)
+    # The Meshcat scene, with the other methods' tool poses.
+    others = {m: inp.plans[m] for m in inp.methods[1:]}
+    _, summary["scene"] = build_scene(
+        out / "scene.html", inp.ours, _cell_config(inp.capture, inp.truth), config, others
+    )
+    bar.step("scene")
+    scene_sec = _scene_section(inp, plan_dirs, summary["scene"])
+    # Would the executor accept the plans?
+    exec_rows = _execute_checks(plan_dirs)
+    summary["execute_ready"] = {r[0]: r[1] == "yes" for r in exec_rows}
+    # The summary section and the report.
+    summ = _summary_section(inp, capture_dir, exec_rows, timings)
     report = write_report(
         out / "report.html",
         "facewash: face-cleaning plan report",
         [summ, perception_sec, regions_sec, plans_sec, scene_sec],
-        subtitle=f"capture {capture.root}",
+        subtitle=f"capture {inp.capture.root}",
     )
     bar.step("report")
     bar.close()
