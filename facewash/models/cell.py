@@ -216,39 +216,39 @@ def _check_config(config: CellConfig) -> None:
         raise CellModelError(f"CellConfig.camera.body_size={config.camera.body_size} invalid")
 
 
-def add_cell(
-    builder: DiagramBuilder,
-    config: CellConfig,
-    plant: MultibodyPlant | None = None,
-    scene_graph: SceneGraph | None = None,
-    time_step: float = 0.0,
-) -> Cell:
-    """Add the cell to ``builder`` and finalize the plant.
+@dataclass
+class _Device:
+    """The welded add-ons of the flange: the cleaning device and D435 bodies (model instance
+    ``end_device``) and the TCP and camera frames."""
 
-    If ``plant`` is None a new ``MultibodyPlant(time_step)`` + ``SceneGraph`` pair is added with
-    ``AddMultibodyPlantSceneGraph`` (plant geometry poses connected). Otherwise ``plant`` (not yet
-    finalized, already registered with ``scene_graph``, both already in ``builder``) is used:
-    that way a caller can leave ``plant.get_geometry_pose_output_port()`` unconnected and drive
-    the poses with ``MultibodyPositionToGeometryPose`` instead. Returns the :class:`Cell`.
-    """
-    _check_config(config)
+    instance: ModelInstanceIndex
+    device_body: RigidBody
+    camera_body: RigidBody
+    tool_frame: Frame
+    camera_frame: Frame
+
+
+def _plant_for(
+    builder: DiagramBuilder,
+    plant: MultibodyPlant | None,
+    scene_graph: SceneGraph | None,
+    time_step: float,
+) -> tuple[MultibodyPlant, SceneGraph]:
+    """A new plant + scene graph in ``builder``, or the given unfinalized pair."""
     if plant is None:
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step)
     elif scene_graph is None:
         raise CellModelError("add_cell: pass the scene_graph the given plant is registered with")
     if plant.is_finalized():
         raise CellModelError("add_cell: the given plant is already finalized")
+    return plant, scene_graph
 
-    parser = Parser(plant)
-    (arm,) = parser.AddModels(str(urdf_path()))
-    base = plant.GetFrameByName("base_link", arm)
-    plant.WeldFrames(plant.world_frame(), base, RigidTransform())
-    link6 = plant.GetBodyByName("link_6", arm)
-    flange = link6.body_frame()
 
+def _add_device(plant: MultibodyPlant, config: CellConfig, flange: Frame) -> _Device:
+    """Weld the device body (its frame is {E}; COM at the housing middle) and the D435 body
+    (its frame is {C}) to the flange; add the ``tool_tcp`` and ``camera_optical`` frames."""
     tool = config.tool
     device = plant.AddModelInstance("end_device")
-    # The device body frame is the flange frame {E}; its COM sits at the housing middle.
     I_dev = UnitInertia.SolidCylinder(tool.housing_radius, tool.tool_length, [0.0, 0.0, 1.0])
     device_body = plant.AddRigidBody(
         "device",
@@ -270,57 +270,55 @@ def add_cell(
     plant.WeldFrames(flange, camera_body.body_frame(), RigidTransform(X_EC))
     tool_frame = plant.AddFrame(FixedOffsetFrame("tool_tcp", flange, RigidTransform(tool.X_ET())))
     camera_frame = plant.AddFrame(FixedOffsetFrame("camera_optical", flange, RigidTransform(X_EC)))
+    return _Device(device, device_body, camera_body, tool_frame, camera_frame)
 
-    head_instance = plant.AddModelInstance("head")
-    head_body = plant.AddRigidBody(
-        "head", head_instance, SpatialInertia.SolidSphereWithMass(4.5, 0.09)
-    )
-    plant.WeldFrames(plant.world_frame(), head_body.body_frame(), RigidTransform(config.X_BH))
 
-    roles: dict[GeometryId, str] = {}
-    visual_roles: dict[GeometryId, str] = {}
-    # Housing: flange face -> brush base (z in [0, housing_length]).
+def _register_device_geometry(
+    plant: MultibodyPlant,
+    dev: _Device,
+    config: CellConfig,
+    roles: dict[GeometryId, str],
+    visual_roles: dict[GeometryId, str],
+) -> None:
+    """The housing, brush and D435 case shapes (collision + visual), filed in the roles."""
+    tool = config.tool
+    sz = float(config.camera.body_size[2])
     hl = tool.housing_length
-    gid, vid = _register(
-        plant,
-        device_body,
-        make_pose(p=[0.0, 0.0, hl / 2]),
-        Cylinder(tool.housing_radius, hl),
-        "housing",
-        (0.25, 0.3, 0.35, 1.0),
-    )
-    roles[gid], visual_roles[vid] = "housing", "housing"
-    # Brush: brush base -> brush face = TCP (z in [housing_length, tool_length]).
-    gid, vid = _register(
-        plant,
-        device_body,
-        make_pose(p=[0.0, 0.0, hl + tool.brush_length / 2]),
-        Cylinder(tool.brush_radius, tool.brush_length),
-        "brush",
-        (0.95, 0.95, 0.85, 1.0),
-    )
-    roles[gid], visual_roles[vid] = "brush", "brush"
-    # D435 case: front face through the optical origin, case behind it along -z_C.
-    gid, vid = _register(
-        plant,
-        camera_body,
-        make_pose(p=[0.0, 0.0, -sz / 2]),
-        Box(sx, sy, sz),
-        "camera",
-        (0.15, 0.15, 0.15, 1.0),
-    )
-    roles[gid], visual_roles[vid] = "camera", "camera"
+    shapes = [
+        # Housing: flange face -> brush base (z in [0, housing_length]).
+        (
+            dev.device_body,
+            make_pose(p=[0.0, 0.0, hl / 2]),
+            Cylinder(tool.housing_radius, hl),
+            "housing",
+            (0.25, 0.3, 0.35, 1.0),
+        ),
+        # Brush: brush base -> brush face = TCP (z in [housing_length, tool_length]).
+        (
+            dev.device_body,
+            make_pose(p=[0.0, 0.0, hl + tool.brush_length / 2]),
+            Cylinder(tool.brush_radius, tool.brush_length),
+            "brush",
+            (0.95, 0.95, 0.85, 1.0),
+        ),
+        # D435 case: front face through the optical origin, case behind it along -z_C.
+        (
+            dev.camera_body,
+            make_pose(p=[0.0, 0.0, -sz / 2]),
+            Box(*(float(v) for v in config.camera.body_size)),
+            "camera",
+            (0.15, 0.15, 0.15, 1.0),
+        ),
+    ]
+    for body, X_BG, shape, name, rgba in shapes:
+        gid, vid = _register(plant, body, X_BG, shape, name, rgba)
+        roles[gid], visual_roles[vid] = name, name
 
-    # Head.
-    if config.head_mesh is not None:
-        head_shape = Mesh(str(Path(config.head_mesh).resolve()), 1.0)
-    else:
-        head_shape = Ellipsoid(*(float(v) for v in config.head_ellipsoid))
-    X_I = RigidTransform()
-    gid = plant.RegisterCollisionGeometry(head_body, X_I, head_shape, "head", _proximity())
-    roles[gid] = "head"
-    # Head appearance: head_texture (diffuse map) if given; else the OBJ's own materials if it
-    # names an .mtl (Drake ignores, with a warning, phong properties on such meshes); else skin.
+
+def _head_visual(config: CellConfig, head_body: RigidBody, shape) -> GeometryInstance:
+    """The head's visual geometry: ``head_texture`` (diffuse map) if given; else the OBJ's own
+    materials if it names an .mtl (Drake ignores, with a warning, phong properties on such
+    meshes); else skin. Carries render label ``int(head_body.index())``."""
     illus = IllustrationProperties()
     percep = PerceptionProperties()
     percep.AddProperty("label", "id", RenderLabel(int(head_body.index())))
@@ -334,14 +332,39 @@ def add_cell(
             percep.AddProperty("phong", "diffuse_map", tex)
         else:
             percep.AddProperty("phong", "diffuse", SKIN)
-    head_visual = GeometryInstance(X_I, head_shape, "head_visual")
+    head_visual = GeometryInstance(RigidTransform(), shape, "head_visual")
     head_visual.set_illustration_properties(illus)
     head_visual.set_perception_properties(percep)
-    vid = plant.RegisterVisualGeometry(head_body, head_visual)
-    visual_roles[vid] = "head"
-    plant.Finalize()
+    return head_visual
 
-    # URDF link geometries.
+
+def _register_head_geometry(
+    plant: MultibodyPlant,
+    head_body: RigidBody,
+    config: CellConfig,
+    roles: dict[GeometryId, str],
+    visual_roles: dict[GeometryId, str],
+) -> None:
+    """The head shape (``head_mesh`` OBJ or the ellipsoid) for collision and appearance."""
+    if config.head_mesh is not None:
+        head_shape = Mesh(str(Path(config.head_mesh).resolve()), 1.0)
+    else:
+        head_shape = Ellipsoid(*(float(v) for v in config.head_ellipsoid))
+    gid = plant.RegisterCollisionGeometry(
+        head_body, RigidTransform(), head_shape, "head", _proximity()
+    )
+    roles[gid] = "head"
+    vid = plant.RegisterVisualGeometry(head_body, _head_visual(config, head_body, head_shape))
+    visual_roles[vid] = "head"
+
+
+def _file_link_roles(
+    plant: MultibodyPlant,
+    arm: ModelInstanceIndex,
+    roles: dict[GeometryId, str],
+    visual_roles: dict[GeometryId, str],
+) -> None:
+    """File the URDF link geometries under their link names."""
     for name in LINK_NAMES:
         body = plant.GetBodyByName(name, arm)
         for g in plant.GetCollisionGeometriesForBody(body):
@@ -349,20 +372,58 @@ def add_cell(
         for g in plant.GetVisualGeometriesForBody(body):
             visual_roles[g] = name
 
+
+def add_cell(
+    builder: DiagramBuilder,
+    config: CellConfig,
+    plant: MultibodyPlant | None = None,
+    scene_graph: SceneGraph | None = None,
+    time_step: float = 0.0,
+) -> Cell:
+    """Add the cell to ``builder`` and finalize the plant.
+
+    If ``plant`` is None a new ``MultibodyPlant(time_step)`` + ``SceneGraph`` pair is added with
+    ``AddMultibodyPlantSceneGraph`` (plant geometry poses connected). Otherwise ``plant`` (not yet
+    finalized, already registered with ``scene_graph``, both already in ``builder``) is used:
+    that way a caller can leave ``plant.get_geometry_pose_output_port()`` unconnected and drive
+    the poses with ``MultibodyPositionToGeometryPose`` instead. Returns the :class:`Cell`.
+    """
+    _check_config(config)
+    plant, scene_graph = _plant_for(builder, plant, scene_graph, time_step)
+    # The arm from the URDF, its base welded to the world at identity.
+    (arm,) = Parser(plant).AddModels(str(urdf_path()))
+    base = plant.GetFrameByName("base_link", arm)
+    plant.WeldFrames(plant.world_frame(), base, RigidTransform())
+    flange = plant.GetBodyByName("link_6", arm).body_frame()
+    # The cleaning device and the camera on the flange.
+    dev = _add_device(plant, config, flange)
+    # The head, welded at X_BH.
+    head_instance = plant.AddModelInstance("head")
+    head_body = plant.AddRigidBody(
+        "head", head_instance, SpatialInertia.SolidSphereWithMass(4.5, 0.09)
+    )
+    plant.WeldFrames(plant.world_frame(), head_body.body_frame(), RigidTransform(config.X_BH))
+    # Their geometry (collision + visual), then finalize and file the arm's own.
+    roles: dict[GeometryId, str] = {}
+    visual_roles: dict[GeometryId, str] = {}
+    _register_device_geometry(plant, dev, config, roles, visual_roles)
+    _register_head_geometry(plant, head_body, config, roles, visual_roles)
+    plant.Finalize()
+    _file_link_roles(plant, arm, roles, visual_roles)
     return Cell(
         plant=plant,
         scene_graph=scene_graph,
         config=config,
         arm=arm,
-        device=device,
+        device=dev.instance,
         head_instance=head_instance,
         base_frame=base,
         flange_frame=flange,
-        tool_frame=tool_frame,
-        camera_frame=camera_frame,
+        tool_frame=dev.tool_frame,
+        camera_frame=dev.camera_frame,
         head_frame=head_body.body_frame(),
-        device_body=device_body,
-        camera_body=camera_body,
+        device_body=dev.device_body,
+        camera_body=dev.camera_body,
         head_body=head_body,
         roles=roles,
         visual_roles=visual_roles,
