@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from facewash.io.capture import CameraIntrinsics, Capture, CaptureFrame, load_capture
+from facewash.io.capture import CameraIntrinsics, Capture, load_capture
 from facewash.perception.config import ReconConfig
 from facewash.perception.facemesh import detect_landmarks_px
 from facewash.perception.fusion import (
@@ -167,72 +167,75 @@ class Fuser:
 
     def add(self, fc: FrameCloud, X_BC_prior: np.ndarray, **report: Any) -> dict[str, Any]:
         """Register and fuse one frame; returns its report (fitness, RMSE, validity)."""
-        cfg = self.config
         i = len(self.X_WC)
         self.X_BC_prior.append(X_BC_prior)
         rep: dict[str, Any] = {"index": i, **report, "n_points": int(len(fc.points_C))}
         src = make_cloud(fc.down_C, fc.down_normals_C)
-        X = None
-        if len(fc.down_C) < 50:
-            rep.update(valid=False, reason="too few points after cropping")
-        elif self._last is None:
-            X = X_BC_prior.copy()  # reference frame
-            rep.update(valid=True, reason="reference", fitness=1.0, rmse=0.0)
-        else:
-            X_W_last = self.X_WC[self._last]
-            arm_rel = invert(self.X_BC_prior[self._last]) @ X_BC_prior  # X_{C_last C_i}
-            X_pred = X_W_last @ arm_rel
-            if cfg.registration == "arm":
-                X = X_BC_prior.copy()
-                rep.update(valid=True, reason="arm", fitness=np.nan, rmse=np.nan)
-            else:
-                if cfg.registration == "chain":
-                    res = icp_point_to_plane(
-                        src,
-                        self._last_cloud,
-                        arm_rel,
-                        cfg.icp_max_distance,
-                        cfg.icp_max_iterations,
-                        cfg.icp_coarse_distance,
-                        cfg.icp_robust_scale,
-                    )
-                    X_cand = X_W_last @ res.X_TS  # cumulative, right-multiplied
-                else:
-                    res = icp_point_to_plane(
-                        src,
-                        self._target,
-                        X_pred,
-                        cfg.icp_max_distance,
-                        cfg.icp_max_iterations,
-                        cfg.icp_coarse_distance,
-                        cfg.icp_robust_scale,
-                    )
-                    X_cand = res.X_TS
-                check_registration(
-                    res,
-                    cfg.min_fitness,
-                    cfg.max_rmse,
-                    cfg.max_prior_translation,
-                    cfg.max_prior_rotation,
-                )
-                rep.update(_icp_report(res))
-                if res.valid:
-                    X = X_cand
+        # The camera pose in {W} (None: the frame is dropped, the reason in the report).
+        X = self._register(fc, src, X_BC_prior, rep)
         self.X_WC.append(X)
+        # Fuse the frame's points (and ICP target) at that pose.
         if X is not None:
-            R, t = X[:3, :3], X[:3, 3]
-            self.acc.add(fc.points_C @ R.T + t, fc.colors, camera_position=t)
-            if cfg.registration == "model":
-                self.icp_acc.add(fc.down_C @ R.T + t, normals=fc.down_normals_C @ R.T)
-            self._last = i
-            self._last_cloud = src
-            self._frames_since_sor += 1
-            if cfg.sor_every and self._frames_since_sor >= cfg.sor_every:
-                self.clean()
-            if cfg.registration == "model":
-                self._target = self._model_target()
+            self._fuse(fc, src, X, i)
         self.reports.append(rep)
         return rep
+
+    def _register(
+        self, fc: FrameCloud, src: Any, X_BC_prior: np.ndarray, rep: dict[str, Any]
+    ) -> np.ndarray | None:
+        """X_WC of the new frame: its prior for the first (reference) frame and for "arm"
+        registration, else ICP from the arm-predicted pose ("chain": to the last frame,
+        "model": to the fused model), kept if the registration checks pass. Records the
+        outcome in ``rep``."""
+        cfg = self.config
+        if len(fc.down_C) < 50:
+            rep.update(valid=False, reason="too few points after cropping")
+            return None
+        if self._last is None:
+            rep.update(valid=True, reason="reference", fitness=1.0, rmse=0.0)
+            return X_BC_prior.copy()  # reference frame
+        X_W_last = self.X_WC[self._last]
+        arm_rel = invert(self.X_BC_prior[self._last]) @ X_BC_prior  # X_{C_last C_i}
+        if cfg.registration == "arm":
+            rep.update(valid=True, reason="arm", fitness=np.nan, rmse=np.nan)
+            return X_BC_prior.copy()
+        if cfg.registration == "chain":
+            target, X_init = self._last_cloud, arm_rel
+        else:
+            target, X_init = self._target, X_W_last @ arm_rel
+        res = icp_point_to_plane(
+            src,
+            target,
+            X_init,
+            cfg.icp_max_distance,
+            cfg.icp_max_iterations,
+            cfg.icp_coarse_distance,
+            cfg.icp_robust_scale,
+        )
+        # "chain": cumulative, right-multiplied; "model": already in {W}.
+        X_cand = X_W_last @ res.X_TS if cfg.registration == "chain" else res.X_TS
+        check_registration(
+            res, cfg.min_fitness, cfg.max_rmse, cfg.max_prior_translation, cfg.max_prior_rotation
+        )
+        rep.update(_icp_report(res))
+        return X_cand if res.valid else None
+
+    def _fuse(self, fc: FrameCloud, src: Any, X: np.ndarray, i: int) -> None:
+        """Add frame ``i``'s points at camera pose ``X`` (X_WC) to the fused cloud (and the
+        ICP target for "model" registration), with outlier removal every ``sor_every``
+        frames."""
+        cfg = self.config
+        R, t = X[:3, :3], X[:3, 3]
+        self.acc.add(fc.points_C @ R.T + t, fc.colors, camera_position=t)
+        if cfg.registration == "model":
+            self.icp_acc.add(fc.down_C @ R.T + t, normals=fc.down_normals_C @ R.T)
+        self._last = i
+        self._last_cloud = src
+        self._frames_since_sor += 1
+        if cfg.sor_every and self._frames_since_sor >= cfg.sor_every:
+            self.clean()
+        if cfg.registration == "model":
+            self._target = self._model_target()
 
     def clean(self) -> None:
         """Statistical outlier removal on the growing model: on the ICP target (the model
@@ -331,6 +334,208 @@ def _as_capture(capture: Capture | str | Path) -> Capture:
     return load_capture(capture)
 
 
+@dataclass
+class _AnchorFaces:
+    """The anchor frames' colour images (H,W,3) uint8 and their Face Mesh detections
+    ((468,2) px, or None without a face), by anchor name (left, front, right)."""
+
+    colors: dict[str, np.ndarray]
+    landmarks_px: dict[str, np.ndarray | None]
+
+
+@dataclass
+class _Placement:
+    """The model frame {W} placed in {B}: ``X_BW``, the hand-eye ``X_EC`` estimated with it
+    (the reported one when not re-estimated) and the hand-eye solve's report (empty if none)."""
+
+    X_BW: np.ndarray
+    X_EC: np.ndarray
+    handeye: dict[str, Any]
+
+
+@dataclass
+class _LocatedLandmarks:
+    """The 468 landmarks in {B} (NaN rows where not located), the view each came from, the
+    anchor views as perception saw them and the frames Face Mesh also ran on."""
+
+    landmarks_B: np.ndarray
+    landmark_view: list[str | None]
+    anchor_views: dict[str, AnchorView]
+    extra_frames: list[int]
+
+
+def _detect_anchor_faces(cap: Capture, cfg: ReconConfig) -> _AnchorFaces:
+    """Load the anchor images and run Face Mesh on each."""
+    faces = _AnchorFaces({}, {})
+    for name, fr in cap.anchors().items():
+        faces.colors[name] = cap.load_color(fr)
+        faces.landmarks_px[name] = detect_landmarks_px(
+            faces.colors[name], cfg.face_min_detection_confidence, cfg.face_flip_average
+        )
+    return faces
+
+
+def _fuse_frames(
+    cap: Capture, faces: _AnchorFaces, p_B_head: np.ndarray, cfg: ReconConfig, progress: bool
+) -> Fuser:
+    """Crop every frame around the head and register + fuse it into the model frame {W};
+    each frame report gets its wall and CPU time (s)."""
+    fuser = Fuser(cfg)
+    it = cap.frames
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(cap.frames, desc=f"reconstruct ({cfg.registration})", unit="frame")
+    for fr in it:
+        t0, c0 = time.perf_counter(), time.process_time()
+        X_BC_prior = fr.X_BE @ cap.X_EC
+        if fr.anchor:
+            color = faces.colors[fr.anchor]
+        else:
+            color = cap.load_color(fr) if cfg.use_colors else None
+        fc = prepare_frame(cap.load_depth(fr), color, cap.camera, X_BC_prior, p_B_head, cfg)
+        rep = fuser.add(fc, X_BC_prior, t=fr.t, anchor=fr.anchor)
+        rep["time"] = time.perf_counter() - t0
+        rep["cpu_time"] = time.process_time() - c0  # all threads of the process
+    return fuser
+
+
+def _handeye_report(he: Any) -> dict[str, Any]:
+    """The hand-eye solve's residuals, uncertainties and correction (m, rad) as plain data."""
+    return {
+        "ok": he.ok,
+        "rms_translation": he.rms_translation,
+        "rms_rotation": he.rms_rotation,
+        "std_translation": he.std_translation.tolist(),
+        "std_rotation": he.std_rotation.tolist(),
+        "correction_translation": he.correction_translation,
+        "correction_rotation": he.correction_rotation,
+    }
+
+
+def _place_model(cap: Capture, fuser: Fuser, cfg: ReconConfig) -> _Placement:
+    """``X_BW`` by ``cfg.anchoring``: robot-world/hand-eye re-estimation over the registered
+    frames ("handeye", at least 3), the front anchor's prior pose ("front"), or identity
+    (``registration == "arm"``: {W} is {B})."""
+    placement = _Placement(np.eye(4), cap.X_EC.copy(), {})
+    if cfg.registration == "arm":
+        return placement
+    valid = [i for i, X in enumerate(fuser.X_WC) if X is not None]
+    if cfg.anchoring == "handeye" and len(valid) >= 3:
+        he = solve_robot_world_hand_eye(
+            [cap.frames[i].X_BE for i in valid],
+            [fuser.X_WC[i] for i in valid],
+            cap.X_EC,
+            np.eye(4),
+            sigma_frame=cfg.handeye_sigma_frame,
+            sigma_prior=(cfg.handeye_prior_m, cfg.handeye_prior_rad),
+            n_independent=cfg.handeye_independent_frames,
+        )
+        if he.ok:
+            placement.X_BW, placement.X_EC = he.X_BW, he.X_EC
+        placement.handeye = _handeye_report(he)
+    elif cfg.anchoring == "front":
+        i = cap.anchors()["front"].index
+        placement.X_BW = fuser.X_BC_prior[i] @ invert(fuser.pose(i))
+    return placement
+
+
+def _cloud_in_base(
+    cap: Capture, fuser: Fuser, faces: _AnchorFaces, X_BW: np.ndarray, cfg: ReconConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fused cloud in {B} (points m, normals, colours); without fused colours
+    (``use_colors`` off) the colours are sampled from the anchor images."""
+    points_B, normals_B, cols = fuser.final_cloud(X_BW)
+    if not cfg.use_colors:
+        cols = colors_from_views(
+            points_B,
+            normals_B,
+            [(X_BW @ fuser.pose(fr.index), faces.colors[n]) for n, fr in cap.anchors().items()],
+            cap.camera,
+        )
+    return points_B, normals_B, cols
+
+
+def _lift_view(
+    name: str,
+    uv: np.ndarray | None,
+    X_BC: np.ndarray,
+    cap: Capture,
+    points_B: np.ndarray,
+    normals_B: np.ndarray,
+    cfg: ReconConfig,
+) -> Any:
+    """Face Mesh detections ``uv`` (px) of one view with camera pose ``X_BC`` lifted onto the
+    cloud (see ``landmarks.lift_landmarks_view``)."""
+    return lift_landmarks_view(
+        name,
+        uv,
+        X_BC,
+        cap.camera,
+        points_B,
+        normals_B,
+        cfg.landmark_radius_px,
+        cfg.front_surface_depth,
+        cfg.min_landmark_points,
+    )
+
+
+def _extra_landmark_views(
+    cap: Capture,
+    fuser: Fuser,
+    X_BW: np.ndarray,
+    points_B: np.ndarray,
+    normals_B: np.ndarray,
+    cfg: ReconConfig,
+) -> tuple[list[Any], list[int]]:
+    """Face Mesh on ``landmark_extra_views`` registered non-anchor frames spread over the
+    surround motion, lifted onto the cloud. Returns the views and their frame indices."""
+    views, extra_idx = [], []
+    n = len(cap.frames)
+    for i in np.unique(np.linspace(0, n - 1, cfg.landmark_extra_views + 2).round()[1:-1]):
+        fr = cap.frames[int(i)]
+        if fr.anchor is not None or fuser.X_WC[fr.index] is None:
+            continue
+        uv = detect_landmarks_px(
+            cap.load_color(fr), cfg.face_min_detection_confidence, cfg.face_flip_average
+        )
+        if uv is None:
+            continue
+        X_BC = X_BW @ fuser.X_WC[fr.index]
+        views.append(_lift_view(f"frame{fr.index}", uv, X_BC, cap, points_B, normals_B, cfg))
+        extra_idx.append(fr.index)
+    return views, extra_idx
+
+
+def _locate_landmarks(
+    cap: Capture,
+    fuser: Fuser,
+    faces: _AnchorFaces,
+    X_BW: np.ndarray,
+    points_B: np.ndarray,
+    normals_B: np.ndarray,
+    cfg: ReconConfig,
+) -> _LocatedLandmarks:
+    """Landmarks from the best anchor view per landmark, then (``refine_landmarks``) refined
+    by multi-view reprojection on the surface with Face Mesh on a few more frames."""
+    anchor_views: dict[str, AnchorView] = {}
+    views = []
+    for name, fr in cap.anchors().items():
+        X_BC = X_BW @ fuser.pose(fr.index)
+        uv = faces.landmarks_px[name]
+        anchor_views[name] = AnchorView(name, X_BC, cap.camera, faces.colors[name], uv)
+        views.append(_lift_view(name, uv, X_BC, cap, points_B, normals_B, cfg))
+    landmarks_B, landmark_view = select_best_view(views, cfg.min_view_cos, cfg.max_reproj_px)
+    extra_idx: list[int] = []
+    if cfg.refine_landmarks:
+        extra, extra_idx = _extra_landmark_views(cap, fuser, X_BW, points_B, normals_B, cfg)
+        views += extra
+        landmarks_B = refine_on_surface(
+            landmarks_B, views, points_B, normals_B, cfg.refine_radius, cfg.refine_cap_px
+        )
+    return _LocatedLandmarks(landmarks_B, landmark_view, anchor_views, extra_idx)
+
+
 def reconstruct(
     capture: Capture | str | Path, config: ReconConfig | None = None, progress: bool = False
 ) -> Reconstruction:
@@ -344,163 +549,48 @@ def reconstruct(
     cap = _as_capture(capture)
     cfg = config if config is not None else ReconConfig()
     t_start = time.perf_counter()
-    anchors = cap.anchors()
-    X_EC = cap.X_EC
     # Face Mesh on the anchor images (also gives the head crop).
-    colors: dict[str, np.ndarray] = {}
-    lms: dict[str, np.ndarray | None] = {}
-    for name, fr in anchors.items():
-        colors[name] = cap.load_color(fr)
-        lms[name] = detect_landmarks_px(
-            colors[name], cfg.face_min_detection_confidence, cfg.face_flip_average
-        )
-    front = anchors["front"]
+    faces = _detect_anchor_faces(cap, cfg)
+    # The head centre in {B} from the front anchor: the crop sphere of every frame.
+    front = cap.anchors()["front"]
     p_B_head = estimate_head_center(
-        cap.load_depth(front), cap.camera, front.X_BE @ X_EC, lms["front"], cfg
+        cap.load_depth(front), cap.camera, front.X_BE @ cap.X_EC, faces.landmarks_px["front"], cfg
     )
-
-    fuser = Fuser(cfg)
-    frames: list[CaptureFrame] = cap.frames
-    it = frames
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(frames, desc=f"reconstruct ({cfg.registration})", unit="frame")
-    for fr in it:
-        t0, c0 = time.perf_counter(), time.process_time()
-        X_BC_prior = fr.X_BE @ X_EC
-        fc = prepare_frame(
-            cap.load_depth(fr),
-            colors[fr.anchor] if fr.anchor else (cap.load_color(fr) if cfg.use_colors else None),
-            cap.camera,
-            X_BC_prior,
-            p_B_head,
-            cfg,
-        )
-        rep = fuser.add(fc, X_BC_prior, t=fr.t, anchor=fr.anchor)
-        rep["time"] = time.perf_counter() - t0
-        rep["cpu_time"] = time.process_time() - c0  # all threads of the process
+    # Register and fuse every frame into the model frame {W}.
+    fuser = _fuse_frames(cap, faces, p_B_head, cfg, progress)
     t_fuse = time.perf_counter() - t_start
-
     # Place the model in {B}.
-    valid = [i for i, X in enumerate(fuser.X_WC) if X is not None]
-    X_BW = np.eye(4)
-    X_EC_est = X_EC.copy()
-    handeye_info: dict[str, Any] = {}
-    if cfg.registration != "arm":
-        if cfg.anchoring == "handeye" and len(valid) >= 3:
-            he = solve_robot_world_hand_eye(
-                [frames[i].X_BE for i in valid],
-                [fuser.X_WC[i] for i in valid],
-                X_EC,
-                np.eye(4),
-                sigma_frame=cfg.handeye_sigma_frame,
-                sigma_prior=(cfg.handeye_prior_m, cfg.handeye_prior_rad),
-                n_independent=cfg.handeye_independent_frames,
-            )
-            if he.ok:
-                X_BW, X_EC_est = he.X_BW, he.X_EC
-            handeye_info = {
-                "ok": he.ok,
-                "rms_translation": he.rms_translation,
-                "rms_rotation": he.rms_rotation,
-                "std_translation": he.std_translation.tolist(),
-                "std_rotation": he.std_rotation.tolist(),
-                "correction_translation": he.correction_translation,
-                "correction_rotation": he.correction_rotation,
-            }
-        elif cfg.anchoring == "front":
-            i = front.index
-            X_BW = fuser.X_BC_prior[i] @ invert(fuser.pose(i))
-
-    points_B, normals_B, cols = fuser.final_cloud(X_BW)
-    if not cfg.use_colors:
-        cols = colors_from_views(
-            points_B,
-            normals_B,
-            [(X_BW @ fuser.pose(fr.index), colors[name]) for name, fr in anchors.items()],
-            cap.camera,
-        )
-
-    # Landmarks.
-    anchor_views: dict[str, AnchorView] = {}
-    views = []
-    for name, fr in anchors.items():
-        X_BC = X_BW @ fuser.pose(fr.index)
-        anchor_views[name] = AnchorView(name, X_BC, cap.camera, colors[name], lms[name])
-        views.append(
-            lift_landmarks_view(
-                name,
-                lms[name],
-                X_BC,
-                cap.camera,
-                points_B,
-                normals_B,
-                cfg.landmark_radius_px,
-                cfg.front_surface_depth,
-                cfg.min_landmark_points,
-            )
-        )
-    landmarks_B, landmark_view = select_best_view(views, cfg.min_view_cos, cfg.max_reproj_px)
-    # Refinement by multi-view reprojection on the surface, with Face Mesh on a few more
-    # frames spread over the surround motion (their registered camera poses).
-    extra_idx: list[int] = []
-    if cfg.refine_landmarks:
-        n = len(frames)
-        for i in np.unique(np.linspace(0, n - 1, cfg.landmark_extra_views + 2).round()[1:-1]):
-            fr = frames[int(i)]
-            if fr.anchor is not None or fuser.X_WC[fr.index] is None:
-                continue
-            uv = detect_landmarks_px(
-                cap.load_color(fr), cfg.face_min_detection_confidence, cfg.face_flip_average
-            )
-            if uv is None:
-                continue
-            X_BC = X_BW @ fuser.X_WC[fr.index]
-            views.append(
-                lift_landmarks_view(
-                    f"frame{fr.index}",
-                    uv,
-                    X_BC,
-                    cap.camera,
-                    points_B,
-                    normals_B,
-                    cfg.landmark_radius_px,
-                    cfg.front_surface_depth,
-                    cfg.min_landmark_points,
-                )
-            )
-            extra_idx.append(fr.index)
-        landmarks_B = refine_on_surface(
-            landmarks_B, views, points_B, normals_B, cfg.refine_radius, cfg.refine_cap_px
-        )
-
-    n_valid = sum(1 for r in fuser.reports if r.get("valid"))
+    placement = _place_model(cap, fuser, cfg)
+    # The fused cloud in {B}: points, outward normals, colours.
+    points_B, normals_B, cols = _cloud_in_base(cap, fuser, faces, placement.X_BW, cfg)
+    # The 3D landmarks on the cloud.
+    lm = _locate_landmarks(cap, fuser, faces, placement.X_BW, points_B, normals_B, cfg)
+    X_BW = placement.X_BW
     info: dict[str, Any] = {
         "config": asdict(cfg),
         "capture": str(cap.root),
-        "frames": len(frames),
-        "frames_fused": n_valid,
+        "frames": len(cap.frames),
+        "frames_fused": sum(1 for r in fuser.reports if r.get("valid")),
         "frames_dropped": [r["index"] for r in fuser.reports if not r.get("valid")],
         "points": int(len(points_B)),
-        "landmarks_located": int(np.isfinite(landmarks_B[:, 0]).sum()),
+        "landmarks_located": int(np.isfinite(lm.landmarks_B[:, 0]).sum()),
         "X_BW": X_BW.tolist(),
-        "X_EC_reported": X_EC.tolist(),
-        "X_EC_estimated": X_EC_est.tolist(),
-        "handeye": handeye_info,
-        "landmark_extra_frames": extra_idx,
+        "X_EC_reported": cap.X_EC.tolist(),
+        "X_EC_estimated": placement.X_EC.tolist(),
+        "handeye": placement.handeye,
+        "landmark_extra_frames": lm.extra_frames,
         "p_B_head": p_B_head.tolist(),
         "time_fusion": t_fuse,
         "time_total": time.perf_counter() - t_start,
-        "X_BC": [(X_BW @ fuser.pose(i)).tolist() for i in range(len(frames))],
+        "X_BC": [(X_BW @ fuser.pose(i)).tolist() for i in range(len(cap.frames))],
     }
     return Reconstruction(
         points_B=points_B,
         normals_B=normals_B,
         colors=cols,
-        landmarks_B=landmarks_B,
-        landmark_view=landmark_view,
-        anchors=anchor_views,
+        landmarks_B=lm.landmarks_B,
+        landmark_view=lm.landmark_view,
+        anchors=lm.anchor_views,
         frame_reports=fuser.reports,
         info=info,
     )
