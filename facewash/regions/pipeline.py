@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,6 +52,100 @@ def _validate(recon: Reconstruction) -> None:
             raise ReconstructionError(f"Reconstruction.anchors['{name}'].X_BC: not a 4x4 pose")
 
 
+def _unit_normals(recon: Reconstruction, config: RegionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The points (N,3) m and unit normals of the cloud (zero where a normal is missing),
+    re-estimated by PCA over ``normal_neighbours`` points when that is > 0."""
+    P = np.asarray(recon.points_B, float)
+    N = np.asarray(recon.normals_B, float)
+    norm = np.linalg.norm(N, axis=1, keepdims=True)
+    bad_n = ~np.isfinite(norm[:, 0]) | (norm[:, 0] < 1e-9)
+    N = np.where(bad_n[:, None], 0.0, N / np.where(bad_n[:, None], 1.0, norm))
+    if config.normal_neighbours > 0 and len(P) > config.normal_neighbours:
+        N = pca_normals(P, N, config.normal_neighbours)
+    return P, N
+
+
+def _anatomical_region(
+    li: int, key: str, cut: Any, P: np.ndarray, N: np.ndarray, missing: np.ndarray, min_points: int
+) -> Region:
+    """Anatomical region ``key`` (label ``li`` of the cut) with its curvature features, or
+    flagged without them if it has fewer than ``min_points`` points or lost most of its
+    boundary landmarks (``missing``: (468,) bool)."""
+    idx = np.flatnonzero(cut.labels == li).astype(np.int64)
+    name, side = split_key(key)
+    w: list[str] = []
+    frac_missing = float(missing[list(REGION_LOOPS[key])].mean())
+    if frac_missing > 0.5:
+        w.append(f"{key}: {frac_missing:.0%} of its boundary landmarks were not located")
+    feats = None
+    if len(idx) >= min_points:
+        feats = region_features(P[idx], N[idx])
+    else:
+        w.append(f"{key}: only {len(idx)} points (need {min_points})")
+    return Region(
+        key=key,
+        name=name,
+        side=side,
+        point_indices=idx,
+        features=feats,
+        members=[key],
+        view=cut.best_view[key],
+        flagged=bool(w),
+        warnings=w,
+        landmark_indices=sorted({int(v) for v in region_triangles()[key].ravel()}),
+    )
+
+
+def _complexity(
+    anatomical: dict[str, Region],
+    cleaning: dict[str, Region],
+    up_B: np.ndarray,
+    config: RegionConfig,
+) -> dict[str, Any]:
+    """The planning-complexity totals and details of the 16 and the 9 regions (``up_B``: the
+    face's up axis in {B})."""
+    kw = dict(
+        connection_cost=config.connection_cost,
+        connection_length_m=config.connection_length_m,
+        spread_reference_rad=config.spread_reference_rad,
+    )
+    c16 = complexity_score(anatomical, up_B, **kw)
+    c9 = complexity_score(cleaning, up_B, **kw)
+    return {
+        "anatomical": c16["total"],
+        "cleaning": c9["total"],
+        "anatomical_detail": c16,
+        "cleaning_detail": c9,
+    }
+
+
+def _segment_info(frame: Any, cut: Any, L: np.ndarray) -> dict[str, Any]:
+    """``FaceRegions.info``: the fitted face frame, the cut's diagnostics and label images."""
+    return {
+        "face_frame": {
+            "scale": frame.scale,
+            "R_BF": frame.R_BF.tolist(),
+            "p_BF": frame.p_BF.tolist(),
+            "rms_m": frame.rms_m,
+            "landmarks_used": frame.n_used,
+        },
+        "cut": {**cut.info, "zbuffer_cell_px": cut.cell_px},
+        "view_scores": cut.view_scores,
+        "landmarks_filled_B": L,
+        "label_images": cut.label_images,
+        "labels": cut.labels,
+    }
+
+
+def _with_region_warnings(warnings: list[str], regions: list[Region]) -> list[str]:
+    """``warnings`` followed by every region's own warnings, each once, in order."""
+    for r in regions:
+        for msg in r.warnings:
+            if msg not in warnings:
+                warnings.append(msg)
+    return warnings
+
+
 def segment(recon: Reconstruction, config: RegionConfig | None = None) -> FaceRegions:
     """Segment the fused face (cloud and landmarks in {B}) into regions.
 
@@ -59,53 +154,29 @@ def segment(recon: Reconstruction, config: RegionConfig | None = None) -> FaceRe
     ``config.min_region_points`` points are returned flagged, without features."""
     config = config or RegionConfig()
     _validate(recon)
-    P = np.asarray(recon.points_B, float)
-    N = np.asarray(recon.normals_B, float)
-    norm = np.linalg.norm(N, axis=1, keepdims=True)
-    bad_n = ~np.isfinite(norm[:, 0]) | (norm[:, 0] < 1e-9)
-    N = np.where(bad_n[:, None], 0.0, N / np.where(bad_n[:, None], 1.0, norm))
-    if config.normal_neighbours > 0 and len(P) > config.normal_neighbours:
-        N = pca_normals(P, N, config.normal_neighbours)
+    # The points and their unit normals.
+    P, N = _unit_normals(recon, config)
+    # The canonical face fitted to the landmarks; the missing ones filled from it.
     warnings: list[str] = []
     frame = fit_face_frame(recon.landmarks_B, config.min_landmarks)
     L = fill_missing_landmarks(recon.landmarks_B, frame)
     n_missing = 468 - frame.n_used
     if n_missing:
         warnings.append(f"{n_missing} landmarks missing, filled from the fitted canonical face")
+    # Cut the cloud by the region polygons in the anchor views.
     cut = cut_cloud(P, N, L, recon.anchors, config)
+    # The 16 anatomical regions with their curvature features.
     missing = ~np.all(np.isfinite(np.asarray(recon.landmarks_B, float)), axis=1)
-
-    anatomical: dict[str, Region] = {}
-    for li, key in enumerate(LABEL_KEYS[:N_REGIONS]):
-        idx = np.flatnonzero(cut.labels == li).astype(np.int64)
-        name, side = split_key(key)
-        w: list[str] = []
-        loop = REGION_LOOPS[key]
-        frac_missing = float(missing[list(loop)].mean())
-        if frac_missing > 0.5:
-            w.append(f"{key}: {frac_missing:.0%} of its boundary landmarks were not located")
-        feats = None
-        if len(idx) >= config.min_region_points:
-            feats = region_features(P[idx], N[idx])
-        else:
-            w.append(f"{key}: only {len(idx)} points (need {config.min_region_points})")
-        anatomical[key] = Region(
-            key=key,
-            name=name,
-            side=side,
-            point_indices=idx,
-            features=feats,
-            members=[key],
-            view=cut.best_view[key],
-            flagged=bool(w),
-            warnings=w,
-            landmark_indices=sorted({int(v) for v in region_triangles()[key].ravel()}),
-        )
+    anatomical = {
+        key: _anatomical_region(li, key, cut, P, N, missing, config.min_region_points)
+        for li, key in enumerate(LABEL_KEYS[:N_REGIONS])
+    }
     feats = {k: r.features for k, r in anatomical.items()}
     if all(f is None for f in feats.values()):
         raise ReconstructionError(
             "Reconstruction.points_B: no region has enough points - is the cloud the face?"
         )
+    # The complexity thresholds and the 9 cleaning regions.
     thresholds = compute_thresholds(feats)
     for r in anatomical.values():
         r.complex = is_complex(r.features, thresholds)
@@ -121,53 +192,24 @@ def segment(recon: Reconstruction, config: RegionConfig | None = None) -> FaceRe
     )
     for r in cleaning.values():
         r.view = best_view(r.features, recon.anchors)
-    up_B = frame.R_BF[:, 1]
-    kw = dict(
-        connection_cost=config.connection_cost,
-        connection_length_m=config.connection_length_m,
-        spread_reference_rad=config.spread_reference_rad,
-    )
-    c16 = complexity_score(anatomical, up_B, **kw)
-    c9 = complexity_score(cleaning, up_B, **kw)
+    # The keep-out zones (their landmark loops and points) and every region's warnings.
     keepout = {k: L[list(loop)].copy() for k, loop in KEEPOUT_LOOPS.items()}
     hole_labels = np.arange(N_REGIONS, len(LABEL_KEYS))
     keep_idx = np.flatnonzero(np.isin(cut.labels, hole_labels)).astype(np.int64)
     flagged = [k for k, r in {**anatomical, **cleaning}.items() if r.flagged]
-    for r in (*anatomical.values(), *cleaning.values()):
-        for msg in r.warnings:
-            if msg not in warnings:
-                warnings.append(msg)
-    info = {
-        "face_frame": {
-            "scale": frame.scale,
-            "R_BF": frame.R_BF.tolist(),
-            "p_BF": frame.p_BF.tolist(),
-            "rms_m": frame.rms_m,
-            "landmarks_used": frame.n_used,
-        },
-        "cut": {**cut.info, "zbuffer_cell_px": cut.cell_px},
-        "view_scores": cut.view_scores,
-        "landmarks_filled_B": L,
-        "label_images": cut.label_images,
-        "labels": cut.labels,
-    }
+    warnings = _with_region_warnings(warnings, [*anatomical.values(), *cleaning.values()])
     return FaceRegions(
         anatomical=anatomical,
         cleaning=cleaning,
         thresholds=thresholds,
-        complexity={
-            "anatomical": c16["total"],
-            "cleaning": c9["total"],
-            "anatomical_detail": c16,
-            "cleaning_detail": c9,
-        },
+        complexity=_complexity(anatomical, cleaning, frame.R_BF[:, 1], config),
         keepout=keepout,
         keepout_loops=dict(KEEPOUT_LOOPS),
         region_loops=dict(REGION_LOOPS),
         keepout_point_indices=keep_idx,
         flagged=flagged,
         warnings=warnings,
-        info=info,
+        info=_segment_info(frame, cut, L),
     )
 
 
