@@ -224,6 +224,131 @@ def _best_views(landmarks_B: np.ndarray, anchors: dict[str, AnchorView]):
     return best, scores
 
 
+@dataclass
+class _ViewLabels:
+    """Each point's label in each view (V, N) (-1: not visible there or outside every
+    polygon), the cosine between its normal and the direction to that camera (V, N) (-inf:
+    not visible) and each view's label image (H, W)."""
+
+    labels: np.ndarray
+    cos: np.ndarray
+    images: dict[str, np.ndarray]
+
+
+def _auto_cell_px(P: np.ndarray, near: np.ndarray, anchors: dict[str, AnchorView]) -> int:
+    """The z-buffer cell (px): about two point spacings at the median depth of the views."""
+    sub = P[near][:: max(1, near.sum() // 4000)] if near.any() else P[:4000]
+    d2, _ = cKDTree(P[near] if near.any() else P).query(sub, k=2)
+    spacing = float(np.median(d2[:, 1]))
+    zs, fs = [], []
+    for v in anchors.values():
+        _, z = project(sub, v.X_BC, v.intrinsics.K())
+        zs.append(np.median(z[z > 0]) if np.any(z > 0) else 0.3)
+        fs.append(v.intrinsics.fx)
+    return max(1, int(np.ceil(2.0 * np.median(fs) * spacing / np.median(zs))))
+
+
+def _label_in_views(
+    P: np.ndarray,
+    Nn: np.ndarray,
+    near: np.ndarray,
+    landmarks_B: np.ndarray,
+    anchors: dict[str, AnchorView],
+    cell: int,
+    config: RegionConfig,
+) -> _ViewLabels:
+    """Fill the region polygons of every view and read the label under each visible point
+    (z-buffer front layer, facing the camera, near the landmark surface)."""
+    V, n_pts = len(anchors), len(P)
+    out = _ViewLabels(-np.ones((V, n_pts), dtype=np.int64), np.full((V, n_pts), -np.inf), {})
+    for vi, (name, view) in enumerate(anchors.items()):
+        K = view.intrinsics.K()
+        shape = (view.intrinsics.height, view.intrinsics.width)
+        lpx = view.landmarks_px if config.polygon_vertices == "landmarks_px" else None
+        img = label_image(landmarks_B, view.X_BC, K, shape, lpx)
+        out.images[name] = img
+        vis, pix, cos = visible_mask(
+            P,
+            Nn,
+            view.X_BC,
+            K,
+            shape,
+            cell,
+            config.zbuffer_tolerance_m,
+            config.max_view_angle_deg,
+        )
+        vis &= near
+        li = np.flatnonzero(vis)
+        out.labels[vi, li] = img[pix[li, 1], pix[li, 0]]
+        out.cos[vi] = np.where(vis, cos, -np.inf)  # visible, inside a polygon or not
+    return out
+
+
+def _labels_from_views(
+    vl: _ViewLabels, best_idx: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rules a and b of the module doc (``best_idx``: the best view of every label). Returns
+    (labels (N,), how (N,) int8, seen (N,) bool: visible in some view)."""
+    V, n_pts = vl.labels.shape
+    labels = -np.ones(n_pts, dtype=np.int64)
+    how = np.zeros(n_pts, dtype=np.int8)
+    # rule a: label from the view that is best for that label
+    is_best = np.zeros((V, n_pts), dtype=bool)
+    for vi in range(V):
+        m = vl.labels[vi] >= 0
+        is_best[vi, m] = best_idx[vl.labels[vi, m]] == vi
+    seen = np.isfinite(vl.cos).any(axis=0)
+    score_a = np.where(is_best, vl.cos, -np.inf)
+    va = np.argmax(score_a, axis=0)  # argmax takes the first view on ties
+    has_a = np.isfinite(score_a[va, np.arange(n_pts)])
+    labels[has_a] = vl.labels[va[has_a], np.flatnonzero(has_a)]
+    how[has_a] = 1
+    # rule b: any view where visible, the one best aligned with the point normal; a point
+    # outside every polygon in that view stays unassigned (it is off the face)
+    vb = np.argmax(vl.cos, axis=0)
+    has_b = ~has_a & seen
+    labels[has_b] = vl.labels[vb[has_b], np.flatnonzero(has_b)]
+    how[has_b & (labels >= 0)] = 2
+    return labels, how, seen
+
+
+def _region_outliers(P: np.ndarray, labels: np.ndarray, config: RegionConfig) -> np.ndarray:
+    """Per-region statistical outliers (N,) bool: isolated points only, beyond mean + ratio *
+    std AND several typical spacings away from their k nearest region neighbours."""
+    outliers = np.zeros(len(P), dtype=bool)
+    k = config.outlier_neighbours
+    for li in range(len(LABEL_KEYS)):
+        idx = np.flatnonzero(labels == li)
+        if len(idx) <= k + 1:
+            continue
+        d, _ = cKDTree(P[idx]).query(P[idx], k=k + 1)
+        md = d[:, 1:].mean(1)
+        limit = max(md.mean() + config.outlier_std_ratio * md.std(), 3.0 * np.median(md))
+        bad = md > limit
+        outliers[idx[bad]] = True
+    return outliers
+
+
+def _fill_unseen(
+    P: np.ndarray, labels: np.ndarray, how: np.ndarray, todo: np.ndarray, config: RegionConfig
+) -> None:
+    """Rule c, in place: points ``todo`` take the majority label of their ``fill_neighbours``
+    nearest labelled points if the nearest lies within ``fill_max_distance_m``."""
+    lab_idx = np.flatnonzero(labels >= 0)
+    if not (len(todo) and len(lab_idx)):
+        return
+    kk = min(config.fill_neighbours, len(lab_idx))
+    d, j = cKDTree(P[lab_idx]).query(P[todo], k=kk)
+    d, j = d.reshape(len(todo), kk), j.reshape(len(todo), kk)
+    neigh = labels[lab_idx[j]]
+    ok = d[:, 0] <= config.fill_max_distance_m
+    for t, row, good in zip(todo, neigh, ok, strict=True):
+        if good:
+            vals, cnt = np.unique(row, return_counts=True)
+            labels[t] = vals[np.argmax(cnt)]  # ties: smallest label
+            how[t] = 3
+
+
 def cut_cloud(
     points_B: np.ndarray,
     normals_B: np.ndarray,
@@ -237,107 +362,35 @@ def cut_cloud(
     config = config or RegionConfig()
     P = np.asarray(points_B, float)
     Nn = np.asarray(normals_B, float)
-    n_pts = len(P)
     views = list(anchors)
     if not views:
         raise ValueError("Reconstruction.anchors: no anchor view to cut the regions from")
-    # distance to the landmark surface -> background / hair / hand outliers
+    # Distance to the landmark surface -> background / hair / hand outliers.
     S, _, _ = landmark_surface_samples(landmarks_B)
     dist, _ = cKDTree(S).query(P, k=1)
     near = dist <= config.max_surface_distance_m
-    # z-buffer cell: about two point spacings at the median depth
+    # The z-buffer cell (px).
     cell = config.zbuffer_cell_px
     if cell <= 0:
-        sub = P[near][:: max(1, near.sum() // 4000)] if near.any() else P[:4000]
-        d2, _ = cKDTree(P[near] if near.any() else P).query(sub, k=2)
-        spacing = float(np.median(d2[:, 1]))
-        zs, fs = [], []
-        for v in anchors.values():
-            _, z = project(sub, v.X_BC, v.intrinsics.K())
-            zs.append(np.median(z[z > 0]) if np.any(z > 0) else 0.3)
-            fs.append(v.intrinsics.fx)
-        cell = max(1, int(np.ceil(2.0 * np.median(fs) * spacing / np.median(zs))))
+        cell = _auto_cell_px(P, near, anchors)
+    # Each label's best view; each point's label in every view.
     best, scores = _best_views(landmarks_B, anchors)
-    V = len(views)
-    lab_v = -np.ones((V, n_pts), dtype=np.int64)
-    cos_v = np.full((V, n_pts), -np.inf)
-    images = {}
-    for vi, name in enumerate(views):
-        view = anchors[name]
-        K = view.intrinsics.K()
-        shape = (view.intrinsics.height, view.intrinsics.width)
-        lpx = view.landmarks_px if config.polygon_vertices == "landmarks_px" else None
-        img = label_image(landmarks_B, view.X_BC, K, shape, lpx)
-        images[name] = img
-        vis, pix, cos = visible_mask(
-            P,
-            Nn,
-            view.X_BC,
-            K,
-            shape,
-            cell,
-            config.zbuffer_tolerance_m,
-            config.max_view_angle_deg,
-        )
-        vis &= near
-        li = np.flatnonzero(vis)
-        lab_v[vi, li] = img[pix[li, 1], pix[li, 0]]
-        cos_v[vi] = np.where(vis, cos, -np.inf)  # visible, inside a polygon or not
-    labels = -np.ones(n_pts, dtype=np.int64)
-    how = np.zeros(n_pts, dtype=np.int8)
+    vl = _label_in_views(P, Nn, near, landmarks_B, anchors, cell, config)
+    # Rules a and b: the label from the best view, else from any view that sees the point.
     best_idx = np.array([views.index(best[k]) for k in LABEL_KEYS])
-    # rule a: label from the view that is best for that label
-    is_best = np.zeros((V, n_pts), dtype=bool)
-    for vi in range(V):
-        m = lab_v[vi] >= 0
-        is_best[vi, m] = best_idx[lab_v[vi, m]] == vi
-    seen = np.isfinite(cos_v).any(axis=0)
-    score_a = np.where(is_best, cos_v, -np.inf)
-    va = np.argmax(score_a, axis=0)  # argmax takes the first view on ties
-    has_a = np.isfinite(score_a[va, np.arange(n_pts)])
-    labels[has_a] = lab_v[va[has_a], np.flatnonzero(has_a)]
-    how[has_a] = 1
-    # rule b: any view where visible, the one best aligned with the point normal; a point
-    # outside every polygon in that view stays unassigned (it is off the face)
-    vb = np.argmax(cos_v, axis=0)
-    has_b = ~has_a & seen
-    labels[has_b] = lab_v[vb[has_b], np.flatnonzero(has_b)]
-    how[has_b & (labels >= 0)] = 2
-    # per-region statistical outlier removal
-    outliers = np.zeros(n_pts, dtype=bool)
-    k = config.outlier_neighbours
-    for li in range(len(LABEL_KEYS)):
-        idx = np.flatnonzero(labels == li)
-        if len(idx) <= k + 1:
-            continue
-        d, _ = cKDTree(P[idx]).query(P[idx], k=k + 1)
-        md = d[:, 1:].mean(1)
-        # isolated points only: beyond mean + ratio * std AND several typical spacings away
-        limit = max(md.mean() + config.outlier_std_ratio * md.std(), 3.0 * np.median(md))
-        bad = md > limit
-        outliers[idx[bad]] = True
+    labels, how, seen = _labels_from_views(vl, best_idx)
+    # Per-region outliers are unassigned.
+    outliers = _region_outliers(P, labels, config)
     labels[outliers] = -1
     how[outliers] = 0
-    # rule c: fill points seen by no view from their labelled neighbours
-    todo = np.flatnonzero(~seen & near & ~outliers)
-    lab_idx = np.flatnonzero(labels >= 0)
-    if len(todo) and len(lab_idx):
-        kk = min(config.fill_neighbours, len(lab_idx))
-        d, j = cKDTree(P[lab_idx]).query(P[todo], k=kk)
-        d, j = d.reshape(len(todo), kk), j.reshape(len(todo), kk)
-        neigh = labels[lab_idx[j]]
-        ok = d[:, 0] <= config.fill_max_distance_m
-        for t, row, good in zip(todo, neigh, ok, strict=True):
-            if good:
-                vals, cnt = np.unique(row, return_counts=True)
-                labels[t] = vals[np.argmax(cnt)]  # ties: smallest label
-                how[t] = 3
+    # Rule c: fill points seen by no view from their labelled neighbours.
+    _fill_unseen(P, labels, how, np.flatnonzero(~seen & near & ~outliers), config)
     info = {
-        "points": float(n_pts),
+        "points": float(len(P)),
         "near_surface": float(near.sum()),
         "rule_a": float((how == 1).sum()),
         "rule_b": float((how == 2).sum()),
         "rule_c": float((how == 3).sum()),
         "outliers": float(outliers.sum()),
     }
-    return CutResult(labels, how, best, scores, images, cell, dist, outliers, info)
+    return CutResult(labels, how, best, scores, vl.images, cell, dist, outliers, info)
