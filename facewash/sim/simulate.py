@@ -149,103 +149,114 @@ def _copy_head_files(head: HeadModel, out: Path) -> str:
     return "truth_head.obj"
 
 
-def simulate_capture(
-    out_dir: str | Path,
-    config: SimConfig | None = None,
-    progress: bool = True,
-    arm: ArmFactory | None = None,
-) -> Path:
-    """Simulate a surround capture into ``out_dir`` (refused if not empty unless
-    ``config.overwrite``); returns the capture folder. See the module doc for what is written.
+@dataclass
+class _Renderer:
+    """The simulation diagram of one capture, evaluated frame by frame. It has no dynamics of
+    interest (the arm is driven kinematically; the plant's own state is unused), so each
+    frame is the diagram evaluated at its time."""
 
-    ``arm``: optional arm-system hook (see :func:`facewash.sim.cell_sim.add_sim_cell`), e.g.
-    ``facewash.systems.station.sim_arm_factory`` to put the ``SimArm`` LeafSystem between the
-    trajectory source and the geometry; None connects the trajectory directly (the same
-    images: the simulated arm tracks exactly).
-    """
-    from pydrake.trajectories import PiecewisePolynomial
+    sc: Any
+    ctx: Any
+    plant_ctx: Any
+    to_pose_ctx: Any
+    color_port: Any
+    depth_port: Any
+    pose_port: Any
 
-    from facewash.sim.cell_sim import build_trajectory_diagram, color_from_port, depth_from_port
+    @classmethod
+    def build(
+        cls, cell_config: CellConfig, config: SimConfig, path: SurroundPath, arm: ArmFactory | None
+    ) -> _Renderer:
+        """The diagram driving the arm along ``path`` (first-order hold of its knots)."""
+        from pydrake.trajectories import PiecewisePolynomial
 
-    config = config or SimConfig()
-    out = Path(out_dir)
-    _check_out_dir(out, config.overwrite)  # fail early, before any work (creates nothing)
-    rng = np.random.default_rng(config.seed)
-    X_BH = np.asarray(config.X_BH, dtype=float)
-    head = generate_head(
-        _load_photo(config.photo),
-        scale=config.head_scale,
-        deform=config.head_deform,
-        seed=config.seed,
-        cache_dir=config.cache_dir,
-    )
-    cell_config = CellConfig(X_BH=X_BH, head_mesh=head.obj_path, head_texture=head.png_path)
-    X_EC_true = np.asarray(cell_config.camera.X_EC, dtype=float)
-    acq = replace(config.acquisition, n_frames=config.n_frames)
-    path: SurroundPath = plan_surround_path(X_BH, cell_config, acq, X_EC=X_EC_true)
-    traj = PiecewisePolynomial.FirstOrderHold(path.knot_times, path.knot_Q.T)
-    diagram, sc = build_trajectory_diagram(
-        cell_config, config.intrinsics, traj, config.camera, arm=arm
-    )
-    # The diagram has no dynamics of interest (the arm is driven kinematically; the plant's
-    # own state is unused), so each frame is the diagram evaluated at its time.
-    ctx = diagram.CreateDefaultContext()
-    plant_ctx = sc.plant.CreateDefaultContext()  # the plant is a model, not a subsystem
-    to_pose_ctx = sc.to_pose.GetMyContextFromRoot(ctx)
-    color_port = diagram.GetOutputPort("color_image")
-    depth_port = diagram.GetOutputPort("depth_image_32f")
-    pose_port = diagram.GetOutputPort("X_BC")
+        from facewash.sim.cell_sim import build_trajectory_diagram
 
-    X_EC_reported = perturb_pose_fixed(
-        X_EC_true, config.handeye_error_m, config.handeye_error_rad, rng
-    )
-    writer = CaptureWriter(out, config.intrinsics, X_EC_reported, overwrite=config.overwrite)
+        traj = PiecewisePolynomial.FirstOrderHold(path.knot_times, path.knot_Q.T)
+        diagram, sc = build_trajectory_diagram(
+            cell_config, config.intrinsics, traj, config.camera, arm=arm
+        )
+        ctx = diagram.CreateDefaultContext()
+        return cls(
+            sc=sc,
+            ctx=ctx,
+            plant_ctx=sc.plant.CreateDefaultContext(),  # the plant is a model, not a subsystem
+            to_pose_ctx=sc.to_pose.GetMyContextFromRoot(ctx),
+            color_port=diagram.GetOutputPort("color_image"),
+            depth_port=diagram.GetOutputPort("depth_image_32f"),
+            pose_port=diagram.GetOutputPort("X_BC"),
+        )
+
+    def render(self, t: float, X_EC_true: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The frame at time ``t`` (s): measured joints q (rad), true flange and camera poses
+        X_BE, X_BC in {B} (checked against ``X_EC_true``), clean RGB and depth (m)."""
+        from facewash.sim.cell_sim import color_from_port, depth_from_port
+
+        sc, ctx = self.sc, self.ctx
+        ctx.SetTime(t)
+        q = np.array(sc.to_pose.get_input_port().Eval(self.to_pose_ctx), dtype=float)  # measured
+        sc.plant.SetPositions(self.plant_ctx, sc.cell.arm, q)
+        X_BE = sc.plant.CalcRelativeTransform(
+            self.plant_ctx, sc.plant.world_frame(), sc.cell.flange_frame
+        ).GetAsMatrix4()
+        X_BC = self.pose_port.Eval(ctx).GetAsMatrix4()
+        if pose_distance(X_BC, X_BE @ X_EC_true) > 1e-6:
+            raise RuntimeError("simulate_capture: sensor pose disagrees with flange @ X_EC")
+        return (
+            q,
+            X_BE,
+            X_BC,
+            color_from_port(self.color_port, ctx),
+            depth_from_port(self.depth_port, ctx),
+        )
+
+
+def _write_frames(
+    renderer: _Renderer,
+    path: SurroundPath,
+    writer: CaptureWriter,
+    bag: Any,
+    config: SimConfig,
+    X_EC_true: np.ndarray,
+    rng: np.random.Generator,
+    progress: bool,
+) -> list[dict[str, Any]]:
+    """Render every frame of ``path``, add the colour/depth/flange-pose noise (in that order
+    from ``rng``), write it to the capture (and the recording). Returns the true joints and
+    poses of every frame (``truth.json: frames_true``)."""
     anchor_of = {i: name for name, i in path.anchor_index.items()}
     frames_true: list[dict[str, Any]] = []
-    bag = None
-    if config.bag:
-        from facewash.sim.recording import BagWriter
+    iterator = range(len(path.times))
+    if progress:
+        from tqdm import tqdm
 
-        bag = BagWriter(out / "recording.db3", config.intrinsics, fps=int(round(acq.fps)))
-    try:
-        iterator = range(len(path.times))
-        if progress:
-            from tqdm import tqdm
-
-            iterator = tqdm(iterator, desc="simulate", unit="frame")
-        for i in iterator:
-            t = float(path.times[i])
-            ctx.SetTime(t)
-            q = np.array(sc.to_pose.get_input_port().Eval(to_pose_ctx), dtype=float)  # measured
-            sc.plant.SetPositions(plant_ctx, sc.cell.arm, q)
-            X_BE = sc.plant.CalcRelativeTransform(
-                plant_ctx, sc.plant.world_frame(), sc.cell.flange_frame
-            ).GetAsMatrix4()
-            X_BC = pose_port.Eval(ctx).GetAsMatrix4()
-            if pose_distance(X_BC, X_BE @ X_EC_true) > 1e-6:
-                raise RuntimeError("simulate_capture: sensor pose disagrees with flange @ X_EC")
-            rgb = add_color_noise(color_from_port(color_port, ctx), config.color_noise, rng)
-            depth = apply_depth_noise(depth_from_port(depth_port, ctx), config.depth_noise, rng)
-            depth_u16 = quantize_depth(depth, config.intrinsics.depth_scale)
-            X_BE_reported = perturb_pose_gaussian(
-                X_BE, config.flange_noise_m, config.flange_noise_rad, rng
-            )
-            writer.add(rgb, depth_u16, t, X_BE_reported, q, anchor_of.get(i))
-            frames_true.append(
-                {
-                    "t": t,
-                    "q": [float(v) for v in q],
-                    "T_base_flange": _as_list(X_BE),
-                    "T_base_camera": _as_list(X_BC),
-                }
-            )
-            if bag is not None:
-                bag.add(rgb, depth_u16, t)
-    except BaseException:
+        iterator = tqdm(iterator, desc="simulate", unit="frame")
+    for i in iterator:
+        t = float(path.times[i])
+        q, X_BE, X_BC, rgb_clean, depth_clean = renderer.render(t, X_EC_true)
+        rgb = add_color_noise(rgb_clean, config.color_noise, rng)
+        depth = apply_depth_noise(depth_clean, config.depth_noise, rng)
+        depth_u16 = quantize_depth(depth, config.intrinsics.depth_scale)
+        X_BE_reported = perturb_pose_gaussian(
+            X_BE, config.flange_noise_m, config.flange_noise_rad, rng
+        )
+        writer.add(rgb, depth_u16, t, X_BE_reported, q, anchor_of.get(i))
+        frames_true.append(
+            {
+                "t": t,
+                "q": [float(v) for v in q],
+                "T_base_flange": _as_list(X_BE),
+                "T_base_camera": _as_list(X_BC),
+            }
+        )
         if bag is not None:
-            bag.close()
-        raise
-    acq_doc = {
+            bag.add(rgb, depth_u16, t)
+    return frames_true
+
+
+def _acquisition_doc(path: SurroundPath, acq: AcquisitionConfig) -> dict[str, Any]:
+    """The surround path's summary for ``capture.json: acquisition``."""
+    return {
         "ik_config": list(path.ik_config),
         "rolls": {k: float(v) for k, v in path.rolls.items()},
         "side_yaw": path.side_yaw,
@@ -256,13 +267,19 @@ def simulate_capture(
         "distance": acq.distance,
         "target_head": list(acq.target_H),
     }
-    writer.close(
-        extra={
-            "source": "facewash.sim",
-            "seed": config.seed,
-            "acquisition": acq_doc,
-        }
-    )
+
+
+def _write_truth_files(
+    out: Path,
+    head: HeadModel,
+    config: SimConfig,
+    X_EC_true: np.ndarray,
+    X_EC_reported: np.ndarray,
+    frames_true: list[dict[str, Any]],
+) -> None:
+    """The true head surface (truth_head.*) and ``truth.json``: head pose and landmarks,
+    true and reported hand-eye, true frame poses, the noise settings."""
+    X_BH = np.asarray(config.X_BH, dtype=float)
     mesh = _copy_head_files(head, out)
     landmarks_B = transform_points(X_BH, head.landmarks_H)
     write_truth(
@@ -286,6 +303,62 @@ def simulate_capture(
         },
         head={"scale": config.head_scale, "deform": config.head_deform, "seed": config.seed},
     )
+
+
+def simulate_capture(
+    out_dir: str | Path,
+    config: SimConfig | None = None,
+    progress: bool = True,
+    arm: ArmFactory | None = None,
+) -> Path:
+    """Simulate a surround capture into ``out_dir`` (refused if not empty unless
+    ``config.overwrite``); returns the capture folder. See the module doc for what is written.
+
+    ``arm``: optional arm-system hook (see :func:`facewash.sim.cell_sim.add_sim_cell`), e.g.
+    ``facewash.systems.station.sim_arm_factory`` to put the ``SimArm`` LeafSystem between the
+    trajectory source and the geometry; None connects the trajectory directly (the same
+    images: the simulated arm tracks exactly).
+    """
+    config = config or SimConfig()
+    out = Path(out_dir)
+    _check_out_dir(out, config.overwrite)  # fail early, before any work (creates nothing)
+    rng = np.random.default_rng(config.seed)
+    X_BH = np.asarray(config.X_BH, dtype=float)
+    # The textured head (generated or from the cache) in the cell.
+    head = generate_head(
+        _load_photo(config.photo),
+        scale=config.head_scale,
+        deform=config.head_deform,
+        seed=config.seed,
+        cache_dir=config.cache_dir,
+    )
+    cell_config = CellConfig(X_BH=X_BH, head_mesh=head.obj_path, head_texture=head.png_path)
+    X_EC_true = np.asarray(cell_config.camera.X_EC, dtype=float)
+    # The surround path and the diagram that renders it.
+    acq = replace(config.acquisition, n_frames=config.n_frames)
+    path: SurroundPath = plan_surround_path(X_BH, cell_config, acq, X_EC=X_EC_true)
+    renderer = _Renderer.build(cell_config, config, path, arm)
+    # The reported hand-eye (a fixed-size error) and the writers.
+    X_EC_reported = perturb_pose_fixed(
+        X_EC_true, config.handeye_error_m, config.handeye_error_rad, rng
+    )
+    writer = CaptureWriter(out, config.intrinsics, X_EC_reported, overwrite=config.overwrite)
+    bag = None
+    if config.bag:
+        from facewash.sim.recording import BagWriter
+
+        bag = BagWriter(out / "recording.db3", config.intrinsics, fps=int(round(acq.fps)))
+    # Render, perturb and write every frame.
+    try:
+        frames_true = _write_frames(renderer, path, writer, bag, config, X_EC_true, rng, progress)
+    except BaseException:
+        if bag is not None:
+            bag.close()
+        raise
+    # capture.json, then the truth.
+    extra = {"source": "facewash.sim", "seed": config.seed}
+    writer.close(extra={**extra, "acquisition": _acquisition_doc(path, acq)})
+    _write_truth_files(out, head, config, X_EC_true, X_EC_reported, frames_true)
     if bag is not None:
         bag.close()
     return out
