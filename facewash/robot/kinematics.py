@@ -646,6 +646,47 @@ def _nearest_turns(
     return out
 
 
+def _weight_tuple(weights: np.ndarray | None) -> tuple[float, ...]:
+    """The six joint weights of the seed distance (default ones), checked."""
+    if weights is None:
+        return (1.0,) * 6
+    w = tuple(np.asarray(weights, dtype=float).tolist())
+    if len(w) != 6 or min(w) < 0:
+        raise ValueError(f"weights: expected 6 non-negative values, got {w}")
+    return w
+
+
+def _best_wrist(
+    R: list[list[float]],
+    arm: tuple[float, ...],
+    x_arm: list[float],
+    d_arm: float,
+    seed: list[float],
+    config: tuple[int, int, int] | None,
+    w: tuple[float, ...],
+    lims: _Limits,
+    best: tuple | None,
+    best_d: float,
+) -> tuple[tuple | None, float]:
+    """The wrist branches of one arm branch (``x_arm`` at weighted squared distance
+    ``d_arm`` from the seed): returns the (q, turn6, flags) nearest the seed, with its
+    distance, if one beats ``best_d``; else ``best`` and ``best_d`` unchanged."""
+    for wr in _wrist_branches(R, arm[0], arm[1], arm[2], seed, config):
+        x_wr = _nearest_turns(wr, 3, seed, lims.lo, lims.hi, lims.multi)
+        if x_wr is None:
+            continue
+        d = d_arm + sum(w[3 + j] * (x_wr[j] - seed[3 + j]) ** 2 for j in range(3))
+        if d >= best_d:
+            continue
+        q = x_arm + x_wr
+        flags = _flags(q)
+        if config is not None and flags != config:
+            continue
+        k6 = round((q[5] - wr[2]) / _TWO_PI)
+        best, best_d = (q, k6, flags), d
+    return best, best_d
+
+
 def ik_closest(
     X_BE: np.ndarray,
     q_seed: np.ndarray,
@@ -666,12 +707,7 @@ def ik_closest(
     Xl = _pose_rows(X_BE, "X_BE")
     lims = _limits(q_lower, q_upper)
     seed = _seed_list(q_seed)
-    if weights is None:
-        w = (1.0,) * 6
-    else:
-        w = tuple(np.asarray(weights, dtype=float).tolist())
-        if len(w) != 6 or min(w) < 0:
-            raise ValueError(f"weights: expected 6 non-negative values, got {w}")
+    w = _weight_tuple(weights)
     if config is not None:
         config = tuple(config)
     R = [Xl[0][:3], Xl[1][:3], Xl[2][:3]]
@@ -688,19 +724,7 @@ def ik_closest(
     for d_arm, x_arm, arm in arms:
         if d_arm >= best_d:
             break
-        for wr in _wrist_branches(R, arm[0], arm[1], arm[2], seed, config):
-            x_wr = _nearest_turns(wr, 3, seed, lo, hi, multi)
-            if x_wr is None:
-                continue
-            d = d_arm + sum(w[3 + j] * (x_wr[j] - seed[3 + j]) ** 2 for j in range(3))
-            if d >= best_d:
-                continue
-            q = x_arm + x_wr
-            flags = _flags(q)
-            if config is not None and flags != config:
-                continue
-            k6 = round((q[5] - wr[2]) / _TWO_PI)
-            best, best_d = (q, k6, flags), d
+        best, best_d = _best_wrist(R, arm, x_arm, d_arm, seed, config, w, lims, best, best_d)
     if best is None:
         return None
     q, k6, f = best
@@ -760,25 +784,15 @@ _2PI = 2.0 * np.pi
 _CONFIGS = frozenset((s, e, w) for s in (-1, 1) for e in (-1, 1) for w in (-1, 1))
 
 
-def ik_flange_batch(
+def _batch_inputs(
     X_BE: np.ndarray,
     config: tuple[int, int, int],
-    q_lower: np.ndarray = Q_LOWER,
-    q_upper: np.ndarray = Q_UPPER,
-    q_seed: np.ndarray | None = None,
-) -> np.ndarray:
-    """Vectorised IK of many flange poses ``X_BE`` (N,4,4) in one configuration -> (N,6) rad.
-
-    ``config`` = (shoulder, elbow, wrist) as in :func:`config_flags`. Rows that are unreachable
-    or outside ``[q_lower, q_upper]`` are NaN. Each joint takes the ``2 pi`` alternative within
-    limits closest to ``q_seed`` ((6,) or (N,6); default: the principal value when in limits).
-    At the wrist singularity q5 = 0 and q4 + q6 is split as in :func:`ik_flange`; at the shoulder
-    singularity q1 is the seed's q1 (or 0). Near those singularities a returned row may carry a
-    flag value of +1 where ``config`` asked for -1 (the two branches coincide there). Poses are
-    not checked for rigidity (use :func:`ik_flange` for validated single poses). Each row
-    depends only on its own pose (and seed row): one call on many poses gives the same rows as
-    one call per pose.
-    """
+    q_lower: np.ndarray,
+    q_upper: np.ndarray,
+    q_seed: np.ndarray | None,
+) -> tuple[np.ndarray, tuple[int, int, int], np.ndarray, np.ndarray, np.ndarray | None]:
+    """Checked inputs of :func:`ik_flange_batch`: poses (N,4,4), the configuration flags, the
+    limits (6,) rad and the seed broadcast to (N,6) (or None)."""
     X = np.asarray(X_BE, dtype=float)
     if X.ndim != 3 or X.shape[1:] != (4, 4):
         raise MalformedPoseError(f"X_BE: expected poses of shape (N, 4, 4), got {X.shape}")
@@ -787,7 +801,6 @@ def ik_flange_batch(
         raise ValueError(f"config: expected three flags in {{-1, +1}}, got {config}")
     lo, hi = _batch_limits(q_lower, q_upper)
     n = X.shape[0]
-    shoulder, elbow, wrist = config
     seed = None
     if q_seed is not None:
         try:
@@ -798,8 +811,14 @@ def ik_flange_batch(
             ) from None
         if not np.isfinite(seed).all():
             raise ValueError("q_seed: non-finite joint values")
-    R = X[:, :3, :3]
-    w = X[:, :3, 3] - D6 * R[:, :, 2]
+    return X, config, lo, hi, seed
+
+
+def _batch_arm(
+    w: np.ndarray, shoulder: int, elbow: int, seed: np.ndarray | None
+) -> tuple[np.ndarray, ...]:
+    """q1, q2, q3 (N,) rad placing the wrist centres ``w`` (N,3) m in {B}, their cos/sin of
+    q1 and the reachable mask (N,). At the shoulder singularity q1 is the seed's (or 0)."""
     # Contiguous copies: numpy 1.26 runs arctan2 on strided inputs through libm instead of its
     # SIMD kernel whenever the output buffer happens to sit right after the input's buffer
     # (a conservative overlap test), which changes the last bit depending on the heap layout.
@@ -825,7 +844,20 @@ def ik_flange_batch(
     k1 = A2 + D4 * np.cos(q3)
     k2 = D4 * np.sin(q3)
     q2 = _wrap_np(np.arctan2(-rho, h) - np.arctan2(k2, k1))
-    u = q2 + q3
+    return q1, q2, q3, c1, s1, ok
+
+
+def _batch_wrist(
+    R: np.ndarray,
+    c1: np.ndarray,
+    s1: np.ndarray,
+    u: np.ndarray,
+    wrist: int,
+    seed: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The wrist angles (a, b, c) (N,) rad (q4 = wrap(-a), q5 = b, q6 = wrap(-c)) of the
+    rotations ``R`` (N,3,3) left after the arm (cos/sin of q1, ``u`` = q2 + q3). At the wrist
+    singularity q4 + q6 is split as in :func:`ik_flange`."""
     cu, su = -np.cos(u), -np.sin(u)
     c1c, s1c = c1[:, None], s1[:, None]
     R0, R1, a2 = R[:, 0, :], R[:, 1, :], R[:, 2, :]
@@ -852,14 +884,14 @@ def ik_flange_batch(
         b = np.where(sing5, np.where(m11 > 0, 0.0, np.pi), b)
     sa, ca = np.sin(a), np.cos(a)
     c = np.arctan2(-(sa * m00 + ca * m20), sa * m02 + ca * m22)
-    Q = np.empty((n, 6))
-    Q[:, 0] = q1
-    Q[:, 1] = q2
-    Q[:, 2] = q3
-    Q[:, 3] = _wrap_np(-a)
-    Q[:, 4] = b
-    Q[:, 5] = _wrap_np(-c)
-    # Pick the 2 pi alternative per joint: closest to the seed (or principal), within limits.
+    return a, b, c
+
+
+def _batch_turns(
+    Q: np.ndarray, seed: np.ndarray | None, lo: np.ndarray, hi: np.ndarray, ok: np.ndarray
+) -> np.ndarray:
+    """Per joint, the 2 pi alternative closest to the seed (or principal) within the limits;
+    rows unreachable (``ok`` False) or outside the limits become NaN."""
     ref = seed if seed is not None else Q
     k = np.round((ref - Q) / _2PI)
     np.maximum(k, np.ceil((lo - _LIMIT_TOL - Q) / _2PI), out=k)
@@ -869,3 +901,41 @@ def ik_flange_batch(
     Q = Q.clip(lo, hi)
     Q[~(ok & inside)] = np.nan
     return Q
+
+
+def ik_flange_batch(
+    X_BE: np.ndarray,
+    config: tuple[int, int, int],
+    q_lower: np.ndarray = Q_LOWER,
+    q_upper: np.ndarray = Q_UPPER,
+    q_seed: np.ndarray | None = None,
+) -> np.ndarray:
+    """Vectorised IK of many flange poses ``X_BE`` (N,4,4) in one configuration -> (N,6) rad.
+
+    ``config`` = (shoulder, elbow, wrist) as in :func:`config_flags`. Rows that are unreachable
+    or outside ``[q_lower, q_upper]`` are NaN. Each joint takes the ``2 pi`` alternative within
+    limits closest to ``q_seed`` ((6,) or (N,6); default: the principal value when in limits).
+    At the wrist singularity q5 = 0 and q4 + q6 is split as in :func:`ik_flange`; at the shoulder
+    singularity q1 is the seed's q1 (or 0). Near those singularities a returned row may carry a
+    flag value of +1 where ``config`` asked for -1 (the two branches coincide there). Poses are
+    not checked for rigidity (use :func:`ik_flange` for validated single poses). Each row
+    depends only on its own pose (and seed row): one call on many poses gives the same rows as
+    one call per pose.
+    """
+    X, (shoulder, elbow, wrist), lo, hi, seed = _batch_inputs(
+        X_BE, config, q_lower, q_upper, q_seed
+    )
+    R = X[:, :3, :3]
+    # The arm joints from the wrist centre (the flange origin D6 back along the flange z).
+    q1, q2, q3, c1, s1, ok = _batch_arm(X[:, :3, 3] - D6 * R[:, :, 2], shoulder, elbow, seed)
+    # The wrist joints from the rotation left after the arm.
+    a, b, c = _batch_wrist(R, c1, s1, q2 + q3, wrist, seed)
+    Q = np.empty((X.shape[0], 6))
+    Q[:, 0] = q1
+    Q[:, 1] = q2
+    Q[:, 2] = q3
+    Q[:, 3] = _wrap_np(-a)
+    Q[:, 4] = b
+    Q[:, 5] = _wrap_np(-c)
+    # Pick the 2 pi alternative per joint: closest to the seed (or principal), within limits.
+    return _batch_turns(Q, seed, lo, hi, ok)
