@@ -190,15 +190,8 @@ def _number(d: dict[str, Any], key: str, where: str, positive: bool = False) -> 
     return float(v)
 
 
-def load_capture(path: str | Path, check_images: bool = True) -> Capture:
-    """Load and validate a capture directory (or its ``capture.json``).
-
-    Checks the format tag, camera fields, hand-eye transform, every frame's fields and pose
-    rigidity, that the image files exist, exactly one anchor each of left/front/right, and (if
-    ``check_images``) every image's size and bit depth. Raises ``CaptureError`` naming the
-    file and field of the first problem.
-    """
-    path = Path(path)
+def _read_capture_json(path: Path) -> tuple[Path, Path, dict[str, Any]]:
+    """The capture folder, its ``capture.json`` path and the parsed JSON (format checked)."""
     root = path.parent if path.name == "capture.json" else path
     jpath = root / "capture.json"
     if not root.is_dir():
@@ -214,7 +207,11 @@ def load_capture(path: str | Path, check_images: bool = True) -> Capture:
     fmt = raw.get("format")
     if fmt != CAPTURE_FORMAT:
         raise CaptureError(f"{jpath}: field 'format' must be '{CAPTURE_FORMAT}', got {fmt!r}")
+    return root, jpath, raw
 
+
+def _parse_camera(raw: dict[str, Any], jpath: Path) -> CameraIntrinsics:
+    """The ``camera`` object of capture.json (px; depth_scale m per count)."""
     cam = raw.get("camera")
     if not isinstance(cam, dict):
         raise CaptureError(f"{jpath}: missing object 'camera'")
@@ -227,7 +224,7 @@ def load_capture(path: str | Path, check_images: bool = True) -> Capture:
         raise CaptureError(
             f"{jpath}: camera.distortion must be a list of 5 numbers (k1 k2 p1 p2 k3)"
         )
-    camera = CameraIntrinsics(
+    return CameraIntrinsics(
         width=int(width),
         height=int(height),
         fx=_number(cam, "fx", f"{jpath}: {w}", positive=True),
@@ -237,10 +234,49 @@ def load_capture(path: str | Path, check_images: bool = True) -> Capture:
         depth_scale=_number(cam, "depth_scale", f"{jpath}: {w}", positive=True),
         distortion=tuple(float(x) for x in dist),
     )
-    if "T_flange_camera" not in raw:
-        raise CaptureError(f"{jpath}: missing field 'T_flange_camera' (the hand-eye transform)")
-    X_EC = _pose(raw["T_flange_camera"], f"{jpath}: T_flange_camera")
 
+
+def _parse_frame(
+    fr: Any, i: int, root: Path, where: str, t_prev: float, anchors: dict[str, int]
+) -> CaptureFrame:
+    """Frame ``i`` of capture.json: image files, time (s, not before ``t_prev``), flange pose,
+    optional joints (rad) and anchor (recorded in ``anchors``, which must not hold it yet)."""
+    if not isinstance(fr, dict):
+        raise CaptureError(f"{where}: must be an object")
+    for key in ("color", "depth"):
+        if not isinstance(fr.get(key), str):
+            raise CaptureError(f"{where}: missing image path '{key}'")
+    color_path, depth_path = root / fr["color"], root / fr["depth"]
+    for key, p in (("color", color_path), ("depth", depth_path)):
+        if not p.is_file():
+            raise CaptureError(f"{where}: {key} image {p} does not exist")
+    t = _number(fr, "t", where)
+    if t < t_prev:
+        raise CaptureError(f"{where}: time 't'={t} goes backwards (frames must be in order)")
+    if "T_base_flange" not in fr:
+        raise CaptureError(f"{where}: missing field 'T_base_flange'")
+    X_BE = _pose(fr["T_base_flange"], f"{where}.T_base_flange")
+    q = None
+    if fr.get("q") is not None:
+        q = np.array(fr["q"], dtype=float)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            raise CaptureError(f"{where}: field 'q' must hold 6 finite joint angles (rad)")
+    anchor = fr.get("anchor")
+    if anchor is not None:
+        if anchor not in ANCHOR_NAMES:
+            raise CaptureError(
+                f"{where}: anchor must be one of {ANCHOR_NAMES} or null, got {anchor!r}"
+            )
+        if anchor in anchors:
+            raise CaptureError(
+                f"{where}: duplicate anchor '{anchor}' (also frames[{anchors[anchor]}])"
+            )
+        anchors[anchor] = i
+    return CaptureFrame(i, color_path, depth_path, t, X_BE, q, anchor)
+
+
+def _parse_frames(raw: dict[str, Any], root: Path, jpath: Path) -> list[CaptureFrame]:
+    """Every frame of capture.json, in time order, with one anchor each of left/front/right."""
     frames_raw = raw.get("frames")
     if not isinstance(frames_raw, list) or not frames_raw:
         raise CaptureError(f"{jpath}: field 'frames' must be a non-empty list")
@@ -248,46 +284,35 @@ def load_capture(path: str | Path, check_images: bool = True) -> Capture:
     anchors: dict[str, int] = {}
     t_prev = -math.inf
     for i, fr in enumerate(frames_raw):
-        where = f"{jpath}: frames[{i}]"
-        if not isinstance(fr, dict):
-            raise CaptureError(f"{where}: must be an object")
-        for key in ("color", "depth"):
-            if not isinstance(fr.get(key), str):
-                raise CaptureError(f"{where}: missing image path '{key}'")
-        color_path, depth_path = root / fr["color"], root / fr["depth"]
-        for key, p in (("color", color_path), ("depth", depth_path)):
-            if not p.is_file():
-                raise CaptureError(f"{where}: {key} image {p} does not exist")
-        t = _number(fr, "t", where)
-        if t < t_prev:
-            raise CaptureError(f"{where}: time 't'={t} goes backwards (frames must be in order)")
-        t_prev = t
-        if "T_base_flange" not in fr:
-            raise CaptureError(f"{where}: missing field 'T_base_flange'")
-        X_BE = _pose(fr["T_base_flange"], f"{where}.T_base_flange")
-        q = None
-        if fr.get("q") is not None:
-            q = np.array(fr["q"], dtype=float)
-            if q.shape != (6,) or not np.all(np.isfinite(q)):
-                raise CaptureError(f"{where}: field 'q' must hold 6 finite joint angles (rad)")
-        anchor = fr.get("anchor")
-        if anchor is not None:
-            if anchor not in ANCHOR_NAMES:
-                raise CaptureError(
-                    f"{where}: anchor must be one of {ANCHOR_NAMES} or null, got {anchor!r}"
-                )
-            if anchor in anchors:
-                raise CaptureError(
-                    f"{where}: duplicate anchor '{anchor}' (also frames[{anchors[anchor]}])"
-                )
-            anchors[anchor] = i
-        frames.append(CaptureFrame(i, color_path, depth_path, t, X_BE, q, anchor))
+        frames.append(_parse_frame(fr, i, root, f"{jpath}: frames[{i}]", t_prev, anchors))
+        t_prev = frames[-1].t
     missing = [a for a in ANCHOR_NAMES if a not in anchors]
     if missing:
         raise CaptureError(
             f"{jpath}: no frame marked as anchor {missing} (need left, front, right)"
         )
+    return frames
+
+
+def load_capture(path: str | Path, check_images: bool = True) -> Capture:
+    """Load and validate a capture directory (or its ``capture.json``).
+
+    Checks the format tag, camera fields, hand-eye transform, every frame's fields and pose
+    rigidity, that the image files exist, exactly one anchor each of left/front/right, and (if
+    ``check_images``) every image's size and bit depth. Raises ``CaptureError`` naming the
+    file and field of the first problem.
+    """
+    # capture.json and its format tag.
+    root, jpath, raw = _read_capture_json(Path(path))
+    # The camera and the hand-eye transform.
+    camera = _parse_camera(raw, jpath)
+    if "T_flange_camera" not in raw:
+        raise CaptureError(f"{jpath}: missing field 'T_flange_camera' (the hand-eye transform)")
+    X_EC = _pose(raw["T_flange_camera"], f"{jpath}: T_flange_camera")
+    # The frames.
+    frames = _parse_frames(raw, root, jpath)
     capture = Capture(root=root, camera=camera, X_EC=X_EC, frames=frames, raw=raw)
+    # Every image's size and bit depth.
     if check_images:
         for f in frames:
             capture.load_color(f)
