@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import open3d as o3d
@@ -77,6 +78,75 @@ def render_depth(
     return t, n
 
 
+def _face_scene(X_BH: np.ndarray, V_B: np.ndarray, F: np.ndarray, background: float):
+    """A ray-casting scene of the face triangles (vertices in {B}) and, if ``background`` > 0,
+    a 1.2 m square wall that far behind the head centre."""
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(V_B.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32))
+    )
+    if background > 0:
+        c = X_BH[:3, 3] - X_BH[:3, 2] * background
+        a, b = X_BH[:3, 0] * 0.6, X_BH[:3, 1] * 0.6
+        P = np.array([c - a - b, c + a - b, c + a + b, c - a + b])
+        scene.add_triangles(
+            o3d.core.Tensor(P.astype(np.float32)),
+            o3d.core.Tensor(np.array([[0, 1, 2], [0, 2, 3]], np.uint32)),
+        )
+    return scene
+
+
+def _reported_handeye(
+    X_EC_true: np.ndarray, handeye_error: tuple[float, float], rng: np.random.Generator
+) -> np.ndarray:
+    """The true hand-eye moved by (m, rad) ``handeye_error`` in random directions."""
+    dp, dth = handeye_error
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    dirp = rng.normal(size=3)
+    dirp /= np.linalg.norm(dirp)
+    return X_EC_true @ make_pose(Rotation.from_rotvec(axis * dth).as_matrix(), dirp * dp)
+
+
+def _camera_pose(yaw: float, cfg: SynthConfig, X_BH: np.ndarray) -> np.ndarray:
+    """X_BC looking at the face from ``cfg.distance`` m, turned by ``yaw`` rad about the
+    head's up axis and pitched by ``cfg.pitch``."""
+    p_face = transform_points(X_BH, np.array([[0.0, 0.0, 0.06]]))[0]
+    up_B = X_BH[:3, 1]
+    Ry = Rotation.from_rotvec(up_B * yaw).as_matrix()
+    Rp = Rotation.from_rotvec(Ry @ X_BH[:3, 0] * -cfg.pitch).as_matrix()
+    dirv = Rp @ Ry @ X_BH[:3, 2]
+    return look_at(p_face + dirv * cfg.distance, p_face, up_B)
+
+
+def _render_frame(
+    scene: Any,
+    intr: CameraIntrinsics,
+    X_BC: np.ndarray,
+    cfg: SynthConfig,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Noisy 16-bit depth and a shaded skin-coloured RGB image of the scene from ``X_BC``."""
+    z, n_B = render_depth(scene, intr, X_BC)
+    ok = np.isfinite(z)
+    with np.errstate(invalid="ignore"):
+        zn = z + rng.normal(size=z.shape) * cfg.depth_noise * (z / 0.35) ** 2
+    d16 = np.where(ok, np.round(zn / cfg.depth_scale), 0).clip(0, 65535).astype(np.uint16)
+    light = np.array([0.3, 0.5, 1.0])
+    shade = np.clip(np.abs(n_B @ (X_BC[:3, :3] @ light / np.linalg.norm(light))), 0.2, 1.0)
+    rgb = (np.stack([shade * 220, shade * 170, shade * 150], -1) * ok[..., None]).astype(np.uint8)
+    return rgb, d16
+
+
+def _write_obj(path: Path, V: np.ndarray, F: np.ndarray) -> None:
+    """A plain OBJ of vertices (m) and triangles."""
+    with path.open("w") as f:
+        for p in V:
+            f.write(f"v {p[0]:.6f} {p[1]:.6f} {p[2]:.6f}\n")
+        for t in F:
+            f.write(f"f {t[0] + 1} {t[1] + 1} {t[2] + 1}\n")
+
+
 def synth_capture(out: str | Path, cfg: SynthConfig | None = None) -> Path:
     """Write a synthetic capture (and truth) into the new/empty folder ``out``."""
     cfg = cfg or SynthConfig()
@@ -91,51 +161,23 @@ def synth_capture(out: str | Path, cfg: SynthConfig | None = None) -> Path:
         (cfg.height - 1) / 2,
         depth_scale=cfg.depth_scale,
     )
+    # The canonical face at X_BH (and the background wall) to ray-cast.
     X_BH = np.array(cfg.X_BH, float)
     mesh = canonical_face_mesh()
-    scene = o3d.t.geometry.RaycastingScene()
     V_B = transform_points(X_BH, np.asarray(mesh.vertices))
     F = np.asarray(mesh.triangles)
-    scene.add_triangles(
-        o3d.core.Tensor(V_B.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32))
-    )
-    if cfg.background > 0:
-        c = X_BH[:3, 3] - X_BH[:3, 2] * cfg.background
-        a, b = X_BH[:3, 0] * 0.6, X_BH[:3, 1] * 0.6
-        P = np.array([c - a - b, c + a - b, c + a + b, c - a + b])
-        scene.add_triangles(
-            o3d.core.Tensor(P.astype(np.float32)),
-            o3d.core.Tensor(np.array([[0, 1, 2], [0, 2, 3]], np.uint32)),
-        )
+    scene = _face_scene(X_BH, V_B, F, cfg.background)
+    # The reported (wrong) hand-eye.
     X_EC_true = default_X_EC()
-    dp, dth = cfg.handeye_error
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    dirp = rng.normal(size=3)
-    dirp /= np.linalg.norm(dirp)
-    X_EC_rep = X_EC_true @ make_pose(Rotation.from_rotvec(axis * dth).as_matrix(), dirp * dp)
-    p_face = transform_points(X_BH, np.array([[0.0, 0.0, 0.06]]))[0]
-    up_B = X_BH[:3, 1]
+    X_EC_rep = _reported_handeye(X_EC_true, cfg.handeye_error, rng)
     w = CaptureWriter(out, intr, X_EC_rep)
-    yaws = np.linspace(-cfg.yaw_span, cfg.yaw_span, cfg.n_frames)
+    # Every frame: camera pose on the arc, rendered images, noisy flange pose.
     anchors = {0: "left", cfg.n_frames // 2: "front", cfg.n_frames - 1: "right"}
     true_cams = []
-    light = np.array([0.3, 0.5, 1.0])
-    for i, yaw in enumerate(yaws):
-        Ry = Rotation.from_rotvec(up_B * yaw).as_matrix()
-        Rp = Rotation.from_rotvec(Ry @ X_BH[:3, 0] * -cfg.pitch).as_matrix()
-        dirv = Rp @ Ry @ X_BH[:3, 2]
-        X_BC = look_at(p_face + dirv * cfg.distance, p_face, up_B)
+    for i, yaw in enumerate(np.linspace(-cfg.yaw_span, cfg.yaw_span, cfg.n_frames)):
+        X_BC = _camera_pose(yaw, cfg, X_BH)
         true_cams.append(X_BC.tolist())
-        z, n_B = render_depth(scene, intr, X_BC)
-        ok = np.isfinite(z)
-        with np.errstate(invalid="ignore"):
-            zn = z + rng.normal(size=z.shape) * cfg.depth_noise * (z / 0.35) ** 2
-        d16 = np.where(ok, np.round(zn / cfg.depth_scale), 0).clip(0, 65535).astype(np.uint16)
-        shade = np.clip(np.abs(n_B @ (X_BC[:3, :3] @ light / np.linalg.norm(light))), 0.2, 1.0)
-        rgb = (np.stack([shade * 220, shade * 170, shade * 150], -1) * ok[..., None]).astype(
-            np.uint8
-        )
+        rgb, d16 = _render_frame(scene, intr, X_BC, cfg, rng)
         X_BE_true = X_BC @ invert(X_EC_true)
         noise = make_pose(
             Rotation.from_rotvec(rng.normal(size=3) * cfg.flange_noise / 0.3).as_matrix(),
@@ -143,13 +185,8 @@ def synth_capture(out: str | Path, cfg: SynthConfig | None = None) -> Path:
         )
         w.add(rgb, d16, 0.1 * i, X_BE_true @ noise, None, anchors.get(i))
     w.close(extra={"source": "facewash.perception.synthetic"})
-    obj = out / "truth_head.obj"
-    Vh = np.asarray(mesh.vertices)
-    with obj.open("w") as f:
-        for p in Vh:
-            f.write(f"v {p[0]:.6f} {p[1]:.6f} {p[2]:.6f}\n")
-        for t in F:
-            f.write(f"f {t[0] + 1} {t[1] + 1} {t[2] + 1}\n")
+    # The truth: the head mesh and the true camera poses.
+    _write_obj(out / "truth_head.obj", np.asarray(mesh.vertices), F)
     write_truth(
         out,
         X_BH,
