@@ -179,18 +179,44 @@ class DrakeIk:
             q = q + np.linalg.lstsq(J, e, rcond=None)[0]
         return q
 
-    def solve(self, X_BT_target: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
-        """Joint angles (6,) reaching ``X_BT_target`` near ``q_seed``, or None if the solver
-        fails or its answer violates the pose tolerances, joint limits or clearance."""
-        X = np.asarray(X_BT_target, dtype=float)
-        if not is_rigid(X):
-            raise DrakeIkError("X_BT_target must be a rigid 4x4 pose in the base frame")
-        q_seed = np.asarray(q_seed, dtype=float)
-        if q_seed.shape != (6,) or not np.all(np.isfinite(q_seed)):
-            raise DrakeIkError(f"q_seed must be 6 finite joint angles, got shape {q_seed.shape}")
-        plant, cell = self.cell.plant, self.cell
-        ik = InverseKinematics(plant, self._cd.plant_context, with_joint_limits=True)
-        qv = ik.q()
+    def _add_point_orientation(self, ik: InverseKinematics, X: np.ndarray) -> None:
+        """Orientation as the positions of two points L along x_T and y_T: linear in the
+        rotation error, unlike the trace-based orientation constraint (flat at the optimum,
+        so solvers cannot meet theta_bound below ~1e-5 rad). Pose costs on the same three
+        points pull the answer to the centre of the boxes (without them the solver stops on
+        the box boundary nearest the seed)."""
+        cell, p = self.cell, X[:3, 3]
+        # Both points share the origin's box half-width pos_tol, so the angle error is at most
+        # ~2 sqrt(3) pos_tol / L: L is chosen to keep that below rot_tol.
+        L = max(_ORIENT_ARM, 4.0 * self.pos_tol / self.rot_tol)
+        h = self.pos_tol
+        for axis in (0, 1):
+            p_TQ = np.zeros(3)
+            p_TQ[axis] = L
+            p_BQ = X[:3, :3] @ p_TQ + p
+            ik.AddPositionConstraint(
+                frameB=cell.tool_frame,
+                p_BQ=p_TQ,
+                frameA=cell.base_frame,
+                p_AQ_lower=p_BQ - h,
+                p_AQ_upper=p_BQ + h,
+            )
+        if self.pose_weight > 0.0:
+            for p_TQ in (np.zeros(3), [L, 0.0, 0.0], [0.0, L, 0.0]):
+                ik.AddPositionCost(
+                    frameA=cell.base_frame,
+                    p_AP=X[:3, :3] @ np.asarray(p_TQ) + p,
+                    frameB=cell.tool_frame,
+                    p_BQ=np.asarray(p_TQ, dtype=float),
+                    C=self.pose_weight * np.eye(3),
+                )
+
+    def _program(self, X: np.ndarray, q_seed: np.ndarray) -> InverseKinematics:
+        """The IK program of target ``X`` (X_BT): TCP position box, orientation ("theta":
+        Drake's constraint; "points": see :meth:`_add_point_orientation`), head clearance and
+        the optional cost to the seed."""
+        cell = self.cell
+        ik = InverseKinematics(cell.plant, self._cd.plant_context, with_joint_limits=True)
         p = X[:3, 3]
         ik.AddPositionConstraint(
             frameB=cell.tool_frame,
@@ -208,42 +234,28 @@ class DrakeIk:
                 theta_bound=self.rot_tol,
             )
         else:
-            # Orientation as the positions of two points L along x_T and y_T: linear in the
-            # rotation error, unlike the trace-based orientation constraint (flat at the optimum,
-            # so solvers cannot meet theta_bound below ~1e-5 rad).
-            # Both points share the origin's box half-width pos_tol, so the angle error is at most
-            # ~2 sqrt(3) pos_tol / L: L is chosen to keep that below rot_tol.
-            L = max(_ORIENT_ARM, 4.0 * self.pos_tol / self.rot_tol)
-            h = self.pos_tol
-            for axis in (0, 1):
-                p_TQ = np.zeros(3)
-                p_TQ[axis] = L
-                p_BQ = X[:3, :3] @ p_TQ + p
-                ik.AddPositionConstraint(
-                    frameB=cell.tool_frame,
-                    p_BQ=p_TQ,
-                    frameA=cell.base_frame,
-                    p_AQ_lower=p_BQ - h,
-                    p_AQ_upper=p_BQ + h,
-                )
-            # Pose costs on the same three points pull the answer to the centre of the boxes
-            # (without them the solver stops on the box boundary nearest the seed).
-            if self.pose_weight > 0.0:
-                for p_TQ in (np.zeros(3), [L, 0.0, 0.0], [0.0, L, 0.0]):
-                    ik.AddPositionCost(
-                        frameA=cell.base_frame,
-                        p_AP=X[:3, :3] @ np.asarray(p_TQ) + p,
-                        frameB=cell.tool_frame,
-                        p_BQ=np.asarray(p_TQ, dtype=float),
-                        C=self.pose_weight * np.eye(3),
-                    )
+            self._add_point_orientation(ik, X)
         if self.min_clearance > 0.0:
             ik.AddMinimumDistanceLowerBoundConstraint(
                 bound=self.min_clearance, influence_distance_offset=0.05
             )
-        prog = ik.get_mutable_prog()
         if self.seed_weight > 0.0:
-            prog.AddQuadraticErrorCost(self.seed_weight * np.eye(6), q_seed, qv)
+            ik.get_mutable_prog().AddQuadraticErrorCost(
+                self.seed_weight * np.eye(6), q_seed, ik.q()
+            )
+        return ik
+
+    def solve(self, X_BT_target: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
+        """Joint angles (6,) reaching ``X_BT_target`` near ``q_seed``, or None if the solver
+        fails or its answer violates the pose tolerances, joint limits or clearance."""
+        X = np.asarray(X_BT_target, dtype=float)
+        if not is_rigid(X):
+            raise DrakeIkError("X_BT_target must be a rigid 4x4 pose in the base frame")
+        q_seed = np.asarray(q_seed, dtype=float)
+        if q_seed.shape != (6,) or not np.all(np.isfinite(q_seed)):
+            raise DrakeIkError(f"q_seed must be 6 finite joint angles, got shape {q_seed.shape}")
+        ik = self._program(X, q_seed)
+        prog, qv = ik.get_mutable_prog(), ik.q()
         guess = np.clip(q_seed, Q_LOWER, Q_UPPER)
         # SNOPT often stops with "requested accuracy could not be achieved" / "current point
         # cannot be improved" at or next to a good answer: its status is not the criterion,
