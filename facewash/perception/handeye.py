@@ -24,6 +24,7 @@ directions are reported so callers can see which directions the capture determin
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -64,6 +65,74 @@ def rotation_spread(Xs: list[np.ndarray]) -> float:
     return max(rotation_angle(Xs[0][:3, :3].T @ X[:3, :3]) for X in Xs)
 
 
+@dataclass
+class _HandEyeResiduals:
+    """The weighted residuals of ``X_BW X_WC_i = X_BE_i X_EC`` for the correction ``v``
+    (12,): v[:6] left-multiplies ``X_BW0``, v[6:] right-multiplies ``X_EC0`` (rotation
+    vector rad, then translation m). Per frame the translation (m) and ``length`` x the
+    rotation (rad) of ``inv(X_EC) inv(X_BE_i) X_BW X_WC_i``, times ``w``; then the prior
+    terms of the hand-eye correction."""
+
+    X_EB: list[np.ndarray]  # inv(X_BE_i)
+    X_WC: list[np.ndarray]
+    X_EC0: np.ndarray
+    X_BW0: np.ndarray
+    length: float
+    w: float
+    sigma_prior: tuple[float, float]
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        X_BW = _exp(v[:6]) @ self.X_BW0
+        X_EC = self.X_EC0 @ _exp(v[6:])
+        out = []
+        iX_EC = invert(X_EC)
+        for Ai, Wi in zip(self.X_EB, self.X_WC, strict=True):
+            E = iX_EC @ Ai @ X_BW @ Wi
+            out.append(E[:3, 3] * self.w)
+            out.append(self.length * Rotation.from_matrix(E[:3, :3]).as_rotvec() * self.w)
+        out.append(v[6:9] / self.sigma_prior[1])
+        out.append(v[9:12] / self.sigma_prior[0])
+        return np.concatenate(out)
+
+
+def _check_hand_eye_args(
+    X_BE: list[np.ndarray],
+    X_WC: list[np.ndarray],
+    sigma_frame: float,
+    sigma_prior: tuple[float, float],
+    n_independent: float,
+) -> None:
+    if len(X_BE) != len(X_WC) or len(X_BE) < 3:
+        raise ValueError("solve_robot_world_hand_eye: need >= 3 paired poses")
+    if not (sigma_frame > 0 and sigma_prior[0] > 0 and sigma_prior[1] > 0):
+        raise ValueError("solve_robot_world_hand_eye: sigma_frame and sigma_prior must be > 0")
+    if not 1.0 <= n_independent:
+        raise ValueError("solve_robot_world_hand_eye: n_independent must be >= 1")
+
+
+def _hand_eye_result(sol: Any, res: _HandEyeResiduals) -> HandEyeResult:
+    """The solved poses, residual RMS (m, rad), posterior standard deviations (Gauss-Newton
+    covariance at the solution) and size of the hand-eye correction (m, rad)."""
+    r = sol.fun[:-6].reshape(-1, 2, 3) / res.w
+    X_BW = _exp(sol.x[:6]) @ res.X_BW0
+    X_EC = res.X_EC0 @ _exp(sol.x[6:])
+    J = sol.jac
+    cov = np.linalg.pinv(J.T @ J)[6:, 6:]
+    std_r = np.sqrt(np.clip(np.linalg.eigvalsh(cov[:3, :3]), 0, None))
+    std_t = np.sqrt(np.clip(np.linalg.eigvalsh(cov[3:, 3:]), 0, None))
+    return HandEyeResult(
+        X_BW=X_BW,
+        X_EC=X_EC,
+        rms_translation=float(np.sqrt(np.mean(np.sum(r[:, 0] ** 2, 1)))),
+        rms_rotation=float(np.sqrt(np.mean(np.sum(r[:, 1] ** 2, 1))) / res.length),
+        ok=bool(sol.success),
+        std_translation=std_t,
+        std_rotation=std_r,
+        correction_translation=float(np.linalg.norm(sol.x[9:12])),
+        correction_rotation=float(np.linalg.norm(sol.x[6:9])),
+    )
+
+
 def solve_robot_world_hand_eye(
     X_BE: list[np.ndarray],
     X_WC: list[np.ndarray],
@@ -87,49 +156,12 @@ def solve_robot_world_hand_eye(
     Directions the motion cannot observe (e.g. translation along the axis of a single-axis
     arc) stay at the prior instead of drifting. Returns ``ok=False`` (and the initial
     guesses) when the camera rotations span less than ``min_spread`` rad (unobservable)."""
-    if len(X_BE) != len(X_WC) or len(X_BE) < 3:
-        raise ValueError("solve_robot_world_hand_eye: need >= 3 paired poses")
-    if not (sigma_frame > 0 and sigma_prior[0] > 0 and sigma_prior[1] > 0):
-        raise ValueError("solve_robot_world_hand_eye: sigma_frame and sigma_prior must be > 0")
-    if not 1.0 <= n_independent:
-        raise ValueError("solve_robot_world_hand_eye: n_independent must be >= 1")
+    _check_hand_eye_args(X_BE, X_WC, sigma_frame, sigma_prior, n_independent)
     if rotation_spread(X_WC) < min_spread:
         return HandEyeResult(X_BW0.copy(), X_EC0.copy(), np.nan, np.nan, False)
-    A = [invert(x) for x in X_BE]
-    n = len(A)
+    n = len(X_BE)
     # data weight: sum over frames of (r / sigma_frame)^2 * n_independent / n
     w = np.sqrt(min(n_independent, n) / n) / sigma_frame
-
-    def residual(v: np.ndarray) -> np.ndarray:
-        X_BW = _exp(v[:6]) @ X_BW0
-        X_EC = X_EC0 @ _exp(v[6:])
-        out = []
-        iX_EC = invert(X_EC)
-        for Ai, Wi in zip(A, X_WC, strict=True):
-            E = iX_EC @ Ai @ X_BW @ Wi
-            out.append(E[:3, 3] * w)
-            out.append(length * Rotation.from_matrix(E[:3, :3]).as_rotvec() * w)
-        out.append(v[6:9] / sigma_prior[1])
-        out.append(v[9:12] / sigma_prior[0])
-        return np.concatenate(out)
-
-    sol = least_squares(residual, np.zeros(12), method="lm", xtol=1e-12, ftol=1e-12)
-    r = sol.fun[:-6].reshape(-1, 2, 3) / w
-    X_BW = _exp(sol.x[:6]) @ X_BW0
-    X_EC = X_EC0 @ _exp(sol.x[6:])
-    # posterior covariance of the hand-eye correction (Gauss-Newton, at the solution)
-    J = sol.jac
-    cov = np.linalg.pinv(J.T @ J)[6:, 6:]
-    std_r = np.sqrt(np.clip(np.linalg.eigvalsh(cov[:3, :3]), 0, None))
-    std_t = np.sqrt(np.clip(np.linalg.eigvalsh(cov[3:, 3:]), 0, None))
-    return HandEyeResult(
-        X_BW=X_BW,
-        X_EC=X_EC,
-        rms_translation=float(np.sqrt(np.mean(np.sum(r[:, 0] ** 2, 1)))),
-        rms_rotation=float(np.sqrt(np.mean(np.sum(r[:, 1] ** 2, 1))) / length),
-        ok=bool(sol.success),
-        std_translation=std_t,
-        std_rotation=std_r,
-        correction_translation=float(np.linalg.norm(sol.x[9:12])),
-        correction_rotation=float(np.linalg.norm(sol.x[6:9])),
-    )
+    res = _HandEyeResiduals([invert(x) for x in X_BE], X_WC, X_EC0, X_BW0, length, w, sigma_prior)
+    sol = least_squares(res, np.zeros(12), method="lm", xtol=1e-12, ftol=1e-12)
+    return _hand_eye_result(sol, res)
