@@ -277,20 +277,25 @@ def plan_surround_path(
     )
 
 
-def _plan_once(
-    X_BH: np.ndarray, config: AcquisitionConfig, X_EC: np.ndarray, clear: _Clearance | None
-) -> SurroundPath:
-    """One planning attempt at ``config.side_yaw`` (see :func:`plan_surround_path`)."""
-    X_CE = invert(X_EC)
-    s = np.linspace(0.0, 1.0, config.n_path_samples)
-    yaw, pitch = _arc_angles(s, config)
+@dataclass
+class _Candidate:
+    """One continuous one-configuration arc: its uprightness cost (sum of |anchor roll|,
+    rad), joint-time length (s at full joint speed), configuration, anchor rolls (rad), dense
+    joints (n_path_samples, 6) rad and minimum head clearance (m; inf if not checked)."""
+
+    cost: float
+    length: float
+    config: tuple[int, int, int]
+    rolls: tuple[float, ...]
+    Q: np.ndarray
+    min_clearance: float
+
+
+def _anchor_configs(
+    X_BH: np.ndarray, config: AcquisitionConfig, X_CE: np.ndarray
+) -> list[dict[float, set]]:
+    """Per anchor (left, front, right), the IK configurations that reach it at each roll."""
     a_yaw, a_pitch = _arc_angles(np.array([0.0, 0.5, 1.0]), config)
-    configs = (
-        [tuple(config.ik_config)]
-        if config.ik_config is not None
-        else [(a, b, c) for a in (1, -1) for b in (1, -1) for c in (1, -1)]
-    )
-    # Which (roll, configuration) pairs reach each anchor at all.
     feasible: list[dict[float, set]] = []
     for y, p in zip(a_yaw, a_pitch, strict=True):
         feasible.append(
@@ -304,7 +309,17 @@ def _plan_once(
                 for r in config.rolls
             }
         )
-    reasons: list[str] = []
+    return feasible
+
+
+def _attempt_queue(
+    configs: list[tuple[int, ...]],
+    feasible: list[dict[float, set]],
+    config: AcquisitionConfig,
+    reasons: list[str],
+) -> list[tuple]:
+    """(cost, roll changes, configuration, anchor rolls) to try, most upright first then
+    least rolling; configurations that miss an anchor at every roll go to ``reasons``."""
     queue = []
     for cfg in configs:
         per_anchor = [[r for r in config.rolls if cfg in f[r]] for f in feasible]
@@ -316,11 +331,58 @@ def _plan_once(
             cost = round(sum(abs(r) for r in rolls), 6)
             queue.append((cost, abs(rolls[1] - rolls[0]) + abs(rolls[2] - rolls[1]), cfg, rolls))
     queue.sort(key=lambda z: (z[0], z[1]))
+    return queue
+
+
+def _try_arc(
+    X_BE: np.ndarray,
+    coarse: np.ndarray,
+    cfg: tuple[int, int, int],
+    rolls: tuple[float, ...],
+    config: AcquisitionConfig,
+    clear: _Clearance | None,
+    reasons: list[str],
+) -> tuple[np.ndarray, float] | None:
+    """The joints of the flange poses ``X_BE`` along the arc in one configuration and their
+    minimum head clearance (m) at the ``coarse`` samples, or None (too close: in ``reasons``)."""
+    if _solve_arc(X_BE[coarse], cfg, 4 * config.max_joint_step) is None:
+        return None  # cheap rejection on every 4th sample
+    Q = _solve_arc(X_BE, cfg, config.max_joint_step)
+    if Q is None:
+        return None
+    min_c = np.inf
+    if clear is not None:
+        min_c = min(clear(Q[i]) for i in coarse)
+        if min_c < config.min_clearance:
+            reasons.append(
+                f"config {cfg}, rolls {np.round(np.rad2deg(rolls)).tolist()} deg: "
+                f"clearance {min_c:.3f} m"
+            )
+            return None
+    return Q, min_c
+
+
+def _plan_once(
+    X_BH: np.ndarray, config: AcquisitionConfig, X_EC: np.ndarray, clear: _Clearance | None
+) -> SurroundPath:
+    """One planning attempt at ``config.side_yaw`` (see :func:`plan_surround_path`)."""
+    X_CE = invert(X_EC)
+    s = np.linspace(0.0, 1.0, config.n_path_samples)
+    yaw, pitch = _arc_angles(s, config)
+    configs = (
+        [tuple(config.ik_config)]
+        if config.ik_config is not None
+        else [(a, b, c) for a in (1, -1) for b in (1, -1) for c in (1, -1)]
+    )
+    # Which (roll, configuration) pairs reach each anchor at all, and the order to try them.
+    reasons: list[str] = []
+    queue = _attempt_queue(configs, _anchor_configs(X_BH, config, X_CE), config, reasons)
+    # Solve the arc of each until the most upright ones are done.
     coarse = np.r_[np.arange(0, len(s), 4), len(s) - 1]
-    candidates = []
+    candidates: list[_Candidate] = []
     tries: dict[tuple, int] = {}
     for cost, _, cfg, rolls in queue:
-        if candidates and cost > candidates[0][0]:
+        if candidates and cost > candidates[0].cost:
             break  # only equally upright alternatives compete on path length
         if tries.get(cfg, 0) >= config.max_attempts:
             continue
@@ -332,28 +394,20 @@ def _plan_once(
                 for y, p, r in zip(yaw, pitch, roll_s, strict=True)
             ]
         )
-        if _solve_arc(X_BE[coarse], cfg, 4 * config.max_joint_step) is None:
-            continue  # cheap rejection on every 4th sample
-        Q = _solve_arc(X_BE, cfg, config.max_joint_step)
-        if Q is None:
+        arc = _try_arc(X_BE, coarse, cfg, rolls, config, clear, reasons)
+        if arc is None:
             continue
-        min_c = np.inf
-        if clear is not None:
-            min_c = min(clear(Q[i]) for i in coarse)
-            if min_c < config.min_clearance:
-                reasons.append(
-                    f"config {cfg}, rolls {np.round(np.rad2deg(rolls)).tolist()} deg: "
-                    f"clearance {min_c:.3f} m"
-                )
-                continue
+        Q, min_c = arc
         length = float(np.sum(np.max(np.abs(np.diff(Q, axis=0)) / QD_MAX, axis=1)))
-        candidates.append((cost, length, cfg, rolls, Q, min_c))
+        candidates.append(_Candidate(cost, length, cfg, rolls, Q, min_c))
     if not candidates and queue:
         reasons.append(f"no continuous one-configuration arc in {sum(tries.values())} tries")
     if not candidates:
         raise AcquisitionError("; ".join(reasons[-3:]) or "no candidate")
-    _, _, cfg, rolls, Qd, min_c = min(candidates, key=lambda c: (round(c[0], 6), c[1]))
-    return _retime(Qd, cfg, dict(zip(ANCHORS, rolls, strict=True)), float(min_c), config, X_EC)
+    # The shortest of the most upright arcs, retimed.
+    c = min(candidates, key=lambda c: (round(c.cost, 6), c.length))
+    anchor_rolls = dict(zip(ANCHORS, c.rolls, strict=True))
+    return _retime(c.Q, c.config, anchor_rolls, float(c.min_clearance), config, X_EC)
 
 
 def _retime(
