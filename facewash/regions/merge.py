@@ -154,18 +154,15 @@ def _features_or_none(P: np.ndarray, N: np.ndarray, min_points: int) -> RegionFe
     return region_features(P, N)
 
 
-def merge_cleaning(
+def _member_parts(
     anatomical: dict[str, Region],
     points_B: np.ndarray,
-    normals_B: np.ndarray,
-    frame: FaceFrame,
-    thresholds: dict[str, float],
     landmarks_B: np.ndarray,
-    min_points: int = 30,
-    medial_max_angle_deg: float = 55.0,
-) -> dict[str, Region]:
-    """The 9 cleaning regions from the 16 anatomical ones (see module docstring); features
-    recomputed on the merged points, complex flag by the same thresholds."""
+    frame: FaceFrame,
+    medial_max_angle_deg: float,
+) -> dict[str, np.ndarray]:
+    """Point indices of every merge member: the anatomical regions, with the side zygomatic
+    and buccal ones split into ``medial_KEY`` and ``lateral_KEY``."""
     parts: dict[str, np.ndarray] = {}
     for key, reg in anatomical.items():
         name, side = split_key(key)
@@ -181,16 +178,33 @@ def merge_cleaning(
             parts["medial_" + key], parts["lateral_" + key] = med, lat
         else:
             parts[key] = np.asarray(reg.point_indices, dtype=np.int64)
+    return parts
+
+
+def merge_cleaning(
+    anatomical: dict[str, Region],
+    points_B: np.ndarray,
+    normals_B: np.ndarray,
+    frame: FaceFrame,
+    thresholds: dict[str, float],
+    landmarks_B: np.ndarray,
+    min_points: int = 30,
+    medial_max_angle_deg: float = 55.0,
+) -> dict[str, Region]:
+    """The 9 cleaning regions from the 16 anatomical ones (see module docstring); features
+    recomputed on the merged points, complex flag by the same thresholds."""
+    parts = _member_parts(anatomical, points_B, landmarks_B, frame, medial_max_angle_deg)
     out: dict[str, Region] = {}
     for key, members in CLEANING_MEMBERS.items():
+        # The merged points and their features.
         idx = np.unique(np.concatenate([parts[m] for m in members])).astype(np.int64)
+        feats = _features_or_none(points_B[idx], normals_B[idx], min_points)
+        # The anatomical regions it comes from pass on their warnings and flags.
         anat_keys = []
         for m in members:
             base = m.split("_", 1)[1] if m.startswith(("medial_", "lateral_")) else m
             if base not in anat_keys:
                 anat_keys.append(base)
-        feats = _features_or_none(points_B[idx], normals_B[idx], min_points)
-        name, side = split_key(key)
         warnings = [w for a in anat_keys for w in anatomical[a].warnings]
         flagged = feats is None or any(anatomical[a].flagged for a in anat_keys)
         if feats is None:
@@ -201,6 +215,7 @@ def merge_cleaning(
                 for m in members
             ]
         )
+        name, side = split_key(key)
         out[key] = Region(
             key=key,
             name=name,
