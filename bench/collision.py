@@ -75,7 +75,7 @@ def planner_rows(capture: Path | None, regions: list[str], frames: int) -> None:
     cap = load_capture(capture)
     recon = reconstruct(cap)
     fr = segment(recon)
-    X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
+    X_EC = recon.hand_eye(cap.X_EC)
     cfg = PlanConfig()
     t0 = time.perf_counter()
     chk = CloudClearanceChecker(recon.points_B, cfg.tool, X_EC, voxel=cfg.collision.head_voxel)

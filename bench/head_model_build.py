@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     cap = load_capture(capture)
     recon = reconstruct(cap)
     P = np.asarray(recon.points_B, dtype=float)
-    X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
+    X_EC = recon.hand_eye(cap.X_EC)
     pcfg = PlanConfig()
     v, ov, th = pcfg.collision.head_voxel, 0.002, 0.001
     cfg = CellConfig(X_BH=head_model._PARKED_HEAD, head_ellipsoid=(0.01, 0.01, 0.01))

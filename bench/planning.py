@@ -173,7 +173,7 @@ def bench_capture(
     t0 = time.perf_counter()
     fr = segment(recon)
     t_reg = time.perf_counter() - t0
-    X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
+    X_EC = recon.hand_eye(cap.X_EC)
     ts = [f.t for f in cap.frames]
     acq = float(max(ts) - min(ts))
     out = {"acquisition_s": acq, "simulate_s": sim_time, "reconstruct_s": t_recon}

@@ -20,8 +20,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
-
 TARGET_MB = 3072.0
 
 
@@ -104,7 +102,7 @@ def main() -> int:
             cap = load_capture(cap_dir)
             recon = reconstruct(cap)
             regions = segment(recon)
-            X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
+            X_EC = recon.hand_eye(cap.X_EC)
             res = plan_reconstruction(
                 recon, regions, PlanConfig(), "ours", None, cap, X_EC, workers=workers
             )

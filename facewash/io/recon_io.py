@@ -159,6 +159,7 @@ def save_reconstruction(
         "anchors": anchors,
         "frame_reports": recon.frame_reports,
         "info": recon.info,
+        "T_flange_camera": None if recon.X_EC is None else np.asarray(recon.X_EC).tolist(),
     }
     (out / "reconstruction.json").write_text(json.dumps(_jsonable(doc), indent=1))
     return out
@@ -213,4 +214,20 @@ def load_reconstruction(recon_dir: str | Path) -> Reconstruction:
         anchors=anchors,
         frame_reports=list(doc.get("frame_reports", [])),
         info=dict(doc.get("info", {})),
+        X_EC=_hand_eye(doc, jpath),
     )
+
+
+def _hand_eye(doc: dict, jpath: Path) -> np.ndarray | None:
+    """reconstruction.json ``T_flange_camera`` (or, written before it, ``info.X_EC_estimated``)
+    as a rigid 4x4, None when absent."""
+    raw = doc.get("T_flange_camera", (doc.get("info") or {}).get("X_EC_estimated"))
+    if raw is None:
+        return None
+    try:
+        X = np.array(raw, dtype=float)
+    except (TypeError, ValueError):
+        X = np.zeros(0)
+    if X.shape != (4, 4) or not is_rigid(X, tol=1e-5):
+        raise ReconIOError(f"{jpath}: T_flange_camera is not a rigid 4x4 transform")
+    return X

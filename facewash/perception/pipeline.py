@@ -593,6 +593,7 @@ def reconstruct(
         anchors=lm.anchor_views,
         frame_reports=fuser.reports,
         info=info,
+        X_EC=np.asarray(placement.X_EC, dtype=float),
     )
 
 

@@ -43,3 +43,11 @@ class Reconstruction:
     anchors: dict[str, AnchorView]
     frame_reports: list[dict[str, Any]] = field(default_factory=list)
     info: dict[str, Any] = field(default_factory=dict)
+    # the hand-eye transform (camera {C} in flange {E}, 4x4, m) the cloud was placed with:
+    # re-estimated from the registered frames (anchoring "handeye"), else the capture's; None
+    # when unknown (e.g. a synthetic reconstruction)
+    X_EC: np.ndarray | None = None
+
+    def hand_eye(self, reported_X_EC: np.ndarray) -> np.ndarray:
+        """The hand-eye transform to plan with (4x4): :attr:`X_EC`, else ``reported_X_EC``."""
+        return np.asarray(self.X_EC if self.X_EC is not None else reported_X_EC, dtype=float)

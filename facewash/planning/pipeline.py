@@ -314,7 +314,7 @@ def plan(
     fr = segment(recon, scfg)
     timings["regions"] = time.perf_counter() - t1
     t2 = time.perf_counter()
-    X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
+    X_EC = recon.hand_eye(cap.X_EC)
     result = plan_reconstruction(
         recon, fr, cfg, method, regions, capture=cap, X_EC=X_EC, progress=progress, workers=workers
     )

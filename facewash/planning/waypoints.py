@@ -229,7 +229,7 @@ class Keepouts(Sequence):
         return self._memo[key]
 
 
-def as_keepouts(polygons_B) -> Keepouts:
+def as_keepouts(polygons_B: Sequence[np.ndarray]) -> Keepouts:
     """``polygons_B`` as :class:`Keepouts` (itself when it already is one)."""
     return polygons_B if isinstance(polygons_B, Keepouts) else Keepouts(polygons_B)
 
@@ -526,7 +526,7 @@ def allowed_centres(
     need: float,
     voxel: float = 0.002,
     with_tree: bool = False,
-):
+) -> np.ndarray | tuple[np.ndarray, cKDTree | None]:
     """Cloud points (voxel-thinned, {B}) where a brush centre keeps ``need`` (m) from every
     keep-out polygon: the brush centres that are allowed at all (and, ``with_tree``, their
     k-d tree). Remembered by a :class:`Keepouts` (the same cloud is asked about once per
