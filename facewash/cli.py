@@ -141,7 +141,31 @@ def _add_arm_sim(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         help="fault injection (repeatable): drop=N, delay=T[@command], latency=T[@command], "
-        "error=command:CODE, estop=T[:CODE], hang[=command], offset=RAD[@T]",
+        "error=command:CODE, estop=T[:CODE], hang[=command], offset=RAD[@T], garbage[=command]",
+    )
+    p.add_argument(
+        "--model",
+        choices=["6F", "B"],
+        default="6F",
+        help="the simulated arm: RM65-6F (d6 172.5 mm) or RM65-B (d6 144 mm); sets the "
+        "kinematics, Product_version and get_DH_data",
+    )
+    p.add_argument(
+        "--generation",
+        type=int,
+        choices=[2, 3],
+        default=3,
+        help="controller generation to emulate (default 3: get_arm_software_info, get_DH_data, "
+        "UDP push, err arrays, no canfd reply; 2: get_arm_software_version, arm_err/sys_err, "
+        "a joint_state reply per canfd frame, no UDP push)",
+    )
+    p.add_argument(
+        "--command-keyed",
+        action="store_true",
+        help="answer get_arm_power_state with a 'command' key (4th-generation controllers)",
+    )
+    p.add_argument(
+        "--log", type=Path, default=None, help="write every message in and out (JSON lines)"
     )
     p.add_argument(
         "--speed-factor", type=float, default=1.0, help="planned moves run this much faster"
@@ -149,8 +173,9 @@ def _add_arm_sim(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--error-shape",
         choices=["arm_err", "err", "err_array"],
-        default="arm_err",
-        help="error fields of current_arm_state (old arm_err+sys_err, scalar err, array err)",
+        default=None,
+        help="error fields of current_arm_state and the UDP push (old arm_err+sys_err, scalar "
+        "err, array err; default: err_array on generation 3, arm_err on 2)",
     )
     p.add_argument(
         "--q0",

@@ -133,10 +133,16 @@ def test_error_shapes_end_to_end(shape: str) -> None:
                 cl.request({"command": "movej", "joint": joints_to_wire(q), "v": 10, "r": 0})
             st = cl.get_current_arm_state()
             assert st.errors == (ERR_LIMIT,)
-            with pytest.raises(ArmErrorReply, match="0x1002"):
-                cl.movej(Q_A + 0.01)  # latched error refuses motion
             cl.clear_system_err()
             assert cl.get_current_arm_state().ok
+            # as on the real controller (rm_docs armState.md): a latched system error is
+            # cleared by the next motion command, which then runs
+            with pytest.raises(ArmErrorReply, match="0x1002"):
+                cl.request({"command": "movej", "joint": joints_to_wire(q), "v": 10, "r": 0})
+            assert cl.get_current_arm_state().errors == (ERR_LIMIT,)
+            cl.movej(Q_A + 0.01, v=50)
+            assert cl.get_current_arm_state().ok
+            cl.wait_trajectory(timeout=3.0)
 
 
 def test_sim_movej_movel_tool_frame_and_completion() -> None:
@@ -203,7 +209,7 @@ def test_sim_movej_movel_tool_frame_and_completion() -> None:
 
 
 def test_sim_canfd_rule_stop_and_pause() -> None:
-    cfg = ArmSimConfig(q_initial=Q_A, speed_factor=1.0, canfd_feedback=True)
+    cfg = ArmSimConfig(q_initial=Q_A, speed_factor=1.0, generation=2)  # joint_state replies
     with ArmSimServer(config=cfg) as sim, RM65Client(*sim.address) as cl:
         cl.begin_canfd(Q_A)
         with pytest.raises(CommandValidationError, match="speed"):

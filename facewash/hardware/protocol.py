@@ -52,6 +52,7 @@ __all__ = [
     "pose_from_wire",
     "pose_quat_to_wire",
     "pose_quat_from_wire",
+    "quat_wxyz_to_wire",
     "ArmState",
     "parse_arm_state",
     "parse_realtime_state",
@@ -81,6 +82,8 @@ ACK_FIELDS: dict[str, str] = {
     "set_manual_tool_frame": "manual_tool_frame",
     "set_change_tool_frame": "change_tool_frame",
     "update_tool_frame": "update_state",
+    "set_manual_work_frame": "manual_work_frame",
+    "set_change_work_frame": "change_work_frame",
     "set_realtime_push": "state",
     "clear_system_err": "clear_state",
 }
@@ -291,6 +294,14 @@ def pose_quat_to_wire(X: np.ndarray) -> list[int]:
         raise CommandValidationError(f"pose: expected a finite 4x4 matrix, got shape {X.shape}")
     v = np.concatenate([X[:3, 3] * POS_UNITS_PER_M, quat_wxyz(X[:3, :3]) * QUAT_UNITS])
     return [int(round(a)) for a in v]
+
+
+def quat_wxyz_to_wire(R: np.ndarray) -> list[int]:
+    """Rotation (3x3) -> ``[w, x, y, z]`` (1e-6), the UDP ``waypoint.quat``, w >= 0."""
+    q = quat_wxyz(np.asarray(R, dtype=float))
+    if q[0] < 0:
+        q = -q
+    return [int(round(a)) for a in q * QUAT_UNITS]
 
 
 def pose_quat_from_wire(pose_quat: object, what: str = "pose_quat") -> np.ndarray:
