@@ -199,8 +199,15 @@ def _cmd_arm_sim(args: argparse.Namespace) -> int:
 
 def _add_execute(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("execute", help="execute a plan on the arm (dry run by default)")
-    p.add_argument("plan", type=Path)
-    p.add_argument("--arm", required=True, help="HOST:PORT of the arm controller")
+    p.add_argument("plan", type=Path, nargs="?", default=None, help="the plan folder")
+    p.add_argument("--arm", default=None, help="HOST:PORT of the arm controller")
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help="an execution described in YAML (plan, arm, regions, move, period, ...; "
+        "facewash.hardware.scenario); the flags given here override it",
+    )
     p.add_argument("--regions", type=str, default=None, help="comma-separated cleaning regions")
     p.add_argument("--move", action="store_true", help="really move the arm (default: dry run)")
     p.add_argument(
@@ -216,6 +223,19 @@ def _add_execute(sub: argparse._SubParsersAction) -> None:
         metavar="[HOST:]PORT",
         help="track with the controller's UDP state push to this host address and port "
         "(3rd-gen controllers; default: poll over TCP)",
+    )
+    p.add_argument(
+        "--allow-model",
+        choices=["6F", "B"],
+        default=None,
+        help="run a plan made for the RM65-6F on this arm model: its trajectories are "
+        "re-targeted to the arm's kinematics and re-verified, or refused",
+    )
+    p.add_argument(
+        "--clear-error",
+        action="store_true",
+        help="with --move: clear a latched arm error (clear_system_err) before moving "
+        "(default: an arm reporting an error is refused)",
     )
     p.set_defaults(func=_cmd_execute)
 

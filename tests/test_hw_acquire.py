@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hw_rules import arm_sim_rules, far_head_cloud  # noqa: F401
 
 from facewash.hardware.acquire import acquire_capture, parse_head_pose
 from facewash.hardware.arm_sim import ArmSimConfig, ArmSimServer

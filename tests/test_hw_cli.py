@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from hw_rules import arm_sim_rules, far_head_cloud  # noqa: F401
 
 from facewash.cli import main
 from facewash.hardware.plan_file import write_joint_plan
@@ -19,9 +20,12 @@ Q_A = np.deg2rad([0.0, -20.0, 100.0, 0.0, 70.0, 0.0])  # the simulator's default
 
 
 def test_arm_sim_and_execute_from_the_command_line(tmp_path: Path, capsys) -> None:
-    t = np.linspace(0.0, 0.5, 11)
-    q = Q_A + 0.1 * np.sin(np.pi * t / 1.0)[:, None] * np.array([1, -1, 1, -1, 1, -1])
-    plan = write_joint_plan(tmp_path / "plan", {"nasal": (t, q)}, ToolConfig().X_ET())
+    t = np.linspace(0.0, 1.0, 101)  # within the planner's limits (execute re-verifies them)
+    s = 0.5 - 0.5 * np.cos(np.pi * t)
+    q = Q_A + 0.02 * s[:, None] * np.array([1, -1, 1, -1, 1, -1])
+    plan = write_joint_plan(
+        tmp_path / "plan", {"nasal": (t, q)}, ToolConfig().X_ET(), face_B=far_head_cloud()
+    )
     proc = subprocess.Popen(
         [sys.executable, "-m", "facewash.cli", "arm-sim", "--port", "0", "--speed-factor", "10"],
         stdout=subprocess.PIPE,
@@ -45,10 +49,24 @@ def test_arm_sim_and_execute_from_the_command_line(tmp_path: Path, capsys) -> No
         assert "--udp-push" in capsys.readouterr().err
         assert main(["execute", str(plan), "--arm", arm, "--regions", "forehead"]) == 2
         assert "no trajectory for region" in capsys.readouterr().err
+        # 0 is refused, never taken as the default; an empty region list is refused
+        assert main(["execute", str(plan), "--arm", arm, "--period", "0"]) == 2
+        assert "--period 0.0" in capsys.readouterr().err
+        assert main(["execute", str(plan), "--arm", arm, "--regions", ","]) == 2
+        assert "--regions ','" in capsys.readouterr().err
+        # a typed scenario file: the flags override it; an unknown key is refused by name
+        sc = tmp_path / "scenario.yaml"
+        sc.write_text(f"plan: {plan}\narm: {arm}\nregions: [forehead]\nperiod: 0.01\n")
+        assert main(["execute", "--scenario", str(sc), "--regions", "nasal"]) == 0
+        assert "dry run" in capsys.readouterr().out
+        sc.write_text(f"plan: {plan}\narm: {arm}\nperiode: 0.01\n")
+        assert main(["execute", "--scenario", str(sc)]) == 2
+        assert "periode" in capsys.readouterr().err
         logs = sorted(plan.glob("session_*.jsonl"))
-        assert len(logs) == 2
+        assert len(logs) == 3
         sent = [e["msg"]["command"] for e in read_log(logs[1]) if e["dir"] == "tx"]
-        assert sent.count("movej_canfd") == 51 and "set_manual_tool_frame" in sent
+        # the measured start pose, then the plan's 101 frames
+        assert sent.count("movej_canfd") == 102 and "set_manual_tool_frame" in sent
         assert sent.count("set_realtime_push") == 2  # on, then off
     finally:
         proc.send_signal(signal.SIGINT)

@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from hw_rules import arm_sim_rules, far_head_cloud  # noqa: F401
 
 from facewash.hardware.arm_sim import (
     ERR_LIMIT,
@@ -208,6 +209,7 @@ def test_sim_movej_movel_tool_frame_and_completion() -> None:
         assert np.max(off_line) < 1e-4
 
 
+@pytest.mark.protocol_violations("canfd speed")  # the raw 5 deg jump, sent on purpose
 def test_sim_canfd_rule_stop_and_pause() -> None:
     cfg = ArmSimConfig(q_initial=Q_A, speed_factor=1.0, generation=2)  # joint_state replies
     with ArmSimServer(config=cfg) as sim, RM65Client(*sim.address) as cl:

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from hw_rules import arm_sim_rules, far_head_cloud  # noqa: F401
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import TrajectorySource, VectorLogSink

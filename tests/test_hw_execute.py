@@ -15,30 +15,54 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hw_rules import arm_sim_rules, far_head_cloud  # noqa: F401
 
 from facewash.hardware.arm_sim import ArmSimConfig, ArmSimServer, Fault, parse_fault
 from facewash.hardware.execute import ExecuteConfig, execute_plan, resample_joints
 from facewash.hardware.plan_file import PlanRefused, sha256_file, write_joint_plan
 from facewash.hardware.protocol import joints_from_wire
 from facewash.hardware.session_log import read_log
+from facewash.io.plan_digest import write_plan_digest
+from facewash.robot.kinematics import fk_flange_batch
 from facewash.robot.tool import ToolConfig
 
 Q_A = np.deg2rad([0.0, -20.0, 100.0, 0.0, 70.0, 0.0])
 X_ET = ToolConfig().X_ET()
 
 
-def joint_path(duration: float = 0.6, dt: float = 0.05, amp: float = 0.15) -> tuple:
-    """A smooth joint path starting (and ending) near Q_A: peak speed ~0.8 rad/s."""
+def joint_path(
+    duration: float = 0.6, dt: float = 0.05, amp: float = 0.15, planner_limits: bool = True
+) -> tuple:
+    """A smooth joint path starting (and ending) near Q_A. Raw: peak speed ~0.8 rad/s at the
+    defaults. With ``planner_limits`` (the plans execute re-verifies must keep the planner's
+    limits) it is sampled every 10 ms and its amplitude scaled down until the TCP is at most
+    40 mm/s (the planner's limit near the face is 50 mm/s)."""
+    dirs = np.array([1.0, 0.5, -0.7, 0.8, -0.6, 1.0])
+    if planner_limits:
+        dt = min(dt, 0.01)
     t = np.arange(0.0, duration + 1e-9, dt)
     s = 0.5 - 0.5 * np.cos(np.pi * t / duration)  # 0 -> 1, zero speed at both ends
-    dirs = np.array([1.0, 0.5, -0.7, 0.8, -0.6, 1.0])
     q = Q_A + amp * s[:, None] * dirs
+    if planner_limits:
+        p = (fk_flange_batch(q) @ X_ET)[:, :3, 3]
+        v = np.max(np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(t))
+        if v > 0.04:
+            q = Q_A + amp * (0.04 / v) * s[:, None] * dirs
     return t, q
+
+
+def save_meta(p: Path, meta: dict) -> None:
+    """Rewrite plan.json and its digest plan.sha256 (as anyone editing the plan could)."""
+    (p / "plan.json").write_text(json.dumps(meta))
+    (p / "plan.sha256").unlink()
+    write_plan_digest(p)
 
 
 @pytest.fixture()
 def plan_dir(tmp_path: Path) -> Path:
-    return write_joint_plan(tmp_path / "plan", {"forehead": joint_path()}, X_ET)
+    return write_joint_plan(
+        tmp_path / "plan", {"forehead": joint_path()}, X_ET, face_B=far_head_cloud()
+    )
 
 
 def sim(faults=(), **kw) -> ArmSimServer:
@@ -81,7 +105,10 @@ def test_region_executes_and_measured_trajectory_matches_plan(plan_dir: Path, pe
     (reg,) = report.regions
     assert reg.executed and reg.name == "forehead"
     qs = resample_joints(t, q, period)
-    assert n_canfd == len(qs) == reg.frames
+    # the stream starts with the measured pose (the documented rule), then the plan's frames
+    assert n_canfd == len(qs) + 1 and len(qs) == reg.frames
+    assert np.allclose(joints_from_wire(canfd[1]["joint"]), qs[0], atol=1e-4)
+    assert np.max(np.abs(joints_from_wire(canfd[0]["joint"]) - qs[0])) < FAST.settle_tol * 3
     assert all(m["follow"] is (period <= 0.01) for m in canfd)
     # the tool frame sent is the plan's (um on the wire)
     assert tool and tool[0]["tool_pose"][:3] == [0, 0, int(round(X_ET[2, 3] * 1e6))]
@@ -96,9 +123,8 @@ def test_region_executes_and_measured_trajectory_matches_plan(plan_dir: Path, pe
     d = np.min(np.max(np.abs(late[:, None, :] - dense[None, :, :]), axis=2), axis=1)
     assert np.max(d) < np.deg2rad(0.5)
     ev = check_log_complete(report, server)
-    assert sum(1 for e in ev if e["dir"] == "tx" and e["msg"]["command"] == "movej_canfd") == len(
-        qs
-    )
+    n_tx = sum(1 for e in ev if e["dir"] == "tx" and e["msg"]["command"] == "movej_canfd")
+    assert n_tx == len(qs) + 1
 
 
 def test_dry_run_moves_nothing_and_each_session_gets_a_new_log(plan_dir: Path) -> None:
@@ -123,11 +149,13 @@ def test_invalid_or_modified_plans_are_refused(tmp_path: Path) -> None:
     t, q = joint_path()
     port = 9  # nothing listens: refusal must come before connecting
     # top-level valid = false
-    p = write_joint_plan(tmp_path / "a", {"nasal": (t, q)}, X_ET, valid=False)
+    p = write_joint_plan(
+        tmp_path / "a", {"nasal": (t, q)}, X_ET, valid=False, face_B=far_head_cloud()
+    )
     with pytest.raises(PlanRefused, match="did not pass validation"):
         execute_plan(p, "127.0.0.1", port)
     # a trajectory edited after planning
-    p = write_joint_plan(tmp_path / "b", {"nasal": (t, q)}, X_ET)
+    p = write_joint_plan(tmp_path / "b", {"nasal": (t, q)}, X_ET, face_B=far_head_cloud())
     f = p / "trajectories/nasal.csv"
     lines = f.read_text().splitlines(keepends=True)
     lines[2] = "0.0500001" + lines[2][lines[2].index(",") :]  # sample 2's time, 0.1 us later
@@ -137,28 +165,37 @@ def test_invalid_or_modified_plans_are_refused(tmp_path: Path) -> None:
     # joints beyond a limit (hashes consistent)
     q_bad = q.copy()
     q_bad[3, 4] = np.deg2rad(129.0)
-    p = write_joint_plan(tmp_path / "c", {"nasal": (t, q_bad)}, X_ET)
+    p = write_joint_plan(tmp_path / "c", {"nasal": (t, q_bad)}, X_ET, face_B=far_head_cloud())
     with pytest.raises(PlanRefused, match="joint limits"):
         execute_plan(p, "127.0.0.1", port)
     # too fast for the arm / the 180 deg/s pass-through rule
-    p = write_joint_plan(tmp_path / "d", {"nasal": (t * 0.05, q)}, X_ET)
-    with pytest.raises(PlanRefused, match="deg/s"):
+    p = write_joint_plan(tmp_path / "d", {"nasal": (t * 0.05, q)}, X_ET, face_B=far_head_cloud())
+    with pytest.raises(PlanRefused, match="deg/s|TCP speed"):
         execute_plan(p, "127.0.0.1", port)
     # pose columns not FK of the joints (planned with another tool)
-    p = write_joint_plan(tmp_path / "e", {"nasal": (t, q)}, ToolConfig(tool_length=0.15).X_ET())
+    p = write_joint_plan(
+        tmp_path / "e",
+        {"nasal": (t, q)},
+        ToolConfig(tool_length=0.15).X_ET(),
+        face_B=far_head_cloud(),
+    )
     meta = json.loads((p / "plan.json").read_text())
     meta["tool"]["T_flange_tool"] = X_ET.tolist()
-    (p / "plan.json").write_text(json.dumps(meta))
+    save_meta(p, meta)
     with pytest.raises(PlanRefused, match="disagree with FK"):
         execute_plan(p, "127.0.0.1", port)
     # unknown region and missing hashes
-    p = write_joint_plan(tmp_path / "f", {"nasal": (t, q)}, X_ET)
+    p = write_joint_plan(tmp_path / "f", {"nasal": (t, q)}, X_ET, face_B=far_head_cloud())
     with pytest.raises(PlanRefused, match="no trajectory for region"):
         execute_plan(p, "127.0.0.1", port, regions=["forehead"])
     meta = json.loads((p / "plan.json").read_text())
     del meta["files"]
-    (p / "plan.json").write_text(json.dumps(meta))
+    save_meta(p, meta)
     with pytest.raises(PlanRefused, match="files"):
+        execute_plan(p, "127.0.0.1", port)
+    # plan.json edited, its digest not recomputed
+    (p / "plan.json").write_text((p / "plan.json").read_text() + " ")
+    with pytest.raises(PlanRefused, match="plan.sha256: plan.json changed"):
         execute_plan(p, "127.0.0.1", port)
     # no session log is written for a refused plan
     assert not list(tmp_path.glob("*/session_*.jsonl"))
@@ -168,7 +205,13 @@ def test_invalid_or_modified_plans_are_refused(tmp_path: Path) -> None:
     "fault, cfg, expect",
     [
         ("drop=25", FAST, "ConnectionLost"),
-        ("delay=1.5@get_current_arm_state", ExecuteConfig(reply_timeout=0.5), "ReplyTimeout"),
+        pytest.param(
+            "delay=1.5@get_current_arm_state",
+            ExecuteConfig(reply_timeout=0.5),
+            "ReplyTimeout",
+            # the stalled controller is stopped before it answers: its log lacks that reply
+            marks=pytest.mark.protocol_violations("no reply to 'get_current_arm_state'"),
+        ),
         ("error=movej:0x1002", FAST, "0x1002 target angle beyond limit"),
         ("error=movej_canfd:0x1009", FAST, "0x1009 over velocity limit"),
         ("estop=0.3", FAST, "0x100D collision detected"),
@@ -194,7 +237,9 @@ def test_fault_stops_the_arm_with_a_clear_message_and_a_complete_log(
 
 def test_ctrl_c_stops_the_arm_and_logs(plan_dir: Path) -> None:
     t, q = joint_path(duration=3.0, amp=0.3)
-    p = write_joint_plan(plan_dir.parent / "long", {"lateral": (t, q)}, X_ET)
+    p = write_joint_plan(
+        plan_dir.parent / "long", {"lateral": (t, q)}, X_ET, face_B=far_head_cloud()
+    )
     with sim() as server:
         done = threading.Event()
 
@@ -261,32 +306,22 @@ Q_FROM = np.deg2rad([46.62, -68.34, -36.31, -98.69, -118.83, -171.02])
 Q_TO = np.deg2rad([27.62, -3.12, -56.01, -33.69, -84.67, -230.48])
 
 
-def _crossing_plan(tmp_path: Path, head: str) -> Path:
-    """A one-region plan starting at Q_TO with the head known from ``head``."""
-    import open3d as o3d
-
-    from facewash.models.cell_config import default_X_BH
-
-    t = np.linspace(0.0, 0.4, 9)
-    q = Q_TO + 0.05 * (t / 0.4)[:, None] * np.array([0, -1, 1, 0, 0, 0])
-    p = write_joint_plan(tmp_path / "plan", {"forehead": (t, q)}, X_ET)
+def _crossing_plan(tmp_path: Path) -> Path:
+    """A one-region plan starting at Q_TO; its face.ply: points on the default head."""
+    t = np.linspace(0.0, 1.0, 101)
+    s = 0.5 - 0.5 * np.cos(np.pi * t)  # from rest to rest: within the planner's limits
+    q = Q_TO + 0.05 * s[:, None] * np.array([0, -1, 1, 0, 0, 0])
+    p = write_joint_plan(
+        tmp_path / "plan", {"forehead": (t, q)}, X_ET, face_B=_ellipsoid_cloud()[0]
+    )
     meta = json.loads((p / "plan.json").read_text())
-    if head == "T_base_head":
-        meta["T_base_head"] = default_X_BH().tolist()
-    else:  # the fused face cloud the planner writes (here: points on the head ellipsoid)
-        pts, nrm = _ellipsoid_cloud()
-        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-        pc.normals = o3d.utility.Vector3dVector(nrm)
-        o3d.io.write_point_cloud(str(p / "face.ply"), pc)
-        meta["files"]["face.ply"] = sha256_file(p / "face.ply")
-        meta["head_model"] = {"voxel": 0.02, "sphere_radius": 0.015}  # coarse: fast to build
-    (p / "plan.json").write_text(json.dumps(meta))
+    meta["head_model"] = {"voxel": 0.02, "sphere_radius": 0.015}  # coarse: fast to build
+    save_meta(p, meta)
     return p
 
 
-@pytest.mark.parametrize("head", ["T_base_head", "face.ply"])
-def test_transfer_through_the_head_is_refused_before_any_motion(tmp_path: Path, head) -> None:
-    p = _crossing_plan(tmp_path, head)
+def test_transfer_through_the_head_is_refused_before_any_motion(tmp_path: Path) -> None:
+    p = _crossing_plan(tmp_path)
     cfg = ArmSimConfig(q_initial=Q_FROM, speed_factor=10.0)
     with ArmSimServer("127.0.0.1", 0, cfg).start() as server:
         dry = execute_plan(p, *server.address, config=NO_VIA)
@@ -310,7 +345,7 @@ def test_a_crossing_approach_goes_through_the_upright_arm(tmp_path: Path) -> Non
     from facewash.hardware.execute import transfer_checker, transfer_clearances
     from facewash.hardware.plan_file import load_plan
 
-    p = _crossing_plan(tmp_path, "T_base_head")
+    p = _crossing_plan(tmp_path)
     checker, _ = transfer_checker(load_plan(p))
     direct = transfer_clearances(checker, [(Q_FROM, Q_TO)])[0]
     assert direct < FAST.transfer_clearance  # the direct movej would cross the head
@@ -335,17 +370,22 @@ def test_a_crossing_approach_goes_through_the_upright_arm(tmp_path: Path) -> Non
     assert "pose(s) clear of the head" in report.summary()
 
 
-def test_unknown_head_pose_is_reported_as_a_warning(plan_dir: Path) -> None:
-    with sim() as server:
-        r = execute_plan(plan_dir, *server.address)
-    assert r.ok and any("not checked" in w for w in r.warnings)
-    assert "warning: head unknown" in r.summary()
+def test_a_plan_without_its_head_is_refused(plan_dir: Path) -> None:
+    """Without face.ply nothing can be re-verified: refused before connecting."""
+    meta = json.loads((plan_dir / "plan.json").read_text())
+    del meta["files"]["face.ply"]
+    (plan_dir / "face.ply").unlink()
+    save_meta(plan_dir, meta)
+    with pytest.raises(PlanRefused, match="face.ply: the fused face cloud is needed"):
+        execute_plan(plan_dir, "127.0.0.1", 9)
 
 
 def test_two_regions_run_in_order_and_a_subset_runs_alone(tmp_path: Path) -> None:
     t, q = joint_path(duration=0.4, amp=0.1)
     q2 = q[::-1] + np.array([0.0, 0.05, -0.05, 0.0, 0.0, 0.0])  # starts 0.05 rad off region 1
-    p = write_joint_plan(tmp_path / "plan", {"forehead": (t, q), "nasal": (t, q2)}, X_ET)
+    p = write_joint_plan(
+        tmp_path / "plan", {"forehead": (t, q), "nasal": (t, q2)}, X_ET, face_B=far_head_cloud()
+    )
     with sim() as server:
         r = execute_plan(p, *server.address, move=True, config=FAST)
         movej = [joints_from_wire(m["joint"]) for m in server.commands("movej")]
@@ -377,11 +417,13 @@ def test_a_busy_arm_is_not_started(plan_dir: Path) -> None:
 
 def test_region_marked_invalid_is_refused(tmp_path: Path) -> None:
     t, q = joint_path()
-    p = write_joint_plan(tmp_path / "plan", {"forehead": (t, q), "nasal": (t, q)}, X_ET)
+    p = write_joint_plan(
+        tmp_path / "plan", {"forehead": (t, q), "nasal": (t, q)}, X_ET, face_B=far_head_cloud()
+    )
     meta = json.loads((p / "plan.json").read_text())
     meta["regions"]["nasal"]["valid"] = False
-    (p / "plan.json").write_text(json.dumps(meta))
-    with pytest.raises(PlanRefused, match="region 'nasal' is marked valid=false"):
+    save_meta(p, meta)
+    with pytest.raises(PlanRefused, match="field regions.nasal.valid is false"):
         execute_plan(p, "127.0.0.1", 9)
 
 
@@ -391,22 +433,26 @@ def test_valid_regions_of_a_partly_invalid_plan_run_when_selected(tmp_path: Path
     hash-checked."""
     t, q = joint_path(duration=0.4, amp=0.1)
     p = write_joint_plan(
-        tmp_path / "plan", {"forehead": (t, q), "nasal": (t, q)}, X_ET, valid=False
+        tmp_path / "plan",
+        {"forehead": (t, q), "nasal": (t, q)},
+        X_ET,
+        valid=False,
+        face_B=far_head_cloud(),
     )
     meta = json.loads((p / "plan.json").read_text())
     meta["regions"]["nasal"]["valid"] = False
-    (p / "plan.json").write_text(json.dumps(meta))
+    save_meta(p, meta)
     with pytest.raises(PlanRefused, match="did not pass validation.*--regions"):
         execute_plan(p, "127.0.0.1", 9)
-    with pytest.raises(PlanRefused, match="region 'nasal' is marked valid=false"):
+    with pytest.raises(PlanRefused, match="field regions.nasal.valid is false"):
         execute_plan(p, "127.0.0.1", 9, regions=["forehead", "nasal"])
     # a region with no valid flag of its own is not taken as valid in an invalid plan
     meta["regions"]["forehead"].pop("valid")
-    (p / "plan.json").write_text(json.dumps(meta))
-    with pytest.raises(PlanRefused, match="region 'forehead' is not marked valid=true"):
+    save_meta(p, meta)
+    with pytest.raises(PlanRefused, match="field regions.forehead.valid is not true"):
         execute_plan(p, "127.0.0.1", 9, regions=["forehead"])
     meta["regions"]["forehead"]["valid"] = True
-    (p / "plan.json").write_text(json.dumps(meta))
+    save_meta(p, meta)
     with sim() as server:
         r = execute_plan(p, *server.address, regions=["forehead"], move=True, config=FAST)
         q_end = server.q
@@ -506,7 +552,9 @@ def test_a_real_deviation_is_still_a_tracking_error(plan_dir: Path) -> None:
     # joint 1 follows the stream 0.1 rad off after 0.3 s of motion (slipped joint)
     with sim([parse_fault("offset=0.1@0.3")]) as server:
         t, q = joint_path(duration=1.5)
-        p = write_joint_plan(plan_dir.parent / "slow", {"forehead": (t, q)}, X_ET)
+        p = write_joint_plan(
+            plan_dir.parent / "slow", {"forehead": (t, q)}, X_ET, face_B=far_head_cloud()
+        )
         r = execute_plan(p, *server.address, move=True, config=FAST)
         moving = server.moving
     assert not r.ok and "TrackingError" in r.message, r.message
@@ -521,7 +569,8 @@ def _run_path_with_a_stall(plan_dir: Path, stall: float, limit: float):
     from facewash.hardware.execute import ArmSession, RegionReport
     from facewash.hardware.session_log import SessionLog, new_log_path
 
-    t, q = joint_path(duration=0.6, amp=0.3)  # peak ~1.6 rad/s: 0.9 deg a frame
+    # peak ~1.6 rad/s: 0.9 deg a frame (run_joint_path directly: no plan re-verification)
+    t, q = joint_path(duration=0.6, amp=0.3, planner_limits=False)
     cfg = ExecuteConfig(completion_margin=1.0, reply_timeout=1.0, stream_stall_limit=limit)
     rep = RegionReport("forehead", len(t), 0.6, 0, 0.0, 0.0)
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import numpy as np
+from hw_rules import arm_sim_rules, far_head_cloud  # noqa: F401
 from pydrake.systems.analysis import Simulator
 
 from facewash.hardware.arm_sim import ArmSimConfig, ArmSimServer

@@ -24,7 +24,8 @@ from facewash.hardware.client import parse_host_port
 from facewash.hardware.execute import ArmSession, ExecuteConfig, RegionReport, resample_joints
 from facewash.hardware.protocol import RM65Error
 from facewash.hardware.session_log import SessionLog, new_log_path
-from facewash.io.capture import CaptureWriter, ensure_empty_dir
+from facewash.io.capture import CaptureWriter
+from facewash.io.staging import check_target, staged_dir
 from facewash.models.cell_config import CellConfig, head_pose
 from facewash.robot import rm65
 from facewash.robot.kinematics import fk_flange
@@ -151,6 +152,104 @@ class AcquireReport:
     stop_sent: bool = False
 
 
+def _surround_path(X_BH, cell: CellConfig, n_frames: int | None, cfg: ExecuteConfig):
+    """The planned surround path and its knot times/joints (s, rad), checked for the arm."""
+    from facewash.sim.acquisition import AcquisitionConfig, plan_surround_path
+
+    acfg = AcquisitionConfig() if n_frames is None else AcquisitionConfig(n_frames=int(n_frames))
+    path = plan_surround_path(X_BH, cell, acfg)
+    t_path = np.asarray(path.knot_times, dtype=float)
+    q_path = np.asarray(path.knot_Q, dtype=float)
+    if np.any(q_path < rm65.Q_LOWER) or np.any(q_path > rm65.Q_UPPER):
+        raise ValueError("acquisition path: joints outside the RM65 limits")
+    qs = resample_joints(t_path, q_path, cfg.period)
+    if len(qs) > 1 and np.max(np.abs(np.diff(qs, axis=0))) > rm65.CANFD_MAX_SPEED * cfg.period:
+        raise ValueError("acquisition path: faster than 180 deg/s at the stream period")
+    return path, t_path, q_path, len(qs)
+
+
+def _check_arm(sess: ArmSession, host: str, port: int) -> None:
+    """The arm is an RM65-6F (the path's kinematics) and powered."""
+    from facewash.hardware.arm_check import ArmMismatch, kinematics_differences
+
+    diffs = kinematics_differences(sess.identity)
+    if diffs:
+        raise ArmMismatch(f"the arm at {host}:{port} is not an RM65-6F: {'; '.join(diffs)}")
+    if not sess.client.get_arm_power_state():
+        raise RM65Error(f"the arm at {host}:{port} is not powered")
+
+
+class _Recorder:
+    """Frames grabbed during the stream (``hook``) and at rest afterwards (``finish``)."""
+
+    def __init__(self, sess: ArmSession, cam: RealSenseSource, frame_t: np.ndarray) -> None:
+        self.sess, self.cam, self.frame_t = sess, cam, frame_t
+        self.buf: list[list] = []
+        self.nxt = 0
+        self.t0 = 0.0
+
+    def grab(self, at_rest: bool) -> bool:
+        got = self.cam.latest(max_age=0.1)
+        if got is None:
+            return False
+        color, depth, t_cap = got
+        # while moving, the joints at the capture time are interpolated afterwards from the
+        # tracking monitor's measured history; at rest the current state is exact
+        self.buf.append([color, depth, t_cap, self.sess.state().q if at_rest else None])
+        return True
+
+    def hook(self, k: int, t_k: float, q_k: np.ndarray) -> None:
+        if k == 0:
+            self.t0 = time.monotonic()
+        self.cam.poll()
+        if self.nxt < len(self.frame_t) and t_k + 1e-9 >= self.frame_t[self.nxt]:
+            self.nxt += int(self.grab(False))
+
+    def finish(self, camera: str | Path) -> None:
+        """Frames still due are taken at the end of the arc, where the arm rests."""
+        deadline = time.monotonic() + 1.0
+        while self.nxt < len(self.frame_t) and time.monotonic() < deadline:
+            if self.cam.poll() and self.grab(True):
+                self.nxt += 1
+            time.sleep(0.005)
+        if len(self.buf) < len(self.frame_t):
+            raise CameraError(
+                f"--camera {camera}: only {len(self.buf)} of {len(self.frame_t)} frames arrived"
+            )
+
+    def joints_at_capture(self, report: AcquireReport) -> None:
+        """Interpolate the joints of the frames grabbed while moving (measured history)."""
+        T = np.asarray(self.sess.last_monitor.t_meas, dtype=float)
+        Q = np.asarray(self.sess.last_monitor.q_meas, dtype=float).reshape(-1, 6)
+        if len(T) < 2:
+            raise RM65Error("acquisition: too few arm states measured during the motion")
+        for b in self.buf:
+            if b[3] is None:
+                b[3] = np.array([np.interp(b[2], T, Q[:, j]) for j in range(6)])
+                report.max_pose_gap = max(report.max_pose_gap, float(np.min(np.abs(T - b[2]))))
+
+
+def _record(sess, cam, path, t_path, q_path, n_stream, report, camera) -> _Recorder:
+    """Stream the surround arc while grabbing frames; returns the recorder with its buffer."""
+    rec = _Recorder(sess, cam, np.asarray(path.times, dtype=float))
+    rep = RegionReport("surround", len(t_path), report.duration, n_stream, 0.0, 0.0)
+    sess.run_joint_path("surround", t_path, q_path, rep, hook=rec.hook)
+    report.max_tracking_error = rep.max_tracking_error
+    rec.finish(camera)
+    rec.joints_at_capture(report)
+    return rec
+
+
+def _write_capture(folder: Path, rec: _Recorder, cam, cell, path, host, port, camera) -> None:
+    writer = CaptureWriter(folder, cam.intrinsics, cell.camera.X_EC, overwrite=True)
+    by_index = {i: a for a, i in path.anchor_index.items()}
+    for i, (c, d, t_cap, q) in enumerate(rec.buf):
+        # the flange pose from the joints the arm reported (= its reported flange pose
+        # without a tool frame; immune to a tool frame left active on the controller)
+        writer.add(c, d, t_cap - rec.t0, fk_flange(q), q, by_index.get(i))
+    writer.close(extra={"source": "rm65", "arm": f"{host}:{port}", "camera_source": str(camera)})
+
+
 def acquire_capture(
     out_dir: Path,
     host: str,
@@ -161,44 +260,33 @@ def acquire_capture(
     n_frames: int | None = None,
     config: ExecuteConfig | None = None,
     cell_config: CellConfig | None = None,
-    overwrite: bool = False,
 ) -> AcquireReport:
     """Record a surround capture on the arm at host:port into ``out_dir`` (see module doc).
 
     ``X_BH``: head pose in {B} (4x4; default ``head_pose()``); ``n_frames``: frames to record
     (default: the acquisition config's). Without ``move`` only plans the path, connects, checks
-    the arm's state and reports. The session log goes into ``out_dir``.
+    the arm and reports. With ``move`` the capture is written whole or not at all
+    (:func:`facewash.io.staging.staged_dir`: a non-empty ``out_dir`` is refused first, a
+    failure or Ctrl-C leaves no folder); the session log is written beside ``out_dir``
+    (``NAME.session_*.jsonl``) and moved into it when the capture is complete.
     """
-    from facewash.sim.acquisition import AcquisitionConfig, plan_surround_path
-
     cfg = config or ExecuteConfig()
     X_BH = head_pose() if X_BH is None else np.asarray(X_BH, dtype=float)
     cell = cell_config or CellConfig(X_BH=X_BH)
-    acfg = AcquisitionConfig() if n_frames is None else AcquisitionConfig(n_frames=int(n_frames))
-    path = plan_surround_path(X_BH, cell, acfg)
-    t_path = np.asarray(path.knot_times, dtype=float)
-    q_path = np.asarray(path.knot_Q, dtype=float)
-    if np.any(q_path < rm65.Q_LOWER) or np.any(q_path > rm65.Q_UPPER):
-        raise ValueError("acquisition path: joints outside the RM65 limits")
-    qs = resample_joints(t_path, q_path, cfg.period)
-    if len(qs) > 1 and np.max(np.abs(np.diff(qs, axis=0))) > rm65.CANFD_MAX_SPEED * cfg.period:
-        raise ValueError("acquisition path: faster than 180 deg/s at the stream period")
+    path, t_path, q_path, n_stream = _surround_path(X_BH, cell, n_frames, cfg)
     out_dir = Path(out_dir)
     report = AcquireReport(out_dir=out_dir, dry_run=not move, duration=float(t_path[-1]))
     if move:
-        ensure_empty_dir(out_dir, "capture", overwrite)
-        log = SessionLog(new_log_path(out_dir, "session"))
-    else:
-        log = SessionLog(None)
+        check_target(out_dir, "capture")
+    log = SessionLog(new_log_path(out_dir.parent, f"{out_dir.name}.session") if move else None)
     report.log_path = log.path
     log.note("acquire_start", arm=f"{host}:{port}", camera=str(camera), move=bool(move))
     sess: ArmSession | None = None
     cam: RealSenseSource | None = None
     try:
         sess = ArmSession(host, port, cfg, log)
+        _check_arm(sess, host, port)
         st = sess.state()
-        if not sess.client.get_arm_power_state():
-            raise RM65Error(f"the arm at {host}:{port} is not powered")
         if not move:
             report.ok = True
             report.message = (
@@ -207,63 +295,12 @@ def acquire_capture(
             )
             return report
         cam = RealSenseSource(camera)
-        frame_t = np.asarray(path.times, dtype=float)
-        buf: list[tuple] = []
-        nxt = 0
-        t0 = [0.0]
-
-        def grab(at_rest: bool) -> bool:
-            got = cam.latest(max_age=0.1)
-            if got is None:
-                return False
-            color, depth, t_cap = got
-            # while moving, the joints at the capture time are interpolated afterwards from the
-            # tracking monitor's measured history; at rest the current state is exact
-            buf.append([color, depth, t_cap, sess.state().q if at_rest else None])
-            return True
-
-        def hook(k: int, t_k: float, q_k: np.ndarray) -> None:
-            nonlocal nxt
-            if k == 0:
-                t0[0] = time.monotonic()
-            cam.poll()
-            if nxt < len(frame_t) and t_k + 1e-9 >= frame_t[nxt] and grab(False):
-                nxt += 1
-
-        rep = RegionReport("surround", len(t_path), report.duration, len(qs), 0.0, 0.0)
-        sess.run_joint_path("surround", t_path, q_path, rep, hook=hook)
-        report.max_tracking_error = rep.max_tracking_error
-        # the arm rests at the end of the arc: frames still due are taken there
-        deadline = time.monotonic() + 1.0
-        while nxt < len(frame_t) and time.monotonic() < deadline:
-            if cam.poll() and grab(True):
-                nxt += 1
-            time.sleep(0.005)
-        if len(buf) < len(frame_t):
-            raise CameraError(
-                f"--camera {camera}: only {len(buf)} of {len(frame_t)} frames arrived"
-            )
-        T = np.asarray(sess.last_monitor.t_meas, dtype=float)
-        Q = np.asarray(sess.last_monitor.q_meas, dtype=float).reshape(-1, 6)
-        if len(T) < 2:
-            raise RM65Error("acquisition: too few arm states measured during the motion")
-        for b in buf:
-            if b[3] is None:
-                b[3] = np.array([np.interp(b[2], T, Q[:, j]) for j in range(6)])
-                report.max_pose_gap = max(report.max_pose_gap, float(np.min(np.abs(T - b[2]))))
-        writer = CaptureWriter(out_dir, cam.intrinsics, cell.camera.X_EC, overwrite=True)
-        by_index = {i: a for a, i in path.anchor_index.items()}
-        for i, (c, d, t_cap, q) in enumerate(buf):
-            # the flange pose from the joints the arm reported (= its reported flange pose
-            # without a tool frame; immune to a tool frame left active on the controller)
-            writer.add(c, d, t_cap - t0[0], fk_flange(q), q, by_index.get(i))
-        writer.close(
-            extra={"source": "rm65", "arm": f"{host}:{port}", "camera_source": str(camera)}
-        )
-        report.frames = len(buf)
-        report.anchors = dict(path.anchor_index)
+        rec = _record(sess, cam, path, t_path, q_path, n_stream, report, camera)
+        with staged_dir(out_dir, "capture") as tmp:
+            _write_capture(tmp, rec, cam, cell, path, host, port, camera)
+        report.frames, report.anchors = len(rec.buf), dict(path.anchor_index)
         report.ok = True
-        report.message = f"recorded {len(buf)} frames in {report.duration:.1f} s"
+        report.message = f"recorded {len(rec.buf)} frames in {report.duration:.1f} s"
     except (RM65Error, CameraError, OSError, ValueError) as e:
         report.message = f"{type(e).__name__}: {e}"
         log.note("fault", kind=type(e).__name__, error=str(e))
@@ -281,6 +318,8 @@ def acquire_capture(
             sess.close()
         log.note("acquire_end", ok=report.ok, message=report.message)
         log.close()
+    if report.ok and log.path is not None:  # the complete capture keeps its log inside
+        report.log_path = log.path.rename(out_dir / log.path.name.split(".", 1)[1])
     return report
 
 

@@ -389,7 +389,7 @@ class SimCommands:
             ok_ip = ipaddress.ip_address(ip).is_loopback or self.config.allow_remote
         except (ValueError, TypeError):
             ok_ip = False
-        fc = m.get("force_coordinate", -1)
+        fc = m.get("force_coordinate")  # absent: unchanged (the SDK leaves it out, -1)
         ok = (
             self.config.generation >= 3
             and ok_ip
@@ -397,12 +397,13 @@ class SimCommands:
             and 0 < port < 65536
             and isinstance(cycle, int)
             and 1 <= cycle <= 200
-            and isinstance(fc, int)
-            and (fc in (0, 1, 2) if self.model.force_sensor else fc in (-1, 0))
+            and (fc is None or (isinstance(fc, int) and not isinstance(fc, bool)))
+            and (fc is None or (fc in (0, 1, 2) if self.model.force_sensor else fc == -1))
         )
         if ok:
             with self._lock:
-                self._push_cfg = (ip, port, cycle, max(fc, 0))
+                fc = self._push_cfg[3] if fc is None or fc < 0 else fc
+                self._push_cfg = (ip, port, cycle, fc)
                 self._push_on = bool(m.get("enable", True))
         self._ack(conn, "set_realtime_push", ok)
 

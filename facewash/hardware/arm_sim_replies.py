@@ -103,7 +103,9 @@ def work_frame(name: str, X: np.ndarray) -> dict:
     return {"state": "current_work_frame", "frame_name": name, "pose": pose_to_wire(X)}
 
 
-def tool_frame(name: str, X_ET: np.ndarray, payload_g: int = 0, com_um=(0, 0, 0)) -> dict:
+def tool_frame(
+    name: str, X_ET: np.ndarray, payload_g: int = 0, com_um: tuple[int, int, int] = (0, 0, 0)
+) -> dict:
     """Reply to ``get_current_tool_frame`` [LOG]."""
     return {
         "state": "current_tool_frame",

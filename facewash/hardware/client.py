@@ -41,7 +41,29 @@ from facewash.hardware.protocol import (
 )
 from facewash.hardware.session_log import SessionLog
 
-__all__ = ["RM65Client", "parse_host_port", "MAX_HIGH_FOLLOW_PERIOD", "MAX_LOW_FOLLOW_PERIOD"]
+__all__ = [
+    "RM65Client",
+    "MalformedReply",
+    "parse_host_port",
+    "MAX_HIGH_FOLLOW_PERIOD",
+    "MAX_LOW_FOLLOW_PERIOD",
+    "STATE_QUERIES",
+    "FORCE_QUERIES",
+]
+
+# Minimum spacing between queries (shared/reference/realman_rm65.md 2.1: no faster than 20 ms
+# on a 2nd-generation controller over normal Ethernet; realman_rm65_force.md 1: force no
+# faster than 50 ms on 2nd gen). The client keeps them on every generation by default.
+STATE_QUERIES = ("get_current_arm_state", "get_joint_degree")
+FORCE_QUERIES = ("get_force_data",)
+# keys that mark a command-keyed message as a failure rather than a query's data
+_FAILURE_KEYS = ("error", "receive_state", "set_state", "get_state")
+
+
+class MalformedReply(ProtocolError):
+    """The arm answered with bytes that are not a protocol message (not JSON, not an object):
+    a broken controller, or not a controller at that address."""
+
 
 MAX_HIGH_FOLLOW_PERIOD = 0.010  # s: high-follow pass-through needs a period <= 10 ms
 MAX_LOW_FOLLOW_PERIOD = 0.020  # s: low-follow on a normal Ethernet link, 20 ms
@@ -79,9 +101,19 @@ class RM65Client:
         canfd_period: float = 0.01,
         follow: bool = True,
         connect_timeout: float = 3.0,
+        state_spacing: float = 0.020,
+        force_spacing: float = 0.050,
     ) -> None:
         if not (timeout > 0):
             raise ValueError(f"RM65Client timeout must be > 0 s, got {timeout}")
+        if not (0.0 <= state_spacing <= 1.0 and 0.0 <= force_spacing <= 1.0):
+            raise ValueError(
+                f"RM65Client state_spacing={state_spacing}, force_spacing={force_spacing}: 0..1 s"
+            )
+        self.state_spacing, self.force_spacing = float(state_spacing), float(force_spacing)
+        self._spacing_lock = threading.Lock()
+        self._last_query: dict[str, float] = {}  # query group -> monotonic send time
+        self.force_sensor: bool | None = None  # set by facewash.hardware.arm_check.identify
         self.host, self.port = str(host), int(port)
         self.timeout = float(timeout)
         self.log = log if log is not None else SessionLog(None)
@@ -133,8 +165,10 @@ class RM65Client:
                     msgs = splitter.feed(data)
                 except ProtocolError as e:
                     msgs = getattr(e, "messages", [])
-                    self._protocol_errors.append(str(e))
                     self.log.note("protocol_error", error=str(e))
+                    with self._cond:
+                        self._protocol_errors.append(str(e))
+                        self._cond.notify_all()
                 for m in msgs:
                     self._route(m)
         except OSError as e:
@@ -193,17 +227,31 @@ class RM65Client:
                     self._queues[k].clear()
 
     def wait_for(
-        self, keys: Sequence[tuple[str, str]], timeout: float | None = None, what: str = ""
+        self,
+        keys: Sequence[tuple[str, str]],
+        timeout: float | None = None,
+        what: str = "",
+        since_errors: int | None = None,
     ) -> dict:
-        """Wait for the next message with one of ``keys`` (``("command"|"state", name)``)."""
+        """Wait for the next message with one of ``keys`` (``("command"|"state", name)``).
+
+        Raises :class:`MalformedReply` when a line that is not a protocol message arrives
+        meanwhile (after ``since_errors`` malformed lines, default: from now on),
+        :class:`ReplyTimeout` when nothing came, :class:`ConnectionLost`."""
         timeout = self.timeout if timeout is None else float(timeout)
         deadline = time.monotonic() + timeout
         with self._cond:
+            n_bad = len(self._protocol_errors) if since_errors is None else since_errors
             while True:
                 for k in keys:
                     q = self._queues.get(k)
                     if q:
                         return q.popleft()
+                if len(self._protocol_errors) > n_bad:
+                    raise MalformedReply(
+                        f"malformed reply from the arm at {self.host}:{self.port}"
+                        f"{(' (' + what + ')') if what else ''}: {self._protocol_errors[-1]}"
+                    )
                 if self._lost is not None:
                     raise self._lost
                 left = deadline - time.monotonic()
@@ -221,37 +269,85 @@ class RM65Client:
             q = self._queues.get((kind, name))
             return q[-1] if q else None
 
-    def request(self, msg: dict, reply_state: str | None = None, timeout: float | None = None):
+    def request(
+        self,
+        msg: dict,
+        reply_state: str | None = None,
+        timeout: float | None = None,
+        reply_command: str | None = None,
+    ):
         """Send ``msg`` and wait for its reply.
 
         Acks (``{"command": NAME, FIELD: bool}``) must be true and carry no error code, or
         :class:`ArmErrorReply` is raised. For queries (``reply_state`` given) a ``command``
-        message with the query's name instead of the state is an error reply. Thread-safe:
-        concurrent requests expecting the same reply take turns.
+        message with the query's name is accepted when it carries data (a documented
+        command-keyed reply), else it is an error reply. ``reply_command``: the query is
+        answered by a message with that ``command`` (``get_arm_software_info`` ->
+        ``arm_software_info``). Thread-safe: concurrent requests expecting the same reply
+        take turns. A reply that is not a protocol message raises :class:`MalformedReply`.
         """
         name = msg["command"]
         keys: list[tuple[str, str]] = [("command", name)]
         if reply_state is not None:
             keys.insert(0, ("state", reply_state))
+        if reply_command is not None and reply_command != name:
+            keys.insert(0, ("command", reply_command))
         with self._cond:
             lock = self._req_locks.setdefault(keys[0], threading.Lock())
         with lock:  # requests with the same reply key (from several threads) take turns
             self._drain(*keys)
+            self._keep_spacing(name)
+            with self._cond:
+                n_bad = len(self._protocol_errors)
             self.send(msg)
             try:
-                reply = self.wait_for(keys, timeout, what=f"reply to '{name}'")
+                reply = self.wait_for(keys, timeout, f"reply to '{name}'", since_errors=n_bad)
             except ReplyTimeout:
                 with self._cond:
                     self._stale[keys[0]] = self._stale.get(keys[0], 0) + 1
                 raise
         if reply_state is not None and reply.get("state") == reply_state:
             return reply
+        if reply_command is not None and reply.get("command") == reply_command:
+            if self._is_data_reply(reply):
+                return reply
+            raise ArmErrorReply(name, reply, parse_error_codes(reply, f"reply to '{name}'"))
+        if reply_state is not None and self._is_data_reply(reply):
+            return reply  # a documented command-keyed query reply (e.g. 4th-gen power state)
         field = ACK_FIELDS.get(name)
         codes = parse_error_codes(reply, f"reply to '{name}'")
         ok = reply.get(field) is True if field is not None else False
         if reply_state is not None or not ok or codes:
             raise ArmErrorReply(name, reply, codes)
         return reply
+
+    @staticmethod
+    def _is_data_reply(reply: dict) -> bool:
+        """A ``command``-keyed answer to a query that carries data, not a failure: some
+        documented queries reply that way (``get_arm_power_state`` on 4th-gen controllers,
+        ``get_realtime_push``, ``get_DH_data``, ``get_force_data``)."""
+        data = [k for k in reply if k != "command"]
+        if not data or any(k in reply for k in _FAILURE_KEYS):
+            return False
+        try:
+            return not parse_error_codes(reply)
+        except ProtocolError:
+            return False
+
+    def _keep_spacing(self, name: str) -> None:
+        """Sleep until the query group of ``name`` may be sent again (state queries
+        ``state_spacing`` s apart, force queries ``force_spacing`` s)."""
+        if name in STATE_QUERIES:
+            group, gap = "state", self.state_spacing
+        elif name in FORCE_QUERIES:
+            group, gap = "force", self.force_spacing
+        else:
+            return
+        with self._spacing_lock:
+            wait = self._last_query.get(group, -1e9) + gap - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            self._last_query[group] = time.monotonic()
 
     def close(self) -> None:
         """Close the connection (idempotent)."""
@@ -287,7 +383,9 @@ class RM65Client:
         self, ip: str, port: int, cycle: float = 0.005, enable: bool = True, timeout=None
     ) -> None:
         """Ask the controller to push ``realtime_arm_joint_state`` datagrams to ``ip:port``
-        every ``cycle`` s (a multiple of 5 ms, 5 ms..1 s); ``enable=False`` stops it."""
+        every ``cycle`` s (a multiple of 5 ms, 5 ms..1 s); ``enable=False`` stops it.
+        ``force_coordinate`` is sent only to an arm known to carry a force sensor
+        (:attr:`force_sensor`, set when the arm was identified), as the vendor SDK does."""
         n = int(round(cycle / 0.005))
         if not (1 <= n <= 200) or abs(n * 0.005 - cycle) > 1e-9:
             raise CommandValidationError(f"realtime push cycle {cycle} s: a multiple of 5 ms")
@@ -298,9 +396,10 @@ class RM65Client:
             "cycle": n,
             "enable": bool(enable),
             "port": int(port),
-            "force_coordinate": 0,
-            "ip": ip,
         }
+        if self.force_sensor:
+            msg["force_coordinate"] = 0  # the sensor frame; left out without a sensor (SDK)
+        msg["ip"] = ip
         self.request(msg, None, timeout)
 
     def get_arm_current_trajectory(self, timeout: float | None = None) -> str:
@@ -316,7 +415,7 @@ class RM65Client:
     def get_arm_power_state(self, timeout: float | None = None) -> bool:
         """True when the arm is powered."""
         reply = self.request({"command": "get_arm_power_state"}, "arm_power_state", timeout)
-        ps = reply.get("power_state")
+        ps = reply.get("power_state")  # state- or command-keyed, as the firmware has it
         if isinstance(ps, bool) or ps not in (0, 1):
             raise ProtocolError(f"arm_power_state.power_state: expected 0 or 1, got {ps!r}")
         return ps == 1

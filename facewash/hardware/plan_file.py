@@ -21,6 +21,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from facewash.io import plan_io
+from facewash.io.plan_digest import PlanDigestError, check_plan_digest, write_plan_digest
 from facewash.io.plan_io import CSV_HEADER, sha256_file
 from facewash.robot import rm65
 from facewash.robot.kinematics import fk_flange_batch
@@ -71,6 +72,7 @@ class LoadedPlan:
     X_ET: np.ndarray
     brush_radius: float
     trajectories: dict[str, RegionTrajectory]
+    digest_ok: bool = False  # plan.sha256 present and matching
 
 
 def read_trajectory_csv(path: Path, name: str | None = None) -> RegionTrajectory:
@@ -163,48 +165,40 @@ def _plan_regions_meta(meta: dict) -> dict[str, dict]:
     return {}
 
 
-def load_plan(
-    plan_dir: Path,
-    regions: list[str] | None = None,
-    require_hashes: bool = True,
-    fk_tol_p: float = 1e-3,
-    fk_tol_r: float = 1e-2,
-) -> LoadedPlan:
-    """Load and check a plan directory; raise :class:`PlanRefused` (a ValueError) on any problem.
-
-    ``regions``: the cleaning regions to run (default: every ``trajectories/*.csv``).
-    """
-    root = Path(plan_dir)
-    pj = root / "plan.json"
+def _read_meta(pj: Path) -> dict:
+    """plan.json parsed, with ``format`` facewash.plan/1."""
     if not pj.is_file():
         raise PlanRefused(f"{pj}: no plan.json in the plan directory")
     try:
         meta = json.loads(pj.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as e:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise PlanRefused(f"{pj}: not valid JSON: {e}") from e
     if not isinstance(meta, dict):
         raise PlanRefused(f"{pj}: top level must be an object")
     if meta.get("format") != "facewash.plan/1":
-        raise PlanRefused(f"{pj}: format {meta.get('format')!r}, expected 'facewash.plan/1'")
-    if regions is None and meta.get("valid") is not True:
-        raise PlanRefused(
-            f"{pj}: the plan did not pass validation (valid={meta.get('valid')!r}); "
-            "name the valid regions to run with --regions"
-        )
+        raise PlanRefused(f"{pj}: field format {meta.get('format')!r}, expected 'facewash.plan/1'")
+    return meta
 
-    # tool
+
+def _read_tool(meta: dict, pj: Path) -> tuple[np.ndarray, float]:
+    """``tool.T_flange_tool`` (4x4, m, rigid, within 0.5 m) and ``tool.brush_radius`` (m)."""
     tool = meta.get("tool")
     if not isinstance(tool, dict) or "T_flange_tool" not in tool:
         raise PlanRefused(f"{pj}: field tool.T_flange_tool missing")
     try:
         X_ET = np.array(tool["T_flange_tool"], dtype=float)
     except (TypeError, ValueError) as e:
-        raise PlanRefused(f"{pj}: tool.T_flange_tool is not a 4x4 matrix") from e
-    if not is_rigid(X_ET, tol=1e-5) or np.linalg.norm(X_ET[:3, 3]) > 0.5:
-        raise PlanRefused(f"{pj}: tool.T_flange_tool is not a rigid 4x4 within 0.5 m of the flange")
-    brush_radius = float(tool.get("brush_radius", float("nan")))
+        raise PlanRefused(f"{pj}: field tool.T_flange_tool is not a 4x4 matrix") from e
+    if X_ET.shape != (4, 4) or not is_rigid(X_ET, tol=1e-5) or np.linalg.norm(X_ET[:3, 3]) > 0.5:
+        raise PlanRefused(
+            f"{pj}: field tool.T_flange_tool is not a rigid 4x4 within 0.5 m of the flange"
+        )
+    r = tool.get("brush_radius", float("nan"))
+    return X_ET, float(r) if isinstance(r, int | float) and not isinstance(r, bool) else np.nan
 
-    # hashes
+
+def _check_files(meta: dict, root: Path, pj: Path, require_hashes: bool) -> dict[str, str]:
+    """Every file listed in ``files`` is inside the plan and unchanged; returns the map."""
     files = meta.get("files")
     if files is None and require_hashes:
         raise PlanRefused(f"{pj}: field files (relative path -> sha256) missing; cannot verify")
@@ -214,18 +208,23 @@ def load_plan(
     for rel, digest in files.items():
         pp = PurePosixPath(rel)
         if pp.is_absolute() or ".." in pp.parts:
-            raise PlanRefused(f"{pj}: files entry {rel!r} is not a path inside the plan")
+            raise PlanRefused(f"{pj}: field files entry {rel!r} is not a path inside the plan")
         f = root / pp
-        if not f.is_file():
-            raise PlanRefused(f"{f}: listed in plan.json files but missing")
+        if f.is_symlink() or not f.is_file():
+            raise PlanRefused(f"{f}: listed in plan.json files but missing (or a symlink)")
         if sha256_file(f) != str(digest).lower():
             raise PlanRefused(f"{f}: changed since planning (SHA-256 differs from plan.json)")
+    return files
 
-    # trajectories
+
+def _select_regions(root: Path, regions: list[str] | None) -> list[str]:
+    """The regions to run: ``regions`` (each must have a trajectory), default all."""
     tdir = root / "trajectories"
     available = sorted(p.stem for p in tdir.glob("*.csv")) if tdir.is_dir() else []
     if not available:
         raise PlanRefused(f"{tdir}: no trajectories/*.csv in the plan")
+    if regions is not None and not regions:
+        raise PlanRefused(f"{tdir}: the list of regions to run is empty")
     names = available if regions is None else list(regions)
     unknown = [n for n in names if n not in available]
     if unknown:
@@ -233,24 +232,61 @@ def load_plan(
             f"{tdir}: no trajectory for region(s) {', '.join(unknown)} "
             f"(available: {', '.join(available)})"
         )
-    rmeta = _plan_regions_meta(meta)
+    return names
+
+
+def _check_region_flags(meta: dict, pj: Path, name: str) -> None:
+    """The flags can only refuse: a region marked invalid (or not marked valid in a plan
+    that is not valid as a whole) does not run. Passing them proves nothing (they are
+    re-verified, :mod:`facewash.hardware.plan_verify`)."""
+    r_valid = _plan_regions_meta(meta).get(name, {}).get("valid")
+    if r_valid is False:
+        raise PlanRefused(f"{pj}: field regions.{name}.valid is false")
+    if meta.get("valid") is not True and r_valid is not True:
+        raise PlanRefused(
+            f"{pj}: the plan did not pass validation and field regions.{name}.valid is not "
+            f"true ({r_valid!r})"
+        )
+
+
+def load_plan(
+    plan_dir: Path,
+    regions: list[str] | None = None,
+    require_hashes: bool = True,
+    fk_tol_p: float = 1e-3,
+    fk_tol_r: float = 1e-2,
+    require_digest: bool = False,
+) -> LoadedPlan:
+    """Load and check a plan directory; raise :class:`PlanRefused` (a ValueError) on any problem.
+
+    ``regions``: the cleaning regions to run (default: every ``trajectories/*.csv``; an empty
+    list is refused). ``require_digest``: refuse a plan without ``plan.sha256`` (a digest that
+    does not match is always refused).
+    """
+    root = Path(plan_dir)
+    pj = root / "plan.json"
+    meta = _read_meta(pj)
+    if regions is None and meta.get("valid") is not True:
+        raise PlanRefused(
+            f"{pj}: the plan did not pass validation (field valid={meta.get('valid')!r}); "
+            "name the valid regions to run with --regions"
+        )
+    try:
+        digest_ok = check_plan_digest(root, required=require_digest)
+    except PlanDigestError as e:
+        raise PlanRefused(str(e)) from e
+    X_ET, brush_radius = _read_tool(meta, pj)
+    files = _check_files(meta, root, pj, require_hashes)
     out: dict[str, RegionTrajectory] = {}
-    for n in names:
+    for n in _select_regions(root, regions):
         rel = f"trajectories/{n}.csv"
         if require_hashes and rel not in files:
             raise PlanRefused(f"{root / rel}: not listed in plan.json files; cannot verify")
-        r_valid = rmeta.get(n, {}).get("valid")
-        if r_valid is False:
-            raise PlanRefused(f"{pj}: region {n!r} is marked valid=false")
-        if meta.get("valid") is not True and r_valid is not True:
-            raise PlanRefused(
-                f"{pj}: the plan did not pass validation and region {n!r} is not marked "
-                f"valid=true (valid={r_valid!r})"
-            )
+        _check_region_flags(meta, pj, n)
         tr = read_trajectory_csv(root / rel, n)
         check_trajectory(tr, X_ET, fk_tol_p, fk_tol_r)
         out[n] = tr
-    return LoadedPlan(root=root, meta=meta, X_ET=X_ET, brush_radius=brush_radius, trajectories=out)
+    return LoadedPlan(root, meta, X_ET, brush_radius, out, digest_ok)
 
 
 def write_joint_plan(
@@ -260,12 +296,17 @@ def write_joint_plan(
     brush_radius: float = 0.02,
     valid: bool = True,
     overwrite: bool = False,
+    face_B: np.ndarray | None = None,
+    keepouts_B: dict[str, np.ndarray] | None = None,
 ) -> Path:
     """Write a minimal plan directory from joint paths (for arm bring-up and tests).
 
     ``paths``: region name -> ``(t (N,) s, q (N,6) rad)``; the pose columns are FK of the
-    joints with the tool ``X_ET`` (4x4, m). ``plan.json`` carries format, ``valid``, the tool,
-    per-region samples/duration and the SHA-256 of every file written. Refuses a non-empty
+    joints with the tool ``X_ET`` (4x4, m). ``face_B`` (N,3, m, {B}): the head cloud written as
+    ``face.ply`` (and ``regions.json`` with ``keepouts_B``, name -> polygon (M,3)), which
+    ``facewash execute`` needs to re-verify the clearances; without it the plan is refused by
+    execute. ``plan.json`` carries format, ``valid``, the tool, per-region samples/duration and
+    the SHA-256 of every file written; ``plan.sha256`` covers plan.json. Refuses a non-empty
     ``out_dir`` unless ``overwrite``. Returns ``out_dir``.
     """
     from facewash import __version__
@@ -284,11 +325,14 @@ def write_joint_plan(
         plan_io.write_trajectory_csv(out / rel, t, X_BT, q)
         files[rel] = sha256_file(out / rel)
         regions[name] = {
+            "name": name,
             "samples": int(len(t)),
             "duration": float(t[-1] - t[0]),
             "max_joint_step": float(np.max(np.abs(np.diff(q, axis=0)))) if len(q) > 1 else 0.0,
             "valid": True,
         }
+    if face_B is not None:
+        files.update(_write_head(out, np.asarray(face_B, dtype=float), keepouts_B or {}))
     meta = {
         "format": "facewash.plan/1",
         "version": __version__,
@@ -298,4 +342,29 @@ def write_joint_plan(
         "files": files,
     }
     (out / "plan.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
+    if (out / "plan.sha256").exists():
+        (out / "plan.sha256").unlink()  # overwrite=True: the old digest is stale
+    write_plan_digest(out)
     return out
+
+
+def _write_head(out: Path, face_B: np.ndarray, keepouts_B: dict[str, np.ndarray]) -> dict:
+    """``face.ply`` (normals: away from the cloud's centroid) and a ``regions.json`` holding
+    only the keep-out polygons; returns their SHA-256 entries."""
+    from facewash.io.recon_io import write_cloud
+
+    n = face_B - face_B.mean(axis=0)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    write_cloud(out / "face.ply", face_B, n, np.full_like(face_B, 0.5))
+    doc = {
+        "format": "facewash.regions/1",
+        "frame": "base",
+        "anatomical": [],
+        "cleaning": [],
+        "keepout": {
+            k: {"loop": list(range(len(v))), "points": np.asarray(v, float).tolist()}
+            for k, v in keepouts_B.items()
+        },
+    }
+    (out / "regions.json").write_text(json.dumps(doc), encoding="utf-8")
+    return {f: sha256_file(out / f) for f in ("face.ply", "regions.json")}

@@ -328,6 +328,7 @@ class ArmState:
     X_pose: np.ndarray
     errors: tuple[int, ...] = ()
     raw: dict = field(default_factory=dict, compare=False, repr=False)
+    euler_mismatch: float = float("nan")  # rad, UDP quat vs euler (nan: not both given)
 
     @property
     def ok(self) -> bool:
@@ -368,8 +369,12 @@ def parse_arm_state(msg: dict) -> ArmState:
 def parse_realtime_state(msg: dict) -> ArmState:
     """Parse a UDP ``realtime_arm_joint_state`` datagram (3rd-gen controller push).
 
-    ``joint_status.joint_position`` (0.001 deg) and ``waypoint.position`` (um) + ``euler``
-    (0.001 rad) or ``quat`` (1e-6, w x y z); errors in any of the three shapes.
+    ``joint_status.joint_position`` (0.001 deg) and ``waypoint.position`` (um) with the
+    orientation from ``quat`` (1e-6, w x y z) when present: the docs' ``euler`` examples are
+    placeholders (``[2935, 2935, 2935]`` next to a consistent ``quat``,
+    ``realman_rm65.md`` 1.7), so ``euler`` (0.001 rad) is used only without ``quat``. When
+    both are present their disagreement (rad) is in :attr:`ArmState.euler_mismatch`.
+    Errors in any of the three shapes.
     """
     if msg.get("state") != "realtime_arm_joint_state":
         raise ProtocolError(f"not a realtime_arm_joint_state datagram: {str(msg)[:120]}")
@@ -378,12 +383,21 @@ def parse_realtime_state(msg: dict) -> ArmState:
         raise ProtocolError("realtime_arm_joint_state: joint_status and waypoint objects needed")
     q = joints_from_wire(js.get("joint_position"), "joint_status.joint_position")
     pos = _int_list(wp.get("position"), 3, "waypoint.position")
-    if "euler" in wp:
-        X = pose_from_wire(pos + _int_list(wp["euler"], 3, "waypoint.euler"), "waypoint")
+    mismatch = float("nan")
+    if "quat" in wp:
+        X = pose_quat_from_wire(pos + _int_list(wp["quat"], 4, "waypoint.quat"), "waypoint")
+        if "euler" in wp:
+            X_e = pose_from_wire(pos + _int_list(wp["euler"], 3, "waypoint.euler"), "waypoint")
+            c = (np.trace(X[:3, :3].T @ X_e[:3, :3]) - 1.0) / 2.0
+            mismatch = float(np.arccos(np.clip(c, -1.0, 1.0)))
     else:
-        X = pose_quat_from_wire(pos + _int_list(wp.get("quat"), 4, "waypoint.quat"), "waypoint")
+        X = pose_from_wire(pos + _int_list(wp.get("euler"), 3, "waypoint.euler"), "waypoint")
     return ArmState(
-        q=q, X_pose=X, errors=parse_error_codes(msg, "realtime_arm_joint_state"), raw=msg
+        q=q,
+        X_pose=X,
+        errors=parse_error_codes(msg, "realtime_arm_joint_state"),
+        raw=msg,
+        euler_mismatch=mismatch,
     )
 
 

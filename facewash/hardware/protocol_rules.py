@@ -140,6 +140,12 @@ def _acks(events: list[dict], lim: RuleLimits, rep: RuleReport) -> None:
             if m["command"] == "movej_canfd" and lim.generation >= 3:
                 continue
             pending.append(m["command"])
+        elif e["dir"] == "tx" and m.get("state") == "joint_state" and lim.generation < 3:
+            # the 2nd-generation reply to a movej_canfd frame
+            i = next((k for k, c in enumerate(pending) if c == "movej_canfd"), None)
+            if i is not None:
+                pending.pop(i)
+                rep.counts["acked"] += 1
         elif e["dir"] == "tx" and m.get("state") not in _UNPROMPTED:
             i = next((k for k, c in enumerate(pending) if _matches(c, m)), None)
             if i is None:

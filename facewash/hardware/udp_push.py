@@ -23,7 +23,9 @@ class RealtimePushReceiver:
     """Listen on ``host:port`` (UDP; port 0 = a free one) and keep the newest state.
 
     ``max_age`` (s): :meth:`latest` raises ReplyTimeout when the newest datagram is older (the
-    push stopped). Malformed datagrams are counted in ``bad`` and skipped. Context manager.
+    push stopped). Malformed datagrams are counted in ``bad`` and skipped; the pose comes from
+    ``waypoint.quat`` (``euler_mismatches`` counts datagrams whose ``euler`` disagreed with it
+    by more than 1 mrad). Context manager.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, max_age: float = 0.1) -> None:
@@ -37,6 +39,7 @@ class RealtimePushReceiver:
         self._t = 0.0
         self.count = 0
         self.bad = 0
+        self.euler_mismatches = 0  # datagrams whose euler disagreed with quat by > 1 mrad
         self._stop = threading.Event()
         self._th = threading.Thread(target=self._run, name="rm65-udp-push", daemon=True)
 
@@ -74,6 +77,7 @@ class RealtimePushReceiver:
             with self._lock:
                 self._state, self._t = st, time.monotonic()
                 self.count += 1
+                self.euler_mismatches += int(st.euler_mismatch > 1e-3)
 
     def latest(self) -> tuple[ArmState, float]:
         """The newest pushed state and its arrival time (``time.monotonic()`` s)."""

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from facewash.io.capture import OutputExistsError
 
-__all__ = ["StagingError", "OutputExistsError", "staged_dir", "PARTIAL_TAG"]
+__all__ = ["StagingError", "OutputExistsError", "staged_dir", "check_target", "PARTIAL_TAG"]
 
 PARTIAL_TAG = ".partial-"
 
@@ -34,8 +34,11 @@ class StagingError(OSError):
     the target folder and the path that failed. Nothing was left behind."""
 
 
-def _check_target(target: Path, what: str) -> None:
-    """Refuse a target that exists and is a file, or a non-empty folder."""
+def check_target(target: Path, what: str = "output") -> None:
+    """Refuse (:class:`OutputExistsError`) a target that exists and is a file, or a non-empty
+    folder: what :func:`staged_dir` checks at entry, for a caller that wants to know before
+    doing the work (a recording, a plan)."""
+    target = Path(target)
     if target.exists() and not target.is_dir():
         raise OutputExistsError(f"{target}: {what} path exists and is not a folder")
     if target.is_dir() and any(target.iterdir()):
@@ -86,7 +89,7 @@ def staged_dir(target: Path | str, what: str = "output") -> Iterator[Path]:
     output in messages ("plan", "capture", ...).
     """
     target = Path(target)
-    _check_target(target, what)
+    check_target(target, what)
     tmp = _make_staging(target, what)
     try:
         yield tmp
