@@ -112,3 +112,21 @@ def test_parse_head_pose() -> None:
     assert np.allclose(X[:3, 3], [0.5, 0.1, 0.4])
     with pytest.raises(ValueError, match="--head-pose"):
         parse_head_pose("1,2")
+
+
+def test_a_failed_acquisition_leaves_no_capture_folder(tmp_path: Path) -> None:
+    """The camera stops half-way: the capture is not written at all (io.staging); the
+    session log stays beside the folder name."""
+    X_BH = head_pose()
+    n = 12
+    path = plan_surround_path(X_BH, CellConfig(X_BH=X_BH), AcquisitionConfig(n_frames=n))
+    rec = tmp_path / "short.db3"
+    write_recording(rec, 0.3 * path.duration)  # ends long before the arc does
+    cfg = ArmSimConfig(q_initial=path.Q[0] + 0.05, speed_factor=10.0)
+    out = tmp_path / "cap"
+    with ArmSimServer(config=cfg) as server:
+        rep = acquire_capture(out, *server.address, camera=rec, n_frames=n, move=True)
+    assert not rep.ok and "frames arrived" in rep.message
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir() if ".partial" in p.name] == []
+    assert rep.log_path is not None and rep.log_path.parent == tmp_path and rep.log_path.exists()

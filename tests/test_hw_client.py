@@ -313,3 +313,73 @@ def test_udp_realtime_push_from_the_simulator() -> None:
             with pytest.raises(ReplyTimeout, match="stopped"):
                 rx.latest()
             assert rx.bad == 0
+
+
+@pytest.mark.protocol_violations("no reply to 'get_current_arm_state'")  # garbage instead
+def test_garbage_from_the_arm_is_a_malformed_reply_not_a_timeout() -> None:
+    from facewash.hardware.client import MalformedReply
+
+    fault = Fault("garbage", command="get_current_arm_state")
+    with ArmSimServer(config=ArmSimConfig(q_initial=Q_A), faults=[fault]) as sim:
+        with RM65Client(*sim.address, timeout=5.0) as cl:
+            with pytest.raises(MalformedReply, match="malformed reply .*get_current_arm_state"):
+                cl.get_current_arm_state()
+            assert cl.get_arm_power_state()  # the link still works
+
+
+def test_command_keyed_query_reply_is_accepted() -> None:
+    with ArmSimServer(config=ArmSimConfig(q_initial=Q_A, command_keyed=True)) as sim:
+        with RM65Client(*sim.address) as cl:
+            assert cl.get_arm_power_state() is True
+        tx = [e["msg"] for e in sim.log.events if e["dir"] == "tx"]
+        assert {"command": "get_arm_power_state", "power_state": 1} in tx
+
+
+@pytest.mark.protocol_violations("'get_nothing' unknown to the controller")  # on purpose
+def test_command_keyed_failure_to_a_query_is_an_error() -> None:
+    with ArmSimServer(config=ArmSimConfig(q_initial=Q_A)) as sim, RM65Client(*sim.address) as cl:
+        with pytest.raises(ArmErrorReply, match="unknown command"):
+            cl.request({"command": "get_nothing"}, "nothing")
+
+
+@pytest.mark.parametrize(("model", "generation"), [("6F", 3), ("B", 3), ("6F", 2)])
+def test_identify_reads_model_firmware_and_dh(model: str, generation: int) -> None:
+    from facewash.hardware.arm_check import identify, kinematics_differences
+    from facewash.hardware.arm_models import model_by_name
+
+    cfg = ArmSimConfig(q_initial=Q_A, model=model, generation=generation)
+    with ArmSimServer(config=cfg) as sim, RM65Client(*sim.address) as cl:
+        ident = identify(cl)
+        assert ident.model == model_by_name(model) and ident.generation == generation
+        assert ident.firmware == "V1.6.1"
+        diffs = kinematics_differences(ident)
+        if generation == 3:
+            assert ident.product == f"RM65-{model}I"
+            assert ident.mdh[5, 2] == pytest.approx(model_by_name(model).d6, abs=1e-9)
+            assert np.allclose(ident.mdh[:5], rm65.MDH[:5], atol=1e-9)
+            cl.set_realtime_push("127.0.0.1", 9999, enable=False)
+            sent = cl.log.events[-2]["msg"] if cl.log.events else None
+            push = [m for m in sim.commands("set_realtime_push")][-1]
+            # the SDK's rule: force_coordinate only for an arm with a force sensor
+            assert ("force_coordinate" in push) == (model == "6F"), (push, sent)
+        else:
+            assert ident.mdh is None and sim.commands("get_arm_software_version")
+        assert (diffs == []) == (model == "6F")
+        if model == "B":
+            assert "joint_6 d 144.000 mm (arm) vs 172.500 mm (plan)" in diffs
+
+
+def test_state_queries_keep_their_spacing() -> None:
+    with ArmSimServer(config=ArmSimConfig(q_initial=Q_A)) as sim:
+        with RM65Client(*sim.address, state_spacing=0.025) as cl:
+            for _ in range(4):
+                cl.get_current_arm_state()
+                cl.get_joint_degree()
+            tx = [
+                e["mono"]
+                for e in cl.log.events
+                if e["dir"] == "tx"
+                and e["msg"]["command"] in ("get_current_arm_state", "get_joint_degree")
+            ]
+    # a lower bound (the client sleeps); the log's time is taken just after each send
+    assert len(tx) == 8 and np.min(np.diff(tx)) >= 0.024

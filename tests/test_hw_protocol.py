@@ -177,3 +177,28 @@ def test_realtime_push_datagram(orient: str) -> None:
     assert np.linalg.norm(st.X_pose[:3, 3] - X[:3, 3]) < 2e-6
     with pytest.raises(ProtocolError, match="joint_status"):
         parse_realtime_state({"state": "realtime_arm_joint_state", "waypoint": wp})
+
+
+def test_udp_pose_prefers_quat_over_placeholder_euler() -> None:
+    """The docs' UDP example (udpConfig.md, a real 6-axis-force arm): ``euler`` reads
+    [2935, 2935, 2935] (placeholders), ``quat`` agrees with FK of the joints."""
+    from facewash.hardware.protocol import parse_realtime_state
+    from facewash.robot.kinematics import fk_flange
+
+    msg = {
+        "state": "realtime_arm_joint_state",
+        "joint_status": {"joint_position": [13434, -69764, 2926, -4742, -45721, -223]},
+        "waypoint": {
+            "euler": [2935, 2935, 2935],
+            "position": [578568, 127709, 345856],
+            "quat": [-23405, 824245, 106348, 555663],
+        },
+        "err": [0],
+    }
+    st = parse_realtime_state(msg)
+    X = fk_flange(st.q)
+    assert np.linalg.norm(st.X_pose[:3, 3] - X[:3, 3]) < 1e-5
+    assert np.allclose(st.X_pose[:3, :3], X[:3, :3], atol=2e-3)
+    assert st.euler_mismatch > 0.5  # the placeholder euler disagrees and is not used
+    del msg["waypoint"]["quat"]
+    assert not np.allclose(parse_realtime_state(msg).X_pose[:3, :3], X[:3, :3], atol=0.1)

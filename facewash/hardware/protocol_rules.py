@@ -46,6 +46,8 @@ _REPLY_STATE = {
     "get_arm_software_version": "arm_software_version",
 }
 _REPLY_COMMAND = {"get_arm_software_info": "arm_software_info"}
+# queries a client may send to learn the controller's generation (unknown to older ones)
+_PROBES = ("get_arm_software_info",)
 _UNPROMPTED = ("current_trajectory_state", "realtime_arm_joint_state", "joint_state")
 
 
@@ -127,7 +129,7 @@ def _first_frames(events: list[dict], lim: RuleLimits, rep: RuleReport) -> None:
 
 
 def _matches(cmd: str, reply: dict) -> bool:
-    if reply.get("command") in (cmd, _REPLY_COMMAND.get(cmd)):
+    if reply.get("command") is not None and reply["command"] in (cmd, _REPLY_COMMAND.get(cmd)):
         return True
     return reply.get("state") is not None and reply.get("state") == _REPLY_STATE.get(cmd)
 
@@ -153,7 +155,7 @@ def _acks(events: list[dict], lim: RuleLimits, rep: RuleReport) -> None:
                 continue
             cmd = pending.pop(i)
             rep.counts["acked"] += 1
-            if m.get("error") == "unknown command":
+            if m.get("error") == "unknown command" and cmd not in _PROBES:
                 rep.violations.append(f"command {cmd!r} unknown to the controller")
     rep.violations += [f"no reply to {c!r}" for c in pending]
 
