@@ -41,7 +41,7 @@ def arm_sim(request, tmp_path: Path):
     log = tmp_path / "arm_sim.jsonl"
     cmd = [
         sys.executable, "-m", "facewash.cli", "arm-sim", "--port", str(port),
-        "--model", model, "--speed-factor", "5", "--log", str(log),
+        "--model", model, "--speed-factor", "2", "--log", str(log),
         "--q0", ",".join(str(v) for v in Q0_DEG),
     ]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -108,6 +108,11 @@ def test_vendor_sdk_drives_arm_sim(arm_sim) -> None:
     goal[2] -= 0.02
     _call(arm.rm_movel, goal, 20, 0, 0, 1)
     assert abs(_call(arm.rm_get_current_arm_state)["pose"][2] - goal[2]) < 1e-5
+    # a slow blocking movej (~1.7 s): the SDK polls get_arm_current_trajectory meanwhile
+    q2 = list(_call(arm.rm_get_joint_degree)[:6])
+    q2[0] += 20.0
+    _call(arm.rm_movej, q2, 5, 0, 0, 1)
+    assert abs(_call(arm.rm_get_joint_degree)[0] - q2[0]) < 1e-2
     # the real-time push: the SDK's own UDP listener and callback receive states
     udp_port = _free_port()
     got: list[list[float]] = []
@@ -153,5 +158,11 @@ def test_vendor_sdk_drives_arm_sim(arm_sim) -> None:
     report = check_session(events, RuleLimits(generation=3))
     assert report.violations == [], report.text()
     assert report.counts["movej_canfd"] >= 190 and report.counts["acked"] > 20
+    polled = [
+        e["msg"]["type"]
+        for e in events
+        if e["dir"] == "tx" and e["msg"].get("state") == "arm_current_trajectory"
+    ]
+    assert "movej" in polled  # answered while the blocking movej ran
     if os.environ.get("FACEWASH_SDK_DEBUG"):
         print(report.text())
