@@ -202,3 +202,51 @@ def test_udp_pose_prefers_quat_over_placeholder_euler() -> None:
     assert st.euler_mismatch > 0.5  # the placeholder euler disagrees and is not used
     del msg["waypoint"]["quat"]
     assert not np.allclose(parse_realtime_state(msg).X_pose[:3, :3], X[:3, :3], atol=0.1)
+
+
+def test_protocol_rules_find_each_kind_of_violation() -> None:
+    """The checker on a hand-written controller-side log: every rule can fail."""
+    from facewash.hardware.protocol_rules import RuleLimits, check_session
+
+    def rx(t, **m):
+        return {"mono": t, "dir": "rx", "msg": m}
+
+    def tx(t, **m):
+        return {"mono": t, "dir": "tx", "msg": m}
+
+    state = {"state": "current_arm_state", "arm_state": {}}
+    ok = [
+        rx(0.000, command="get_current_arm_state"),
+        tx(0.001, **state),
+        rx(0.030, command="get_current_arm_state"),
+        tx(0.031, **state),
+        rx(0.100, command="movej_canfd", joint=[0, 0, 0, 0, 0, 0], follow=True),
+        {"mono": 0.1, "dir": "note", "msg": {"event": "canfd_stream_start", "joint": [0] * 6}},
+        rx(0.110, command="movej_canfd", joint=[1000, 0, 0, 0, 0, 0], follow=True),  # 100 deg/s
+    ]
+    assert check_session(ok).violations == []
+    bad = [
+        rx(0.000, command="get_current_arm_state"),
+        tx(0.001, **state),
+        rx(0.005, command="get_joint_degree"),  # 5 ms after the previous state query
+        tx(0.006, state="joint_degree", joint=[0] * 6),
+        rx(0.100, command="movej_canfd", joint=[5000, 0, 0, 0, 0, 0], follow=True),
+        {"mono": 0.1, "dir": "note", "msg": {"event": "canfd_stream_start", "joint": [0] * 6}},
+        rx(0.110, command="movej_canfd", joint=[16000, 0, 0, 0, 0, 0], follow=True),  # 11 deg
+        rx(0.120, command="movej_canfd", joint=[18000, 0, 0, 0, 0, 0], follow=True),  # 200 deg/s
+        rx(0.200, command="set_arm_stop"),  # never answered
+        rx(0.300, command="get_bogus"),
+        tx(0.301, command="get_bogus", error="unknown command"),
+    ]
+    v = check_session(bad, RuleLimits(tolerance=0.001)).violations
+    kinds = [
+        "query spacing",
+        "canfd step",
+        "canfd speed",
+        "first canfd frame",
+        "no reply to 'set_arm_stop'",
+        "unknown to the controller",
+    ]
+    for kind in kinds:
+        assert any(kind in x for x in v), (kind, v)
+    assert len(v) == len(kinds)

@@ -269,21 +269,24 @@ class ArmSession:
             rep.max_tracking_error = mon.max_err
         max_err = mon.max_err
         self.log.note("stream_done", region=name, **stats)
-        # arrival at the retreat stand-off
+        self._settle(name, qs[-1])  # arrival at the retreat stand-off
+        rep.executed = True
+        self.log.note("region_done", region=name, max_tracking_error=max_err)
+
+    def _settle(self, name: str, q_last: np.ndarray) -> None:
+        """Wait until the arm is within ``settle_tol`` of ``q_last`` (rad), or raise."""
+        cfg = self.cfg
         deadline = time.monotonic() + cfg.settle_timeout
         while True:
-            st = self.state()
-            err = float(np.max(np.abs(st.q - qs[-1])))
+            err = float(np.max(np.abs(self.state().q - q_last)))
             if err <= cfg.settle_tol:
-                break
+                return
             if time.monotonic() > deadline:
                 raise TrackingError(
                     f"{name}: arm did not settle at the last sample "
                     f"({np.rad2deg(err):.2f} deg away after {cfg.settle_timeout:.1f} s)"
                 )
             time.sleep(cfg.state_poll)
-        rep.executed = True
-        self.log.note("region_done", region=name, max_tracking_error=max_err)
 
     def stop(self) -> str | None:
         """Best-effort ``set_arm_stop``; on a dead connection, once more over a fresh one.
