@@ -130,3 +130,14 @@ def test_a_failed_acquisition_leaves_no_capture_folder(tmp_path: Path) -> None:
     assert not out.exists()
     assert [p.name for p in tmp_path.iterdir() if ".partial" in p.name] == []
     assert rep.log_path is not None and rep.log_path.parent == tmp_path and rep.log_path.exists()
+
+
+def test_acquisition_refuses_an_arm_of_another_model(tmp_path: Path) -> None:
+    """The surround path is planned with the 6F's kinematics: an RM65-B is refused."""
+    X_BH = head_pose()
+    path = plan_surround_path(X_BH, CellConfig(X_BH=X_BH), AcquisitionConfig(n_frames=12))
+    cfg = ArmSimConfig(q_initial=path.Q[0], model="B")
+    with ArmSimServer(config=cfg) as server:
+        rep = acquire_capture(tmp_path / "cap", *server.address, camera="none", n_frames=12)
+        assert not server.commands("movej")
+    assert not rep.ok and "not an RM65-6F" in rep.message and "joint_6 d 144.000" in rep.message
