@@ -375,11 +375,7 @@ def test_state_queries_keep_their_spacing() -> None:
             for _ in range(4):
                 cl.get_current_arm_state()
                 cl.get_joint_degree()
-            tx = [
-                e["mono"]
-                for e in cl.log.events
-                if e["dir"] == "tx"
-                and e["msg"]["command"] in ("get_current_arm_state", "get_joint_degree")
-            ]
-    # a lower bound (the client sleeps); the log's time is taken just after each send
-    assert len(tx) == 8 and np.min(np.diff(tx)) >= 0.024
+                cl.get_arm_power_state()  # not a state query: not spaced
+            released = [t for g, t in cl.query_releases if g == "state"]
+    # the client releases each state query >= 25 ms after the previous one (it sleeps)
+    assert len(released) == 8 and np.min(np.diff(released)) >= 0.025

@@ -113,6 +113,8 @@ class RM65Client:
         self.state_spacing, self.force_spacing = float(state_spacing), float(force_spacing)
         self._spacing_lock = threading.Lock()
         self._last_query: dict[str, float] = {}  # query group -> monotonic send time
+        # (group, monotonic time) each spaced query was released to be sent, newest last
+        self.query_releases: deque = deque(maxlen=1024)
         self.force_sensor: bool | None = None  # set by facewash.hardware.arm_check.identify
         self.host, self.port = str(host), int(port)
         self.timeout = float(timeout)
@@ -347,7 +349,8 @@ class RM65Client:
             wait = self._last_query.get(group, -1e9) + gap - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
-            self._last_query[group] = time.monotonic()
+            now = self._last_query[group] = time.monotonic()
+            self.query_releases.append((group, now))
 
     def close(self) -> None:
         """Close the connection (idempotent)."""
