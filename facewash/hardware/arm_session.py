@@ -225,7 +225,8 @@ class ArmSession:
     ) -> None:
         """movej to ``q[0]``, stream ``q`` (N,6 rad at times ``t`` s) resampled at the period
         with tracking checks, wait for arrival at ``q[-1]``. ``hook(k, t_k, q_k)`` runs after
-        frame k is sent (an exception aborts)."""
+        frame k is sent (an exception aborts; ``t_k`` the plan time of that frame: the measured
+        start frame, when one is put first, has ``t[0]``)."""
         cfg = self.cfg
         self.log.note("region_start", region=name)
         self.movej(q[0], cfg.approach_speed, f"{name}: approach movej")
@@ -236,6 +237,7 @@ class ArmSession:
             # the first frame must equal the current pose (motionConfig.md); the arm stands
             # within settle_tol of qs[0], so the next frame is a small step
             qs = np.vstack([q_meas, qs])
+        lead = len(qs) - len(resample_joints(t, q, cfg.period))  # 1 with the measured start
         mon = _TrackingMonitor(self, name, qs)
         self.last_monitor = mon  # its (t_meas, q_meas) history stays readable afterwards
         frames_sent, t_sent = mon.frames_sent, mon.t_sent
@@ -254,7 +256,7 @@ class ArmSession:
                 )
             mon.raise_if_failed()
             if hook is not None:
-                hook(k, t[0] + k * cfg.period, q_k)
+                hook(k, t[0] + max(k - lead, 0) * cfg.period, q_k)
 
         mon.start()
         try:
