@@ -122,7 +122,9 @@ def test_the_config_embedded_in_plan_json_plans_the_same_again(tmp_path, capsys)
     doc = json.loads((first / "plan.json").read_text())
     assert doc["config"]["planning"]["timing"]["qd_scale"] == 0.4
     assert doc["config"]["planning"]["collision"]["clearance"] == 0.011
-    assert doc["parameters"] == doc["config"]["planning"]
+    # parameters keeps its flat names (a public contract); config holds the nested form
+    assert doc["parameters"]["qd_scale"] == 0.4 and doc["parameters"]["clearance"] == 0.011
+    assert doc["parameters"] == load_config(first / "plan.json").planning.flat_parameters()
     rc2 = main(args + ["--out", str(second), "--config", str(first / "plan.json")])
     assert rc1 == rc2
     doc2 = json.loads((second / "plan.json").read_text())

@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from hw_rules import arm_sim_rules, far_head_cloud  # noqa: F401
 
 from facewash.hardware.arm_sim import (
     ERR_LIMIT,
@@ -133,10 +134,16 @@ def test_error_shapes_end_to_end(shape: str) -> None:
                 cl.request({"command": "movej", "joint": joints_to_wire(q), "v": 10, "r": 0})
             st = cl.get_current_arm_state()
             assert st.errors == (ERR_LIMIT,)
-            with pytest.raises(ArmErrorReply, match="0x1002"):
-                cl.movej(Q_A + 0.01)  # latched error refuses motion
             cl.clear_system_err()
             assert cl.get_current_arm_state().ok
+            # as on the real controller (rm_docs armState.md): a latched system error is
+            # cleared by the next motion command, which then runs
+            with pytest.raises(ArmErrorReply, match="0x1002"):
+                cl.request({"command": "movej", "joint": joints_to_wire(q), "v": 10, "r": 0})
+            assert cl.get_current_arm_state().errors == (ERR_LIMIT,)
+            cl.movej(Q_A + 0.01, v=50)
+            assert cl.get_current_arm_state().ok
+            cl.wait_trajectory(timeout=3.0)
 
 
 def test_sim_movej_movel_tool_frame_and_completion() -> None:
@@ -202,8 +209,9 @@ def test_sim_movej_movel_tool_frame_and_completion() -> None:
         assert np.max(off_line) < 1e-4
 
 
+@pytest.mark.protocol_violations("canfd speed")  # the raw 5 deg jump, sent on purpose
 def test_sim_canfd_rule_stop_and_pause() -> None:
-    cfg = ArmSimConfig(q_initial=Q_A, speed_factor=1.0, canfd_feedback=True)
+    cfg = ArmSimConfig(q_initial=Q_A, speed_factor=1.0, generation=2)  # joint_state replies
     with ArmSimServer(config=cfg) as sim, RM65Client(*sim.address) as cl:
         cl.begin_canfd(Q_A)
         with pytest.raises(CommandValidationError, match="speed"):
@@ -305,3 +313,69 @@ def test_udp_realtime_push_from_the_simulator() -> None:
             with pytest.raises(ReplyTimeout, match="stopped"):
                 rx.latest()
             assert rx.bad == 0
+
+
+@pytest.mark.protocol_violations("no reply to 'get_current_arm_state'")  # garbage instead
+def test_garbage_from_the_arm_is_a_malformed_reply_not_a_timeout() -> None:
+    from facewash.hardware.client import MalformedReply
+
+    fault = Fault("garbage", command="get_current_arm_state")
+    with ArmSimServer(config=ArmSimConfig(q_initial=Q_A), faults=[fault]) as sim:
+        with RM65Client(*sim.address, timeout=5.0) as cl:
+            with pytest.raises(MalformedReply, match="malformed reply .*get_current_arm_state"):
+                cl.get_current_arm_state()
+            assert cl.get_arm_power_state()  # the link still works
+
+
+def test_command_keyed_query_reply_is_accepted() -> None:
+    with ArmSimServer(config=ArmSimConfig(q_initial=Q_A, command_keyed=True)) as sim:
+        with RM65Client(*sim.address) as cl:
+            assert cl.get_arm_power_state() is True
+        tx = [e["msg"] for e in sim.log.events if e["dir"] == "tx"]
+        assert {"command": "get_arm_power_state", "power_state": 1} in tx
+
+
+@pytest.mark.protocol_violations("'get_nothing' unknown to the controller")  # on purpose
+def test_command_keyed_failure_to_a_query_is_an_error() -> None:
+    with ArmSimServer(config=ArmSimConfig(q_initial=Q_A)) as sim, RM65Client(*sim.address) as cl:
+        with pytest.raises(ArmErrorReply, match="unknown command"):
+            cl.request({"command": "get_nothing"}, "nothing")
+
+
+@pytest.mark.parametrize(("model", "generation"), [("6F", 3), ("B", 3), ("6F", 2)])
+def test_identify_reads_model_firmware_and_dh(model: str, generation: int) -> None:
+    from facewash.hardware.arm_check import identify, kinematics_differences
+    from facewash.hardware.arm_models import model_by_name
+
+    cfg = ArmSimConfig(q_initial=Q_A, model=model, generation=generation)
+    with ArmSimServer(config=cfg) as sim, RM65Client(*sim.address) as cl:
+        ident = identify(cl)
+        assert ident.model == model_by_name(model) and ident.generation == generation
+        assert ident.firmware == "V1.6.1"
+        diffs = kinematics_differences(ident)
+        if generation == 3:
+            assert ident.product == f"RM65-{model}I"
+            assert ident.mdh[5, 2] == pytest.approx(model_by_name(model).d6, abs=1e-9)
+            assert np.allclose(ident.mdh[:5], rm65.MDH[:5], atol=1e-9)
+            cl.set_realtime_push("127.0.0.1", 9999, enable=False)
+            sent = cl.log.events[-2]["msg"] if cl.log.events else None
+            push = [m for m in sim.commands("set_realtime_push")][-1]
+            # the SDK's rule: force_coordinate only for an arm with a force sensor
+            assert ("force_coordinate" in push) == (model == "6F"), (push, sent)
+        else:
+            assert ident.mdh is None and sim.commands("get_arm_software_version")
+        assert (diffs == []) == (model == "6F")
+        if model == "B":
+            assert "joint_6 d 144.000 mm (arm) vs 172.500 mm (plan)" in diffs
+
+
+def test_state_queries_keep_their_spacing() -> None:
+    with ArmSimServer(config=ArmSimConfig(q_initial=Q_A)) as sim:
+        with RM65Client(*sim.address, state_spacing=0.025) as cl:
+            for _ in range(4):
+                cl.get_current_arm_state()
+                cl.get_joint_degree()
+                cl.get_arm_power_state()  # not a state query: not spaced
+            released = [t for g, t in cl.query_releases if g == "state"]
+    # the client releases each state query >= 25 ms after the previous one (it sleeps)
+    assert len(released) == 8 and np.min(np.diff(released)) >= 0.025

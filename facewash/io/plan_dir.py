@@ -2,7 +2,8 @@
 
 ``write_plan_dir`` writes face.ply, landmarks.json, regions.json + regions/*.ply, one
 ``trajectories/NAME.csv`` per planned region and plan.json (format, version, method, the
-planning ``parameters``, the full effective ``config`` of all three stages, tool, capture hash,
+planning ``parameters`` (flat, under the names they always had), the full effective
+``config`` of all three stages (nested by section), tool, capture hash,
 head model, per-region metrics, validity, timings and ``files``: relative path -> SHA-256 of
 every other file written). See ``shared/spec/formats.md`` and :mod:`facewash.io.plan_io`.
 Units: m, rad, s; every pose and point in the arm base {B}.
@@ -100,7 +101,7 @@ def write_plan_dir(
         "software": "facewash",
         "method": result.method,
         "frame": "base",
-        "parameters": cfg.to_json(),
+        "parameters": cfg.flat_parameters(),
         "config": config,
         "tool": {
             "T_flange_tool": cfg.tool.X_ET().tolist(),
