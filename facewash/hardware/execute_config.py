@@ -111,7 +111,7 @@ class ExecuteConfig:
     via_poses: tuple[tuple[float, ...], ...] = ((0.0, 0.0, 0.0, 0.0, 0.0, 0.0),)
     allow_model: str | None = None
     clear_error: bool = False
-    require_digest: bool = False
+    require_digest: bool = True
     state_spacing: float = 0.020
     force_spacing: float = 0.050
     touch_band: float = 0.003

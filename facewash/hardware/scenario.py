@@ -49,7 +49,7 @@ class ExecuteScenario:
     # the user's explicit step: clear a latched arm error before moving
     clear_error: bool = False
     # refuse a plan without plan.sha256
-    require_digest: bool = False
+    require_digest: bool = True
     # movej speed ratio (%) of the approach to each region
     approach_speed: float = 10.0
     # bound on every reply, s

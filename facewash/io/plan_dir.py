@@ -87,11 +87,16 @@ def write_plan_dir(
     capture_json: Path | None,
     timings: dict[str, float],
     config: dict[str, Any] | None = None,
+    X_EC: np.ndarray | None = None,
 ) -> list[Path]:
     """Write the plan folder ``out`` (already checked empty); returns the files written.
     ``config``: the full effective configuration (:func:`facewash.config.config_to_dict`),
-    embedded as plan.json ``config`` so that ``--config plan.json`` plans the same again."""
+    embedded as plan.json ``config`` so that ``--config plan.json`` plans the same again;
+    ``X_EC``: the hand-eye transform the plan used (camera in flange, 4x4, m), written as
+    ``T_flange_camera``. Last, ``plan.sha256`` (the digest of plan.json, which ``files``
+    cannot cover) is written beside plan.json."""
     from facewash import __version__
+    from facewash.io.plan_digest import write_plan_digest
 
     out.mkdir(parents=True, exist_ok=True)
     written = _write_data_files(out, result, recon, regions)
@@ -115,6 +120,7 @@ def write_plan_dir(
             "sha256": sha256_file(capture_json) if capture_json is not None else None,
         },
         "head_model": _head_model_entry(cfg, result),
+        "T_flange_camera": None if X_EC is None else np.asarray(X_EC, dtype=float).tolist(),
         "regions": {k: region_entry(rp) for k, rp in result.regions.items()},
         "valid": bool(result.valid),
         "timings": timings,
@@ -122,4 +128,6 @@ def write_plan_dir(
         "files": hash_files(out, written),
     }
     written.append(write_plan_json(out / "plan.json", doc))
+    (out / "plan.sha256").unlink(missing_ok=True)  # stale once plan.json is (re)written
+    written.append(write_plan_digest(out))
     return written

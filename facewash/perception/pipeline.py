@@ -632,25 +632,26 @@ def _cli_config(args: Any) -> ReconConfig:
 
 
 def reconstruct_from_cli(args: Any) -> int:
-    """``facewash reconstruct CAPTURE --out DIR [--registration model|chain|arm]``."""
-    from facewash.io.capture import ensure_empty_dir
-    from facewash.io.recon_io import ReconIOError, save_reconstruction
+    """``facewash reconstruct CAPTURE --out DIR [--registration model|chain|arm]``: written
+    whole or not at all (a staging folder renamed into place; nothing left on failure)."""
+    from facewash.io.recon_io import save_reconstruction
     from facewash.io.recording import expand_recording, is_recording_capture
+    from facewash.io.staging import check_target, staged_dir
 
     out = Path(args.out)
     recording = is_recording_capture(args.capture)
+    cfg = _cli_config(args)  # a bad --config or --set is refused before any work
     if not recording:
         cap = load_capture(args.capture)  # validate the input before touching the output
-    try:
-        ensure_empty_dir(out, "reconstruction", overwrite=getattr(args, "overwrite", False))
-    except FileExistsError as e:
-        raise ReconIOError(str(e)) from None
-    if recording:  # the format's extension: expand the recording into OUT/capture first
-        print(f"expanding the RealSense recording of {args.capture} into {out / 'capture'}")
-        cap = load_capture(expand_recording(args.capture, out / "capture"))
-    cfg = _cli_config(args)
-    recon = reconstruct(cap, cfg, progress=True)
-    save_reconstruction(recon, out, overwrite=True)
+    check_target(out, "reconstruction")
+    with staged_dir(out, "reconstruction") as tmp:
+        if recording:  # the format's extension: expand the recording into OUT/capture first
+            print(f"expanding the RealSense recording of {args.capture} into {out / 'capture'}")
+            cap = load_capture(expand_recording(args.capture, tmp / "capture"))
+        recon = reconstruct(cap, cfg, progress=True)
+        if recording:  # the capture's final place, not the staging folder's
+            recon.info["capture"] = str(out / "capture")
+        save_reconstruction(recon, tmp, overwrite=True)
     print(summarize_reports(recon.frame_reports))
     print(
         f"cloud: {len(recon.points_B)} points; landmarks located: "

@@ -34,6 +34,7 @@ import numpy as np
 
 from facewash.io.capture import Capture, ensure_empty_dir, load_capture
 from facewash.io.plan_dir import write_plan_dir
+from facewash.io.staging import staged_dir
 from facewash.perception.config import ReconConfig
 from facewash.planning.clearance import CloudClearanceChecker
 from facewash.planning.config import METHODS, PlanConfig, PlanningError
@@ -321,10 +322,14 @@ def plan(
     timings["plan"] = time.perf_counter() - t2
     timings["total"] = time.perf_counter() - t0
     result.info["timings"] = timings
-    out = ensure_empty_dir(out, "plan", overwrite)
     effective = {"reconstruction": rcfg, "regions": scfg, "planning": cfg}
     doc = {k: json.loads(json.dumps(asdict(v))) for k, v in effective.items()}
-    write_plan_dir(out, result, recon, fr, cfg, cap.json_path, timings, config=doc)
+    if overwrite:  # the caller asked for files to be replaced one by one
+        out = ensure_empty_dir(out, "plan", overwrite)
+        write_plan_dir(out, result, recon, fr, cfg, cap.json_path, timings, doc, X_EC)
+    else:  # whole or not at all: a staging folder renamed into place when complete
+        with staged_dir(out, "plan") as tmp:
+            write_plan_dir(tmp, result, recon, fr, cfg, cap.json_path, timings, doc, X_EC)
     result.out_dir = out
     return result
 

@@ -216,7 +216,6 @@ def segment(recon: Reconstruction, config: RegionConfig | None = None) -> FaceRe
 def regions_from_cli(args: argparse.Namespace) -> int:
     """``facewash regions RECON_DIR [--out DIR] [--overwrite]``: load the reconstruction, segment,
     write regions.json, regions/*.ply and the images; print the feature table."""
-    from facewash.io.regions_io import write_regions
     from facewash.regions.merge import comparison_table
 
     try:
@@ -232,13 +231,7 @@ def regions_from_cli(args: argparse.Namespace) -> int:
     cfg = load_config(getattr(args, "config", None), getattr(args, "set", None)).regions
     regions = segment(recon, cfg)
     out = Path(args.out) if args.out is not None else recon_dir
-    written = write_regions(
-        regions,
-        recon,
-        out,
-        overwrite=bool(getattr(args, "overwrite", False)),
-        allow_existing_dir=args.out is None,
-    )
+    written = _write_whole(regions, recon, out, into_existing=args.out is None)
     print(comparison_table(regions.anatomical, regions.thresholds))
     print(
         f"complexity: anatomical (16) {regions.complexity['anatomical']:.2f}, "
@@ -248,3 +241,37 @@ def regions_from_cli(args: argparse.Namespace) -> int:
         print(f"warning: {w}")
     print(f"wrote {len(written)} files to {out}")
     return 0
+
+
+def _write_whole(regions: FaceRegions, recon: Any, out: Path, into_existing: bool) -> list[Path]:
+    """Write the regions whole or not at all: into a staging folder, then renamed into place
+    (a new ``out``), or, ``into_existing`` (the reconstruction folder), moved in entry by
+    entry once everything is written; refused, the folder untouched, if one would replace a
+    file."""
+    import os
+    import shutil
+    import tempfile
+
+    from facewash.io.regions_io import RegionsOutputError, write_regions
+    from facewash.io.staging import check_target, staged_dir
+
+    if not into_existing:
+        check_target(out, "regions")
+        with staged_dir(out, "regions") as tmp:
+            written = write_regions(regions, recon, tmp)
+        return [out / p.relative_to(tmp) for p in written]
+    tmp = Path(tempfile.mkdtemp(prefix=".regions.partial-", dir=out.parent))
+    try:
+        written = write_regions(regions, recon, tmp)
+        entries = sorted(tmp.iterdir())
+        clash = [e.name for e in entries if (out / e.name).exists()]
+        if clash:
+            raise RegionsOutputError(
+                f"{out}: refusing to write regions ({out / clash[0]} exists); "
+                "choose an empty --out folder"
+            )
+        for e in entries:
+            os.replace(e, out / e.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return [out / p.relative_to(tmp) for p in written]
