@@ -275,3 +275,48 @@ def test_truth_roundtrip_and_errors(cap):
     (cap / "truth.json").unlink()
     with pytest.raises(CaptureError, match="truth.json.*missing"):
         load_truth(cap)
+
+
+def test_image_paths_that_leave_the_capture_are_refused(cap, tmp_path):
+    import json
+
+    doc = json.loads((cap / "capture.json").read_text())
+    outside = tmp_path / "elsewhere.png"
+    outside.write_bytes((cap / doc["frames"][0]["color"]).read_bytes())
+    for bad in ("../elsewhere.png", str(outside)):
+        doc["frames"][0]["color"] = bad
+        (cap / "capture.json").write_text(json.dumps(doc))
+        with pytest.raises(CaptureError, match=r"frames\[0\]\.color: path .* leaves the capture"):
+            load_capture(cap)
+
+
+def test_a_link_to_a_device_is_refused_naming_it(cap):
+    link = cap / "depth" / "000001.png"
+    link.unlink()
+    link.symlink_to("/dev/zero")
+    with pytest.raises(
+        CaptureError, match=r"frames\[1\]\.depth: .* not a regular file .*/dev/zero"
+    ):
+        load_capture(cap)
+
+
+def test_implausible_intrinsics_and_motionless_poses_are_refused(cap):
+    import json
+
+    doc = json.loads((cap / "capture.json").read_text())
+    good = json.dumps(doc)
+    doc["camera"]["fx"] *= 10
+    (cap / "capture.json").write_text(json.dumps(doc))
+    with pytest.raises(CaptureError, match=r"camera\.fx=.* field of view"):
+        load_capture(cap)
+    doc = json.loads(good)
+    doc["camera"]["cx"] = -5.0
+    (cap / "capture.json").write_text(json.dumps(doc))
+    with pytest.raises(CaptureError, match=r"camera\.cx=-5\.0 px lies outside"):
+        load_capture(cap)
+    doc = json.loads(good)
+    for fr in doc["frames"]:
+        fr["T_base_flange"] = doc["frames"][0]["T_base_flange"]
+    (cap / "capture.json").write_text(json.dumps(doc))
+    with pytest.raises(CaptureError, match=r"T_base_flange: all .* same flange pose"):
+        load_capture(cap)

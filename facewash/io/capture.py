@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -236,6 +237,57 @@ def _parse_camera(raw: dict[str, Any], jpath: Path) -> CameraIntrinsics:
     )
 
 
+def _inside(root: Path, rel: str, where: str, key: str) -> Path:
+    """The image file ``rel`` of a frame: a path relative to the capture folder ``root`` that
+    stays inside it (no absolute path, no ``..`` out of it; a symbolic link placed in the
+    folder is the user's own and may point anywhere) and names a regular file."""
+    parts = Path(os.path.normpath(rel)).parts
+    if Path(rel).is_absolute() or (parts and parts[0] == ".."):
+        raise CaptureError(
+            f"{where}: path {rel!r} leaves the capture folder {root} (image paths are "
+            "relative to capture.json and stay inside its folder)"
+        )
+    p = root / rel
+    if not p.exists():
+        raise CaptureError(f"{where}: {key} image {p} does not exist")
+    if not p.is_file():
+        target = f" (a link to {p.resolve()})" if p.is_symlink() else ""
+        raise CaptureError(f"{where}: {key} image {p} is not a regular file{target}")
+    return p
+
+
+def _check_plausible_camera(cam: CameraIntrinsics, jpath: Path) -> None:
+    """Refuse intrinsics that disagree with the image size: a principal point outside the
+    image, or a field of view no RGB-D camera has (20-150 deg; the D435's colour ~69 deg)."""
+    for name, c, size in (("cx", cam.cx, cam.width), ("cy", cam.cy, cam.height)):
+        if not (0.0 <= c <= size - 1):
+            raise CaptureError(
+                f"{jpath}: camera.{name}={c} px lies outside the {cam.width}x{cam.height} image"
+            )
+    for name, f, size in (("fx", cam.fx, cam.width), ("fy", cam.fy, cam.height)):
+        fov = math.degrees(2.0 * math.atan(size / (2.0 * f)))
+        if not (20.0 <= fov <= 150.0):
+            raise CaptureError(
+                f"{jpath}: camera.{name}={f} px gives a {fov:.0f} deg field of view over "
+                f"{size} px (expected 20-150 deg): check the intrinsics against the images"
+            )
+
+
+def _check_poses_move(frames: list[CaptureFrame], jpath: Path) -> None:
+    """Refuse a capture whose reported flange poses do not move (a surround capture spans
+    tens of centimetres): every frames[i].T_base_flange within 1 mm / 0.5 deg of frame 0."""
+    X0 = frames[0].X_BE
+    for f in frames[1:]:
+        d = float(np.linalg.norm(f.X_BE[:3, 3] - X0[:3, 3]))
+        c = float(np.clip((np.trace(X0[:3, :3].T @ f.X_BE[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
+        if d > 0.001 or math.degrees(math.acos(c)) > 0.5:
+            return
+    raise CaptureError(
+        f"{jpath}: frames[*].T_base_flange: all {len(frames)} frames report the same flange "
+        "pose; a surround capture moves the camera around the face (are the poses recorded?)"
+    )
+
+
 def _parse_frame(
     fr: Any, i: int, root: Path, where: str, t_prev: float, anchors: dict[str, int]
 ) -> CaptureFrame:
@@ -246,10 +298,8 @@ def _parse_frame(
     for key in ("color", "depth"):
         if not isinstance(fr.get(key), str):
             raise CaptureError(f"{where}: missing image path '{key}'")
-    color_path, depth_path = root / fr["color"], root / fr["depth"]
-    for key, p in (("color", color_path), ("depth", depth_path)):
-        if not p.is_file():
-            raise CaptureError(f"{where}: {key} image {p} does not exist")
+    color_path = _inside(root, fr["color"], f"{where}.color", "color")
+    depth_path = _inside(root, fr["depth"], f"{where}.depth", "depth")
     t = _number(fr, "t", where)
     if t < t_prev:
         raise CaptureError(f"{where}: time 't'={t} goes backwards (frames must be in order)")
@@ -306,11 +356,14 @@ def load_capture(path: str | Path, check_images: bool = True) -> Capture:
     root, jpath, raw = _read_capture_json(Path(path))
     # The camera and the hand-eye transform.
     camera = _parse_camera(raw, jpath)
+    _check_plausible_camera(camera, jpath)
     if "T_flange_camera" not in raw:
         raise CaptureError(f"{jpath}: missing field 'T_flange_camera' (the hand-eye transform)")
     X_EC = _pose(raw["T_flange_camera"], f"{jpath}: T_flange_camera")
     # The frames.
     frames = _parse_frames(raw, root, jpath)
+    if len(frames) > 1:
+        _check_poses_move(frames, jpath)
     capture = Capture(root=root, camera=camera, X_EC=X_EC, frames=frames, raw=raw)
     # Every image's size and bit depth.
     if check_images:

@@ -59,6 +59,21 @@ __all__ = [
 ]
 
 
+def _no_depth_reason(depth_m: np.ndarray, intr: CameraIntrinsics, config: ReconConfig) -> str:
+    """Why the front anchor's depth has no face in range: no data at all, or depths whose
+    scale disagrees with the expected range (camera.depth_scale)."""
+    valid = depth_m[np.isfinite(depth_m) & (depth_m > 0)]
+    rng = f"[{config.depth_min}, {config.depth_max}] m"
+    if valid.size == 0:
+        return "front anchor depth image: no depth data at all (every pixel 0)"
+    med = float(np.median(valid))
+    return (
+        f"front anchor depth image: no depth within {rng} in the image centre (median "
+        f"{med:.3g} m with camera.depth_scale={intr.depth_scale} m/unit): check "
+        "camera.depth_scale in capture.json"
+    )
+
+
 def estimate_head_center(
     depth_m: np.ndarray,
     intr: CameraIntrinsics,
@@ -85,7 +100,7 @@ def estimate_head_center(
     win = depth_m[h // 3 : 2 * h // 3, w // 3 : 2 * w // 3]
     z = win[np.isfinite(win) & (win > config.depth_min) & (win < config.depth_max)]
     if z.size == 0:
-        raise ValueError("estimate_head_center: no depth in the centre of the front anchor image")
+        raise ValueError(_no_depth_reason(depth_m, intr, config))
     d_face = float(np.percentile(z, 10))
     ray = pixel_rays(intr, np.array([(w - 1) / 2]), np.array([(h - 1) / 2]))[0]
     p = ray * d_face + ray / np.linalg.norm(ray) * config.head_depth_offset
@@ -553,9 +568,16 @@ def reconstruct(
     faces = _detect_anchor_faces(cap, cfg)
     # The head centre in {B} from the front anchor: the crop sphere of every frame.
     front = cap.anchors()["front"]
-    p_B_head = estimate_head_center(
-        cap.load_depth(front), cap.camera, front.X_BE @ cap.X_EC, faces.landmarks_px["front"], cfg
-    )
+    try:
+        p_B_head = estimate_head_center(
+            cap.load_depth(front),
+            cap.camera,
+            front.X_BE @ cap.X_EC,
+            faces.landmarks_px["front"],
+            cfg,
+        )
+    except ValueError as e:  # name the frame and its file
+        raise ValueError(f"{front.depth_path} (frames[{front.index}], front anchor): {e}") from None
     # Register and fuse every frame into the model frame {W}.
     fuser = _fuse_frames(cap, faces, p_B_head, cfg, progress)
     t_fuse = time.perf_counter() - t_start
