@@ -64,6 +64,17 @@ def test_arm_sim_and_execute_from_the_command_line(tmp_path: Path, capsys) -> No
         assert "periode" in capsys.readouterr().err
         logs = sorted(plan.glob("session_*.jsonl"))
         assert len(logs) == 3
+        # every run's effective scenario beside its log; fed back, it is the same scenario
+        from facewash.hardware.scenario import load_scenario
+
+        saved = sorted(plan.glob("session_*.scenario.yaml"))
+        assert len(saved) == 3
+        last = load_scenario(saved[-1])
+        assert last.regions == ["nasal"] and last.arm == arm and last.period == 0.01
+        assert main(["execute", "--scenario", str(saved[-1])]) == 0
+        again = sorted(plan.glob("session_*.scenario.yaml"))[-1]
+        assert load_scenario(again) == last
+        logs = logs[:3]
         sent = [e["msg"]["command"] for e in read_log(logs[1]) if e["dir"] == "tx"]
         # the measured start pose, then the plan's 101 frames
         assert sent.count("movej_canfd") == 102 and "set_manual_tool_frame" in sent

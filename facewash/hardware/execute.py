@@ -436,13 +436,16 @@ def execute_plan(
 
 def execute_from_cli(args: argparse.Namespace) -> int:
     """``facewash execute PLAN --arm HOST:PORT [--scenario FILE.yaml] [--regions a,b] [--move]``:
-    the scenario file first, then every flag given on the command line overrides it."""
-    from facewash.hardware.scenario import scenario_from_cli
+    the scenario file first, then every flag given on the command line overrides it; the
+    effective scenario is written beside the session log (``session_*.scenario.yaml``)."""
+    from facewash.hardware.scenario import save_scenario, scenario_from_cli
 
     sc = scenario_from_cli(args)
     host, port = parse_host_port(sc.arm)
     report = execute_plan(
         Path(sc.plan), host, port, regions=sc.regions, move=sc.move, config=sc.execute_config()
     )
+    # the effective scenario beside the session log: --scenario of it runs the same again
+    save_scenario(sc, report.log_path.with_suffix(".scenario.yaml"))
     print(report.summary())
     return 0 if report.ok else 1

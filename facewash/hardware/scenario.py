@@ -21,7 +21,13 @@ from pathlib import Path
 
 from facewash.hardware.execute_config import ExecuteConfig
 
-__all__ = ["ScenarioError", "ExecuteScenario", "load_scenario", "scenario_from_cli"]
+__all__ = [
+    "ScenarioError",
+    "ExecuteScenario",
+    "load_scenario",
+    "save_scenario",
+    "scenario_from_cli",
+]
 
 
 class ScenarioError(ValueError):
@@ -98,6 +104,16 @@ def load_scenario(path: Path) -> ExecuteScenario:
         return yaml_load_typed(schema=ExecuteScenario, filename=str(path))
     except (RuntimeError, ValueError, TypeError) as e:
         raise ScenarioError(f"{path}: {e}") from e
+
+
+def save_scenario(sc: ExecuteScenario, path: Path) -> Path:
+    """Write ``sc`` as a scenario file that :func:`load_scenario` reads back equal (execute
+    writes the effective scenario of every run beside its session log)."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    path = Path(path)
+    yaml_dump_typed(sc, filename=str(path))
+    return path
 
 
 def _regions(text: str) -> list[str]:
