@@ -57,14 +57,14 @@ def _capture(work: Path, name: str, seed: int, yaw: float | None, n: int) -> Pat
 
 def _evaluate(cap_dir: Path) -> list[tuple]:
     from facewash.io.capture import load_capture, load_truth
-    from facewash.perception.config import ReconConfig
+    from facewash.perception.config import ReconConfig, RegistrationConfig
     from facewash.perception.evaluate import cloud_distance_to_mesh
     from facewash.perception.handeye import solve_robot_world_hand_eye
     from facewash.perception.pipeline import reconstruct
     from facewash.robot.transforms import invert, rotation_angle, transform_points
 
     cap, truth = load_capture(cap_dir), load_truth(cap_dir)
-    rec = reconstruct(cap, ReconConfig(anchoring="front"))
+    rec = reconstruct(cap, ReconConfig(registration=RegistrationConfig(anchoring="front")))
     X_EC_true = np.array(truth.raw["T_flange_camera_true"], float)
     X_BW_f = np.array(rec.info["X_BW"])
     drop = set(rec.info["frames_dropped"])

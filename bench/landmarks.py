@@ -138,7 +138,7 @@ def capture_tables(cap_dir: Path, name: str, step: int) -> tuple[list[str], list
 
     from facewash.io.capture import load_capture, load_truth
     from facewash.perception import facemesh
-    from facewash.perception.config import ReconConfig
+    from facewash.perception.config import LandmarkConfig, ReconConfig
     from facewash.perception.evaluate import evaluate, true_camera_poses
     from facewash.perception.pipeline import reconstruct
     from facewash.perception.rgbd import project
@@ -179,7 +179,7 @@ def capture_tables(cap_dir: Path, name: str, step: int) -> tuple[list[str], list
             warnings.simplefilter("ignore", RuntimeWarning)  # landmarks no view faces
             p_med = np.nanmedian(np.where(good[..., None], P, np.nan), axis=0)
         # the pipeline, and its error without the model's rigid placement error
-        recon = reconstruct(cap, ReconConfig(face_flip_average=flip))
+        recon = reconstruct(cap, ReconConfig(landmarks=LandmarkConfig(face_flip_average=flip)))
         ev = evaluate(recon, truth)
         tgt = mesh.sample_points_uniformly(200_000)
         tgt.points = o3d.utility.Vector3dVector(

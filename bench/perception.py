@@ -58,13 +58,13 @@ def _simulate(work: Path, name: str, X_BH: np.ndarray, seed: int, n: int) -> Pat
 
 def _run(cap_dir: Path, registration: str) -> dict:
     from facewash.io.capture import load_capture, load_truth
-    from facewash.perception.config import ReconConfig
+    from facewash.perception.config import ReconConfig, RegistrationConfig
     from facewash.perception.evaluate import evaluate
     from facewash.perception.pipeline import reconstruct
 
     cap = load_capture(cap_dir)
     t0 = time.perf_counter()
-    recon = reconstruct(cap, ReconConfig(registration=registration))
+    recon = reconstruct(cap, ReconConfig(registration=RegistrationConfig(method=registration)))
     total = time.perf_counter() - t0
     ev = evaluate(recon, load_truth(cap_dir))
     ms = np.median([r["time"] for r in recon.frame_reports]) * 1e3
@@ -92,9 +92,9 @@ def _run(cap_dir: Path, registration: str) -> dict:
 _CHILD = """
 import json, resource, sys, time
 from facewash.perception.pipeline import reconstruct
-from facewash.perception.config import ReconConfig
+from facewash.perception.config import ReconConfig, RegistrationConfig
 t = time.perf_counter()
-r = reconstruct(sys.argv[1], ReconConfig(registration=sys.argv[2]))
+r = reconstruct(sys.argv[1], ReconConfig(registration=RegistrationConfig(method=sys.argv[2])))
 print(json.dumps({"rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
                   "total_s": time.perf_counter() - t, "points": len(r.points_B)}))
 """

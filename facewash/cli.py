@@ -103,7 +103,7 @@ def _add_reconstruct(sub: argparse._SubParsersAction) -> None:
         choices=["model", "chain", "arm"],
         default=None,
         help="frame-to-model ICP (default), the method's frame-to-frame chain, or arm poses "
-        "only (overrides the config's reconstruction.registration)",
+        "only (overrides the config's reconstruction.registration.method)",
     )
     _add_config_options(p)
     p.set_defaults(func=_cmd_reconstruct)

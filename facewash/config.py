@@ -6,7 +6,7 @@
 gives any subset of the fields; command-line overrides ``section.field=value`` go on top:
 
     reconstruction:
-      registration: chain
+      registration: {method: chain}
     planning:
       timing: {qd_scale: 0.4}
       collision: {clearance: 0.012}

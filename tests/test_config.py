@@ -30,7 +30,7 @@ def test_a_saved_config_loads_back_equal(tmp_path):
         [
             "planning.timing.qd_scale=0.4",
             "planning.attitude.max_tilt=0.5",
-            "reconstruction.registration=chain",
+            "reconstruction.registration.method=chain",
             "regions.min_landmarks=100",
         ],
     )

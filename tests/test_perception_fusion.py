@@ -14,7 +14,12 @@ import pytest
 
 from facewash.io.capture import load_capture, load_truth
 from facewash.io.recon_io import ReconIOError, load_reconstruction, save_reconstruction
-from facewash.perception.config import ReconConfig, ReconConfigError
+from facewash.perception.config import (
+    FusionConfig,
+    ReconConfig,
+    ReconConfigError,
+    RegistrationConfig,
+)
 from facewash.perception.evaluate import evaluate, true_camera_poses
 from facewash.perception.fusion import VoxelAccumulator
 from facewash.perception.handeye import solve_robot_world_hand_eye
@@ -34,7 +39,7 @@ def synth_dir(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def recon_model(synth_dir):
-    return reconstruct(synth_dir, ReconConfig(registration="model"))
+    return reconstruct(synth_dir, ReconConfig(registration=RegistrationConfig(method="model")))
 
 
 def _cam_errors(recon, truth):
@@ -128,8 +133,10 @@ def test_normals_point_outward(recon_model):
 def test_model_beats_chain_and_arm(synth_dir, recon_model):
     truth = load_truth(synth_dir)
     cap = load_capture(synth_dir)
-    chain = reconstruct(cap, ReconConfig(registration="chain", anchoring="front"))
-    arm = reconstruct(cap, ReconConfig(registration="arm"))
+    chain = reconstruct(
+        cap, ReconConfig(registration=RegistrationConfig(method="chain", anchoring="front"))
+    )
+    arm = reconstruct(cap, ReconConfig(registration=RegistrationConfig(method="arm")))
     rms = {
         k: evaluate(r, truth)["cloud"]["rms"]
         for k, r in (("model", recon_model), ("chain", chain), ("arm", arm))
@@ -211,9 +218,9 @@ def test_recon_roundtrip_and_refuses_nonempty(recon_model, tmp_path):
 
 def test_config_rejects_bad_values():
     with pytest.raises(ReconConfigError, match="registration"):
-        ReconConfig(registration="icp")
+        RegistrationConfig(method="icp")
     with pytest.raises(ReconConfigError, match="voxel_size"):
-        ReconConfig(voxel_size=0.0)
+        FusionConfig(voxel_size=0.0)
 
 
 def test_face_oval_constant_matches_mediapipe():

@@ -63,11 +63,13 @@ def test_accuracy_against_truth(sim_capture, recon_dir):
 
 
 def test_model_beats_arm_only(sim_capture, recon_dir):
-    from facewash.perception.config import ReconConfig
+    from facewash.perception.config import ReconConfig, RegistrationConfig
     from facewash.perception.pipeline import reconstruct
 
     truth = load_truth(sim_capture)
-    arm = evaluate(reconstruct(sim_capture, ReconConfig(registration="arm")), truth)
+    arm = evaluate(
+        reconstruct(sim_capture, ReconConfig(registration=RegistrationConfig(method="arm"))), truth
+    )
     model = evaluate(load_reconstruction(recon_dir), truth)
     assert model["cloud"]["rms"] < arm["cloud"]["rms"]
     assert model["landmarks"]["median"] < arm["landmarks"]["median"]
@@ -93,5 +95,5 @@ def test_cli_registration_flag(sim_capture, tmp_path):
     out = tmp_path / "arm"
     assert main(["reconstruct", str(sim_capture), "--out", str(out), "--registration", "arm"]) == 0
     doc = json.loads((out / "reconstruction.json").read_text())
-    assert doc["info"]["config"]["registration"] == "arm"
+    assert doc["info"]["config"]["registration"]["method"] == "arm"
     assert all(r["reason"] in ("reference", "arm") for r in doc["frame_reports"])

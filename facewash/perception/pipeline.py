@@ -63,7 +63,7 @@ def _no_depth_reason(depth_m: np.ndarray, intr: CameraIntrinsics, config: ReconC
     """Why the front anchor's depth has no face in range: no data at all, or depths whose
     scale disagrees with the expected range (camera.depth_scale)."""
     valid = depth_m[np.isfinite(depth_m) & (depth_m > 0)]
-    rng = f"[{config.depth_min}, {config.depth_max}] m"
+    rng = f"[{config.cropping.depth_min}, {config.cropping.depth_max}] m"
     if valid.size == 0:
         return "front anchor depth image: no depth data at all (every pixel 0)"
     med = float(np.median(valid))
@@ -90,20 +90,22 @@ def estimate_head_center(
         uv = np.round(landmarks_px).astype(int)
         inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
         z = depth_m[uv[inside, 1], uv[inside, 0]]
-        z = z[np.isfinite(z) & (z > config.depth_min) & (z < config.depth_max)]
+        z = z[np.isfinite(z) & (z > config.cropping.depth_min) & (z < config.cropping.depth_max)]
         if z.size >= 20:
             c = landmarks_px[inside].mean(axis=0)
             d_face = float(np.median(z))
             ray = pixel_rays(intr, c[:1], c[1:])[0]
-            p = ray * d_face + ray / np.linalg.norm(ray) * config.head_depth_offset
+            p = ray * d_face + ray / np.linalg.norm(ray) * config.cropping.head_depth_offset
             return transform_points(X_BC, p[None])[0]
     win = depth_m[h // 3 : 2 * h // 3, w // 3 : 2 * w // 3]
-    z = win[np.isfinite(win) & (win > config.depth_min) & (win < config.depth_max)]
+    z = win[
+        np.isfinite(win) & (win > config.cropping.depth_min) & (win < config.cropping.depth_max)
+    ]
     if z.size == 0:
         raise ValueError(_no_depth_reason(depth_m, intr, config))
     d_face = float(np.percentile(z, 10))
     ray = pixel_rays(intr, np.array([(w - 1) / 2]), np.array([(h - 1) / 2]))[0]
-    p = ray * d_face + ray / np.linalg.norm(ray) * config.head_depth_offset
+    p = ray * d_face + ray / np.linalg.norm(ray) * config.cropping.head_depth_offset
     return transform_points(X_BC, p[None])[0]
 
 
@@ -128,16 +130,23 @@ def prepare_frame(
 ) -> FrameCloud:
     """Back-project, crop (depth range + head sphere around ``p_B_head`` in {B}, using the
     prior camera pose ``X_BC_prior``) and bin one frame (see ``rgbd.binned_cloud``)."""
-    if config.edge_jump > 0:
+    if config.cropping.edge_jump > 0:
         depth_m = np.where(
-            depth_edge_mask(depth_m, config.edge_jump, config.edge_dilate_px), np.nan, depth_m
+            depth_edge_mask(depth_m, config.cropping.edge_jump, config.cropping.edge_dilate_px),
+            np.nan,
+            depth_m,
         )
     pts, cols, idx = backproject(
-        depth_m, intr, color, config.depth_min, config.depth_max, config.pixel_stride
+        depth_m,
+        intr,
+        color,
+        config.cropping.depth_min,
+        config.cropping.depth_max,
+        config.cropping.pixel_stride,
     )
     if p_B_head is not None and len(pts):
         p_C_head = transform_points(invert(X_BC_prior), np.asarray(p_B_head)[None])[0]
-        keep = crop_sphere(pts, p_C_head, config.head_radius)
+        keep = crop_sphere(pts, p_C_head, config.cropping.head_radius)
         pts, idx = pts[keep], idx[keep]
         cols = None if cols is None else cols[keep]
     if cols is None:
@@ -145,14 +154,14 @@ def prepare_frame(
     if len(pts) < 50:
         return FrameCloud(pts, cols, np.zeros((0, 3)), np.zeros((0, 3)))
     # bin only the bounding box of the kept pixels (aligned to the bins)
-    b = config.bin_px
+    b = config.registration.bin_px
     W = depth_m.shape[1]
     u, v = idx % W, idx // W
     u0, v0 = (u.min() // b) * b, (v.min() // b) * b
     u1, v1 = u.max() + 1, v.max() + 1
     masked = np.full((v1 - v0, u1 - u0), np.nan, np.float32)
     masked[v - v0, u - u0] = depth_m.flat[idx]
-    fill = 0.5 / config.pixel_stride**2  # a strided back-projection fills fewer pixels
+    fill = 0.5 / config.cropping.pixel_stride**2  # a strided back-projection fills fewer pixels
     down, nrm = binned_cloud(masked, intr, b, min_fill=fill, offset=(u0, v0))
     return FrameCloud(pts, cols, down, nrm)
 
@@ -166,8 +175,8 @@ class Fuser:
 
     def __init__(self, config: ReconConfig) -> None:
         self.config = config
-        self.acc = VoxelAccumulator(config.voxel_size)  # the fused cloud
-        self.icp_acc = VoxelAccumulator(config.icp_voxel)  # the ICP target (with normals)
+        self.acc = VoxelAccumulator(config.fusion.voxel_size)  # the fused cloud
+        self.icp_acc = VoxelAccumulator(config.registration.voxel)  # the ICP target (with normals)
         self.X_WC: list[np.ndarray | None] = []
         self.X_BC_prior: list[np.ndarray] = []
         self.reports: list[dict[str, Any]] = []
@@ -211,10 +220,10 @@ class Fuser:
             return X_BC_prior.copy()  # reference frame
         X_W_last = self.X_WC[self._last]
         arm_rel = invert(self.X_BC_prior[self._last]) @ X_BC_prior  # X_{C_last C_i}
-        if cfg.registration == "arm":
+        if cfg.registration.method == "arm":
             rep.update(valid=True, reason="arm", fitness=np.nan, rmse=np.nan)
             return X_BC_prior.copy()
-        if cfg.registration == "chain":
+        if cfg.registration.method == "chain":
             target, X_init = self._last_cloud, arm_rel
         else:
             target, X_init = self._target, X_W_last @ arm_rel
@@ -222,15 +231,19 @@ class Fuser:
             src,
             target,
             X_init,
-            cfg.icp_max_distance,
-            cfg.icp_max_iterations,
-            cfg.icp_coarse_distance,
-            cfg.icp_robust_scale,
+            cfg.registration.max_distance,
+            cfg.registration.max_iterations,
+            cfg.registration.coarse_distance,
+            cfg.registration.robust_scale,
         )
         # "chain": cumulative, right-multiplied; "model": already in {W}.
-        X_cand = X_W_last @ res.X_TS if cfg.registration == "chain" else res.X_TS
+        X_cand = X_W_last @ res.X_TS if cfg.registration.method == "chain" else res.X_TS
         check_registration(
-            res, cfg.min_fitness, cfg.max_rmse, cfg.max_prior_translation, cfg.max_prior_rotation
+            res,
+            cfg.registration.min_fitness,
+            cfg.registration.max_rmse,
+            cfg.registration.max_prior_translation,
+            cfg.registration.max_prior_rotation,
         )
         rep.update(_icp_report(res))
         return X_cand if res.valid else None
@@ -242,14 +255,14 @@ class Fuser:
         cfg = self.config
         R, t = X[:3, :3], X[:3, 3]
         self.acc.add(fc.points_C @ R.T + t, fc.colors, camera_position=t)
-        if cfg.registration == "model":
+        if cfg.registration.method == "model":
             self.icp_acc.add(fc.down_C @ R.T + t, normals=fc.down_normals_C @ R.T)
         self._last = i
         self._last_cloud = src
         self._frames_since_sor += 1
-        if cfg.sor_every and self._frames_since_sor >= cfg.sor_every:
+        if cfg.fusion.sor_every and self._frames_since_sor >= cfg.fusion.sor_every:
             self.clean()
-        if cfg.registration == "model":
+        if cfg.registration.method == "model":
             self._target = self._model_target()
 
     def clean(self) -> None:
@@ -260,7 +273,9 @@ class Fuser:
         acc = self.icp_acc if len(self.icp_acc) else self.acc
         if len(acc):
             acc.remove(
-                remove_statistical_outliers(acc.points(), cfg.sor_neighbors, cfg.sor_std_ratio)
+                remove_statistical_outliers(
+                    acc.points(), cfg.fusion.sor_neighbors, cfg.fusion.sor_std_ratio
+                )
             )
         self._frames_since_sor = 0
 
@@ -272,7 +287,7 @@ class Fuser:
         cfg = self.config
         X_BW = np.eye(4) if X_BW is None else X_BW
         acc = self.acc
-        keep = acc.occupied(cfg.min_voxel_count)
+        keep = acc.occupied(cfg.fusion.min_voxel_count)
         if keep.sum() < 100:
             keep = acc.occupied(1)
         if keep.sum() < 4:
@@ -281,16 +296,16 @@ class Fuser:
         pts_W = acc.points(keep)
         cols = acc.colors(keep)
         view_W = acc.view_dirs(keep)
-        inl = remove_statistical_outliers(pts_W, cfg.sor_neighbors, cfg.sor_std_ratio)
+        inl = remove_statistical_outliers(pts_W, cfg.fusion.sor_neighbors, cfg.fusion.sor_std_ratio)
         pts_W, cols, view_W = pts_W[inl], cols[inl], view_W[inl]
         points_B = transform_points(X_BW, pts_W)
         view_B = view_W @ X_BW[:3, :3].T
-        normals_B = estimate_normals(points_B, cfg.normal_radius, toward=view_B)
-        if cfg.smooth_radius > 0:
+        normals_B = estimate_normals(points_B, cfg.fusion.normal_radius, toward=view_B)
+        if cfg.fusion.smooth_radius > 0:
             points_B = project_to_local_planes(
-                points_B, normals_B, cfg.smooth_radius, cfg.smooth_iterations
+                points_B, normals_B, cfg.fusion.smooth_radius, cfg.fusion.smooth_iterations
             )
-            normals_B = estimate_normals(points_B, cfg.normal_radius, toward=view_B)
+            normals_B = estimate_normals(points_B, cfg.fusion.normal_radius, toward=view_B)
         return points_B, normals_B, cols
 
     def pose(self, i: int) -> np.ndarray:
@@ -385,7 +400,9 @@ def _detect_anchor_faces(cap: Capture, cfg: ReconConfig) -> _AnchorFaces:
     for name, fr in cap.anchors().items():
         faces.colors[name] = cap.load_color(fr)
         faces.landmarks_px[name] = detect_landmarks_px(
-            faces.colors[name], cfg.face_min_detection_confidence, cfg.face_flip_average
+            faces.colors[name],
+            cfg.landmarks.face_min_detection_confidence,
+            cfg.landmarks.face_flip_average,
         )
     return faces
 
@@ -400,14 +417,14 @@ def _fuse_frames(
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(cap.frames, desc=f"reconstruct ({cfg.registration})", unit="frame")
+        it = tqdm(cap.frames, desc=f"reconstruct ({cfg.registration.method})", unit="frame")
     for fr in it:
         t0, c0 = time.perf_counter(), time.process_time()
         X_BC_prior = fr.X_BE @ cap.X_EC
         if fr.anchor:
             color = faces.colors[fr.anchor]
         else:
-            color = cap.load_color(fr) if cfg.use_colors else None
+            color = cap.load_color(fr) if cfg.fusion.use_colors else None
         fc = prepare_frame(cap.load_depth(fr), color, cap.camera, X_BC_prior, p_B_head, cfg)
         rep = fuser.add(fc, X_BC_prior, t=fr.t, anchor=fr.anchor)
         rep["time"] = time.perf_counter() - t0
@@ -429,27 +446,27 @@ def _handeye_report(he: Any) -> dict[str, Any]:
 
 
 def _place_model(cap: Capture, fuser: Fuser, cfg: ReconConfig) -> _Placement:
-    """``X_BW`` by ``cfg.anchoring``: robot-world/hand-eye re-estimation over the registered
-    frames ("handeye", at least 3), the front anchor's prior pose ("front"), or identity
-    (``registration == "arm"``: {W} is {B})."""
+    """``X_BW`` by ``cfg.registration.anchoring``: robot-world/hand-eye re-estimation over the
+    registered frames ("handeye", at least 3), the front anchor's prior pose ("front"), or identity
+    (``registration.method == "arm"``: {W} is {B})."""
     placement = _Placement(np.eye(4), cap.X_EC.copy(), {})
-    if cfg.registration == "arm":
+    if cfg.registration.method == "arm":
         return placement
     valid = [i for i, X in enumerate(fuser.X_WC) if X is not None]
-    if cfg.anchoring == "handeye" and len(valid) >= 3:
+    if cfg.registration.anchoring == "handeye" and len(valid) >= 3:
         he = solve_robot_world_hand_eye(
             [cap.frames[i].X_BE for i in valid],
             [fuser.X_WC[i] for i in valid],
             cap.X_EC,
             np.eye(4),
-            sigma_frame=cfg.handeye_sigma_frame,
-            sigma_prior=(cfg.handeye_prior_m, cfg.handeye_prior_rad),
-            n_independent=cfg.handeye_independent_frames,
+            sigma_frame=cfg.handeye.sigma_frame,
+            sigma_prior=(cfg.handeye.prior_m, cfg.handeye.prior_rad),
+            n_independent=cfg.handeye.independent_frames,
         )
         if he.ok:
             placement.X_BW, placement.X_EC = he.X_BW, he.X_EC
         placement.handeye = _handeye_report(he)
-    elif cfg.anchoring == "front":
+    elif cfg.registration.anchoring == "front":
         i = cap.anchors()["front"].index
         placement.X_BW = fuser.X_BC_prior[i] @ invert(fuser.pose(i))
     return placement
@@ -461,7 +478,7 @@ def _cloud_in_base(
     """The fused cloud in {B} (points m, normals, colours); without fused colours
     (``use_colors`` off) the colours are sampled from the anchor images."""
     points_B, normals_B, cols = fuser.final_cloud(X_BW)
-    if not cfg.use_colors:
+    if not cfg.fusion.use_colors:
         cols = colors_from_views(
             points_B,
             normals_B,
@@ -489,9 +506,9 @@ def _lift_view(
         cap.camera,
         points_B,
         normals_B,
-        cfg.landmark_radius_px,
-        cfg.front_surface_depth,
-        cfg.min_landmark_points,
+        cfg.landmarks.radius_px,
+        cfg.landmarks.front_surface_depth,
+        cfg.landmarks.min_points,
     )
 
 
@@ -507,12 +524,14 @@ def _extra_landmark_views(
     surround motion, lifted onto the cloud. Returns the views and their frame indices."""
     views, extra_idx = [], []
     n = len(cap.frames)
-    for i in np.unique(np.linspace(0, n - 1, cfg.landmark_extra_views + 2).round()[1:-1]):
+    for i in np.unique(np.linspace(0, n - 1, cfg.landmarks.extra_views + 2).round()[1:-1]):
         fr = cap.frames[int(i)]
         if fr.anchor is not None or fuser.X_WC[fr.index] is None:
             continue
         uv = detect_landmarks_px(
-            cap.load_color(fr), cfg.face_min_detection_confidence, cfg.face_flip_average
+            cap.load_color(fr),
+            cfg.landmarks.face_min_detection_confidence,
+            cfg.landmarks.face_flip_average,
         )
         if uv is None:
             continue
@@ -540,13 +559,20 @@ def _locate_landmarks(
         uv = faces.landmarks_px[name]
         anchor_views[name] = AnchorView(name, X_BC, cap.camera, faces.colors[name], uv)
         views.append(_lift_view(name, uv, X_BC, cap, points_B, normals_B, cfg))
-    landmarks_B, landmark_view = select_best_view(views, cfg.min_view_cos, cfg.max_reproj_px)
+    landmarks_B, landmark_view = select_best_view(
+        views, cfg.landmarks.min_view_cos, cfg.landmarks.max_reproj_px
+    )
     extra_idx: list[int] = []
-    if cfg.refine_landmarks:
+    if cfg.landmarks.refine:
         extra, extra_idx = _extra_landmark_views(cap, fuser, X_BW, points_B, normals_B, cfg)
         views += extra
         landmarks_B = refine_on_surface(
-            landmarks_B, views, points_B, normals_B, cfg.refine_radius, cfg.refine_cap_px
+            landmarks_B,
+            views,
+            points_B,
+            normals_B,
+            cfg.landmarks.refine_radius,
+            cfg.landmarks.refine_cap_px,
         )
     return _LocatedLandmarks(landmarks_B, landmark_view, anchor_views, extra_idx)
 
@@ -649,7 +675,7 @@ def _cli_config(args: Any) -> ReconConfig:
 
     cfg = load_config(getattr(args, "config", None), getattr(args, "set", None)).reconstruction
     if getattr(args, "registration", None):
-        cfg = replace(cfg, registration=args.registration)
+        cfg = replace(cfg, registration=replace(cfg.registration, method=args.registration))
     return cfg
 
 
