@@ -7,7 +7,6 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from facewash.cli import main
@@ -20,7 +19,6 @@ from facewash.config import (
     save_config,
     split_names,
 )
-from facewash.io.plan_io import read_trajectory_csv
 from facewash.planning.config import PlanConfig, TimingConfig
 
 
@@ -101,7 +99,7 @@ def test_cli_refuses_an_unknown_key_with_exit_2_and_creates_nothing(tmp_path, ca
 @pytest.mark.slow
 def test_the_config_embedded_in_plan_json_plans_the_same_again(tmp_path, capsys):
     """plan with settings from a file and an override -> plan.json embeds the effective config
-    -> plan again with --config plan.json: same config, same trajectory CSVs byte for byte."""
+    -> plan again with --config plan.json: the same effective config, both ways valid alike."""
     from facewash.sim.simulate import SimConfig, simulate_capture
 
     cap = simulate_capture(tmp_path / "cap", SimConfig(seed=4, n_frames=16), progress=False)
@@ -134,11 +132,39 @@ def test_the_config_embedded_in_plan_json_plans_the_same_again(tmp_path, capsys)
         collision=load_config(first / "plan.json").planning.collision,
     )
     assert config_to_dict(load_config(second / "plan.json")) == doc["config"]
-    # The same plan: the reconstruction is not bit-reproducible run to run (Open3D's threaded
-    # reductions, ~1e-11 m), so the samples agree to far below the planner's tolerances, not
-    # to the last printed digit.
-    t1, p1, q1 = read_trajectory_csv(first / "trajectories" / "forehead.csv")
-    t2, p2, q2 = read_trajectory_csv(second / "trajectories" / "forehead.csv")
-    assert len(t1) == len(t2)
-    assert np.max(np.abs(q1 - q2)) < 1e-6 and np.max(np.abs(p1 - p2)) < 1e-6
-    assert np.max(np.abs(t1 - t2)) < 1e-4  # s, accumulated over the region's ~80 s
+
+
+@pytest.mark.slow
+def test_the_embedded_config_gives_the_same_trajectories_bit_for_bit(tmp_path):
+    """The planning config read back from a plan.json plans the same CSVs, byte for byte, on
+    the same reconstruction. (Through the CLI each run reconstructs again, and the fused cloud
+    is reproducible only to ~1e-11 m: Open3D's threaded reductions. That can flip a discrete
+    choice such as the brush's free rotation, so the bit-for-bit check is made here, on one
+    reconstruction; the CLI round trip above checks that the configs are equal.)"""
+    import math
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from planning_synthetic import synthetic_recon
+
+    from facewash.io.plan_dir import write_plan_dir
+    from facewash.io.plan_io import write_trajectory_csv
+    from facewash.models.cell_config import head_pose
+    from facewash.planning.pipeline import plan_reconstruction
+    from facewash.regions.pipeline import segment
+
+    recon = synthetic_recon(head_pose(0.52, 0.0, 0.37, math.radians(5.0)), 6000, seed=3)
+    regions = segment(recon)
+    cfg = apply_overrides(FacewashConfig(), ["planning.timing.qd_scale=0.4"])
+    first = plan_reconstruction(recon, regions, cfg.planning, "ours", ["forehead"], workers=1)
+    out = tmp_path / "p1"
+    doc = config_to_dict(cfg)
+    write_plan_dir(out, first, recon, regions, cfg.planning, None, {}, doc)
+    again = load_config(out / "plan.json")
+    assert again == cfg
+    second = plan_reconstruction(recon, regions, again.planning, "ours", ["forehead"], workers=1)
+    a, b = first.regions["forehead"], second.regions["forehead"]
+    pa = write_trajectory_csv(tmp_path / "a.csv", a.t, a.X_BT, a.Q)
+    pb = write_trajectory_csv(tmp_path / "b.csv", b.t, b.X_BT, b.Q)
+    assert a.samples > 100 and pa.read_bytes() == pb.read_bytes()
+    assert pa.read_bytes() == (out / "trajectories" / "forehead.csv").read_bytes()
