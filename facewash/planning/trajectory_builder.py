@@ -30,6 +30,7 @@ from facewash.planning.interpolation import fit_spline, sample_path, step_sizes
 from facewash.planning.joint_trajectory import ik_in_config_batch, rung_poses, unwrap_j6
 from facewash.planning.result import RegionPlan
 from facewash.planning.timing import time_parameterize
+from facewash.planning.topp import time_region, timing_metrics
 from facewash.planning.verify import region_metrics, verify_region
 from facewash.planning.waypoints import cleanable_mask, keepout_distance
 from facewash.robot.kinematics import config_flags_batch, fk_flange_batch
@@ -656,22 +657,29 @@ class TrajectoryBuilder:
                 for i in np.flatnonzero(fails):
                     prev = good[good < i]
                     Q[i] = Q[prev[-1]] if len(prev) else Q[good[0]]
-        X = fk_flange_batch(Q) @ self.X_ET
-        t = time_parameterize(
-            Q,
-            X,
-            QD_MAX * cfg.timing.qd_scale,
-            cfg.timing.qdd_max,
-            cfg.timing.tcp_speed,
-            cfg.timing.tcp_rot_speed,
-        )
+        clearance = traj.clearance if not np.any(fails) else None
+        contact = traj.contact
+        if method == "ours":
+            # Time-optimal timing on the smooth path (the published method keeps its own).
+            tp, clearance = time_region(Q, contact, clearance, ctx.checker, cfg)
+            t, X, Q, contact = tp.t, tp.X_BT, tp.Q, tp.contact
+        else:
+            X = fk_flange_batch(Q) @ self.X_ET
+            t = time_parameterize(
+                Q,
+                X,
+                QD_MAX * cfg.timing.qd_scale,
+                cfg.timing.qdd_max,
+                cfg.timing.tcp_speed,
+                cfg.timing.tcp_rot_speed,
+            )
         plan = RegionPlan(
             name=inp.name,
             method=method,
             t=t,
             X_BT=X,
             Q=Q,
-            contact=traj.contact,
+            contact=contact,
             config=self.config,
             waypoints_B=np.asarray(waypoints_B),
             knots_X_BT=traj.knots,
@@ -693,18 +701,20 @@ class TrajectoryBuilder:
             ctx.cloud_normals_B,
             ctx.tree,
             ik_failures=n_fail,
-            clearance=traj.clearance if not np.any(fails) else None,
+            clearance=clearance,
             clearance_cutoff=cfg.collision.clearance + 0.002,
         )
         m["cleanable_fraction"] = float(np.mean(clean)) if len(clean) else 0.0
         # Keep-outs: the brush edge of every contact sample vs. the keep-out polygons.
-        C = X[traj.contact, :3, 3]
+        C = X[contact, :3, 3]
         if inp.keepouts_B and len(C):
             edge = keepout_distance(C, inp.keepouts_B) - cfg.tool.brush_radius
             m["min_keepout_distance"] = float(edge.min())
             m["keepout_violations"] = int(np.sum(edge < cfg.waypoints.keepout_margin - 0.001))
         for k, v in traj.stats.items():
             m[k] = v
+        if method == "ours":
+            m.update(timing_metrics(t, Q, X, contact, cfg, stops=len(tp.stops)))
         plan.metrics = m
         plan.failures = verify_region(m, cfg)
         if traj.stats.get("unrepaired_samples"):
