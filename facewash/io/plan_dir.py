@@ -77,6 +77,28 @@ def _head_model_entry(cfg: PlanConfig, result: PlanResult) -> dict[str, Any]:
     }
 
 
+def _write_session(out: Path, result: PlanResult) -> dict[str, Any] | None:
+    """``session.csv`` of ``result.info["session"]`` (a ``facewash.planning.session.Session``)
+    and its plan.json ``session`` entry (None without a session): ``order``, ``duration`` (s),
+    ``contact_time`` (s), ``file``, ``valid``, ``failures`` and the other figures."""
+    s = result.info.get("session")
+    if s is None or len(s.t) < 2:
+        return None
+    from facewash.io.plan_io import write_session_csv
+
+    write_session_csv(out / "session.csv", s.t, s.X_BT, s.Q, s.region)
+    entry = {
+        "order": list(s.order),
+        "duration": float(s.metrics.get("duration", 0.0)),
+        "contact_time": float(s.metrics.get("contact_time", 0.0)),
+        "file": "session.csv",
+        "valid": bool(s.valid),
+        "failures": list(s.failures),
+    }
+    entry.update({k: v for k, v in s.metrics.items() if k not in entry})
+    return entry
+
+
 def write_plan_dir(
     out: Path,
     result: PlanResult,
@@ -94,6 +116,9 @@ def write_plan_dir(
 
     out.mkdir(parents=True, exist_ok=True)
     written = _write_data_files(out, result, recon, regions)
+    session = _write_session(out, result)
+    if session is not None:
+        written.append(out / session["file"])
     doc = {
         "format": "facewash.plan/1",
         "version": __version__,
@@ -116,6 +141,7 @@ def write_plan_dir(
         "head_model": _head_model_entry(cfg, result),
         "regions": {k: region_entry(rp) for k, rp in result.regions.items()},
         "valid": bool(result.valid),
+        "session": session,
         "timings": timings,
         "workers": result.info.get("workers"),
         "files": hash_files(out, written),

@@ -33,10 +33,15 @@ __all__ = [
     "read_trajectory_csv",
     "write_plan_json",
     "hash_files",
+    "SESSION_HEADER",
+    "write_session_csv",
+    "read_session_csv",
 ]
 
 PLAN_FORMAT = "facewash.plan/1"
 CSV_HEADER = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "j1", "j2", "j3", "j4", "j5", "j6")
+# session.csv: the trajectory columns plus the region key of each row (or "transit").
+SESSION_HEADER = (*CSV_HEADER, "region")
 
 
 class PlanWriteError(ValueError):
@@ -132,3 +137,60 @@ def write_plan_json(path: str | Path, doc: dict[str, Any]) -> Path:
     doc.setdefault("created", datetime.now(UTC).isoformat(timespec="seconds"))
     path.write_text(json.dumps(jsonable(doc), indent=1, allow_nan=False))
     return path
+
+
+def write_session_csv(
+    path: str | Path, t: np.ndarray, X_BT: np.ndarray, Q: np.ndarray, region: np.ndarray
+) -> Path:
+    """Write ``session.csv``: the trajectory columns of :func:`write_trajectory_csv` (t s from
+    the session's start, TCP pose in {B}, joints rad) plus ``region``, the cleaning region key
+    of each row or ``transit``."""
+    path = Path(path)
+    t = np.asarray(t, dtype=float)
+    X = np.asarray(X_BT, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    n = len(t)
+    if X.shape != (n, 4, 4) or Q.shape != (n, 6) or len(region) != n:
+        raise PlanWriteError(
+            f"{path}: need t (N,), X_BT (N,4,4), Q (N,6), region (N,); got {X.shape}, "
+            f"{Q.shape}, {len(region)}"
+        )
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(X)) and np.all(np.isfinite(Q))):
+        raise PlanWriteError(f"{path}: session trajectory has non-finite values")
+    bad = [str(r) for r in region if not str(r) or "," in str(r)]
+    if bad:
+        raise PlanWriteError(f"{path}: region names must be non-empty without commas: {bad[0]!r}")
+    quat = _continuous_quats(X[:, :3, :3])
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(SESSION_HEADER)
+        for i in range(n):
+            row = [t[i], *X[i, :3, 3], *quat[i], *Q[i]]
+            w.writerow([f"{v:.9g}" for v in row] + [str(region[i])])
+    return path
+
+
+def read_session_csv(
+    path: str | Path,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """Read ``session.csv`` -> (t (N,) s, pose columns (N,7) x y z qw qx qy qz, Q (N,6) rad,
+    region (N,) str). Raises :class:`PlanWriteError` naming the file on a wrong header, and
+    ValueError naming the file and row on a malformed row."""
+    path = Path(path)
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    if not rows or tuple(rows[0]) != SESSION_HEADER:
+        raise PlanWriteError(f"{path}: header must be {','.join(SESSION_HEADER)}")
+    vals, region = [], []
+    for i, r in enumerate(rows[1:]):
+        if not r:
+            continue
+        if len(r) != len(SESSION_HEADER):
+            raise ValueError(f"{path}: data row {i + 1} has {len(r)} columns, expected 15")
+        try:
+            vals.append([float(v) for v in r[:-1]])
+        except ValueError as e:
+            raise ValueError(f"{path}: data row {i + 1}: {e}") from e
+        region.append(r[-1])
+    a = np.array(vals, dtype=float).reshape(-1, 14)
+    return a[:, 0], a[:, 1:8], a[:, 8:], region

@@ -212,8 +212,13 @@ def plan_reconstruction(
     progress: bool = False,
     checker: Any = None,
     workers: int | None = None,
+    session: bool = False,
 ) -> PlanResult:
     """Plan the cleaning regions ``names`` (default all) of a reconstruction (in memory).
+
+    ``session`` (ours only): also the whole-face session through the valid regions, from the
+    capture's last joint reading (:func:`facewash.planning.session.build_session`), in
+    ``info["session"]`` (its build time in ``info["session_time"]``).
 
     ``workers``: processes planning regions in parallel (default :func:`default_workers`;
     1 = in-process). The result is the same either way (same samples and metrics, regions in
@@ -265,15 +270,17 @@ def plan_reconstruction(
     finally:
         if bar is not None:
             bar.close()
-    return PlanResult(
-        regions=results,
-        method=method,
-        info={
-            "head_model_time": t_model,
-            "head_geometries": int(checker.n_pieces),
-            "workers": n,
-        },
-    )
+    info = {"head_model_time": t_model, "head_geometries": int(checker.n_pieces), "workers": n}
+    if session and method == "ours":
+        from facewash.planning.session import build_session
+
+        t_s = time.perf_counter()
+        frames = capture.frames if capture is not None else []
+        q_end = frames[-1].q if frames else None
+        vias = [f.q for f in frames if f.anchor is not None and f.q is not None]
+        info["session"] = build_session(results, ctx, q_end, q_via=np.array(vias) if vias else None)
+        info["session_time"] = time.perf_counter() - t_s
+    return PlanResult(regions=results, method=method, info=info)
 
 
 def plan(
@@ -314,9 +321,20 @@ def plan(
     t2 = time.perf_counter()
     X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
     result = plan_reconstruction(
-        recon, fr, cfg, method, regions, capture=cap, X_EC=X_EC, progress=progress, workers=workers
+        recon,
+        fr,
+        cfg,
+        method,
+        regions,
+        capture=cap,
+        X_EC=X_EC,
+        progress=progress,
+        workers=workers,
+        session=True,
     )
     timings["plan"] = time.perf_counter() - t2
+    if "session_time" in result.info:
+        timings["session"] = result.info["session_time"]  # (part of "plan")
     timings["total"] = time.perf_counter() - t0
     result.info["timings"] = timings
     out = ensure_empty_dir(out, "plan", overwrite)
