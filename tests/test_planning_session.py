@@ -102,11 +102,12 @@ def test_the_session_runs_every_valid_region_once_and_passes_every_check(planned
     assert s.valid, s.failures
     np.testing.assert_allclose(s.Q[0], q_start)
     np.testing.assert_allclose(s.Q[-1], q_start)  # back to rest
-    # The region rows are the region's own samples, in order, once each.
+    # The region rows are the region's own samples, in order, once each (the first one held
+    # at rest after the transit that reached it).
     for k in s.order:
         rows = np.flatnonzero(s.region == k)
         assert np.all(np.diff(rows) == 1)
-        np.testing.assert_array_equal(s.Q[rows], res.regions[k].Q[1:])
+        np.testing.assert_array_equal(s.Q[rows], res.regions[k].Q)
     # Every sample, checked here again: steps, speeds, the longest interval, configurations.
     dt = np.diff(s.t)
     assert np.all(dt > 0) and dt.max() <= 0.05 + 1e-9

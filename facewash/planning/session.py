@@ -357,12 +357,17 @@ def build_session(
             rp = usable[b]
             parts.append((rp.t - rp.t[0], rp.Q, np.asarray(rp.contact, bool), b))
         for t, Q, c, name in parts:
-            k = slice(1 if ts else 0, None)  # a part's first row is the previous one's last
-            ts.append(t_end + t[k])
-            Qs.append(Q[k])
-            cs.append(c[k])
-            rs.append(np.full(len(t[k]), name, dtype=object))
-            t_end = float(ts[-1][-1]) if len(ts[-1]) else t_end
+            if len(t) < 2:
+                continue  # no motion (the transit between identical poses)
+            # A part's first row repeats the previous part's last: both at rest, held for a
+            # dwell as long as the longer of the two intervals around it, so the finite
+            # differences at the junction are those each part was verified with.
+            dwell = max(float(np.diff(ts[-1])[-1]), float(t[1] - t[0])) if ts else 0.0
+            ts.append(t_end + dwell + t)
+            Qs.append(Q)
+            cs.append(c)
+            rs.append(np.full(len(t), name, dtype=object))
+            t_end = float(ts[-1][-1])
     Q = np.concatenate(Qs)
     s = Session(
         np.concatenate(ts),
@@ -380,7 +385,7 @@ def build_session(
         s.failures.append(f"regions left out (not valid): {', '.join(left)}")
     s.metrics = session_summary(s, ctx.cfg, tcp_speed_far, near_face, ctx)
     s.metrics["transits"] = [f"{a} -> {b}: {how}" for (a, b), (_, _, how) in transits.items()]
-    s.failures += verify_session(s, plans, ctx, tcp_speed_far, near_face, check_all)
+    s.failures += verify_session(s, plans, ctx, tcp_speed_far, near_face, check_all, jerk_max)
     s.valid = not s.failures
     return s
 
@@ -428,10 +433,17 @@ def session_summary(s: Session, cfg, far: float, near: float, ctx) -> dict[str, 
 
 
 def verify_session(
-    s: Session, plans: dict, ctx, far: float, near: float, check_all: bool = False
+    s: Session,
+    plans: dict,
+    ctx,
+    far: float,
+    near: float,
+    check_all: bool = False,
+    jerk_max: float = JERK_MAX,
 ) -> list[str]:
-    """The checks every sample of the session passes (see the module docstring); returns the
-    failures (empty = valid). ``plans`` the RegionPlans by key (their configurations)."""
+    """The checks every sample of the session passes (see the module docstring; ``jerk_max``
+    rad/s^3 the comfort bound on the finite-difference joint jerk); returns the failures
+    (empty = valid). ``plans`` the RegionPlans by key (their configurations)."""
     cfg = ctx.cfg
     ip, tm = cfg.interpolation, cfg.timing
     f: list[str] = []
@@ -458,6 +470,9 @@ def verify_session(
         f.append(f"joint speed {np.max(np.abs(v) / QD_MAX):.3f} of the limit > qd_scale")
     if np.max(np.abs(a)) > tm.qdd_max * (1 + 1e-6):
         f.append(f"joint acceleration {np.max(np.abs(a)):.2f} rad/s^2 > qdd_max")
+    jerk = np.max(np.abs(sample_jerk(s.t, s.Q))) if len(s.t) > 2 else 0.0
+    if jerk > jerk_max * (1 + 1e-6):
+        f.append(f"joint jerk {jerk:.0f} rad/s^3 > {jerk_max:.0f}")
     spd = dp / dt
     lim = _row_speed_limits(s, ctx, far, near)
     if np.any(spd > lim * (1 + 1e-6)):
