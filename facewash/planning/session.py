@@ -314,6 +314,26 @@ def _order_and_transits(usable: dict, ctx, q0, qr, vias: list, rounds: int = 4):
     return order, {pr: done[pr] for pr in pairs}
 
 
+def _assemble(parts: list[tuple]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One trajectory (t, Q, contact, region) from timed parts (t from 0, Q, contact, name)
+    that each start and end at rest. A part's first row repeats the previous part's last:
+    it is held for a dwell as long as the longer of the two intervals around it, so the
+    finite differences at the junction are those each part was verified with. Parts of one
+    row (a transit between identical poses) are skipped."""
+    ts, Qs, cs, rs = [], [], [], []
+    t_end = 0.0
+    for t, Q, c, name in parts:
+        if len(t) < 2:
+            continue
+        dwell = max(float(np.diff(ts[-1])[-1]), float(t[1] - t[0])) if ts else 0.0
+        ts.append(t_end + dwell + t)
+        Qs.append(Q)
+        cs.append(c)
+        rs.append(np.full(len(t), name, dtype=object))
+        t_end = float(ts[-1][-1])
+    return np.concatenate(ts), np.concatenate(Qs), np.concatenate(cs), np.concatenate(rs)
+
+
 def build_session(
     plans: dict,
     ctx,
@@ -348,35 +368,15 @@ def build_session(
     qr = np.asarray(q_rest if q_rest is not None else q0, float)
     vias = [v for v in [q_start, *([] if q_via is None else list(q_via))] if v is not None]
     order, transits = _order_and_transits(usable, ctx, q0, qr, vias)
-    ts, Qs, cs, rs = [], [], [], []
-    t_end = 0.0
+    parts = []
     for (_, b), (Qt, _, _) in transits.items():
         tp = _timed_transit(Qt, ctx, tcp_speed_far, near_face, jerk_max)
-        parts = [(tp.t, tp.Q, np.zeros(len(tp.t), bool), TRANSIT)]
+        parts.append((tp.t, tp.Q, np.zeros(len(tp.t), bool), TRANSIT))
         if b != "rest":
             rp = usable[b]
             parts.append((rp.t - rp.t[0], rp.Q, np.asarray(rp.contact, bool), b))
-        for t, Q, c, name in parts:
-            if len(t) < 2:
-                continue  # no motion (the transit between identical poses)
-            # A part's first row repeats the previous part's last: both at rest, held for a
-            # dwell as long as the longer of the two intervals around it, so the finite
-            # differences at the junction are those each part was verified with.
-            dwell = max(float(np.diff(ts[-1])[-1]), float(t[1] - t[0])) if ts else 0.0
-            ts.append(t_end + dwell + t)
-            Qs.append(Q)
-            cs.append(c)
-            rs.append(np.full(len(t), name, dtype=object))
-            t_end = float(ts[-1][-1])
-    Q = np.concatenate(Qs)
-    s = Session(
-        np.concatenate(ts),
-        _tool_poses(Q, ctx.cfg),
-        Q,
-        np.concatenate(cs),
-        np.concatenate(rs),
-        order,
-    )
+    t, Q, c, r = _assemble(parts)
+    s = Session(t, _tool_poses(Q, ctx.cfg), Q, c, r, order)
     s.failures = [
         f"transit {a} -> {b}: {how}" for (a, b), (_, ok, how) in transits.items() if not ok
     ]

@@ -322,6 +322,18 @@ def _time_stretch(
     return _rescale(dt, Q, np.zeros(len(dt), int), qdd_max, jerk_max)
 
 
+def _contact_of(src: np.ndarray, c0: np.ndarray) -> np.ndarray:
+    """Contact flags of rows whose source rows are ``src`` (-1: inserted on a chord, on the
+    skin when both rows of its interval are) given the source rows' flags ``c0``."""
+    cont = np.zeros(len(src), bool)
+    cont[src >= 0] = c0[src[src >= 0]]
+    orig = np.flatnonzero(src >= 0)
+    for i in np.flatnonzero(src < 0):
+        j = np.searchsorted(orig, i)
+        cont[i] = c0[src[orig[j - 1]]] and c0[src[orig[j]]]
+    return cont
+
+
 def time_optimal(
     Q: np.ndarray,
     X_BT: np.ndarray,
@@ -375,12 +387,11 @@ def time_optimal(
             st[src >= 0] = is_stop[src[src >= 0]]
             t = np.concatenate([[0.0], np.cumsum(dt)])
             t, Qc, _, s2 = _split_long(t, Qc, st, max_dt)
-            # An inserted row's interval belongs to the stretch of the interval it split.
+            # An inserted row's interval belongs to the stretch of the interval it split and
+            # keeps its speed limits.
             row_int = np.maximum.accumulate(np.where(s2 >= 0, np.arange(len(s2)), 0))
-            sid = sid[s2[row_int[:-1]]]
-            vint = vint[s2[row_int[:-1]]]
+            sid, vint = sid[s2[row_int[:-1]]], vint[s2[row_int[:-1]]]
             src = np.where(s2 >= 0, src[np.maximum(s2, 0)], -1)
-            # The pieces of a split interval keep its speed limits.
             Xc = fk_flange_batch(Qc) @ tool.X_ET()
             dmin_c = speed_limited_durations(Qc, Xc, qd_max, vint, tcp_rot_speed)
             dt = np.maximum(np.diff(t), dmin_c)
@@ -389,14 +400,7 @@ def time_optimal(
             break
     t = np.concatenate([[0.0], np.cumsum(dt)])
     X = fk_flange_batch(Qc) @ tool.X_ET()
-    cont = np.zeros(len(Qc), bool)
-    cont[src >= 0] = c0[src[src >= 0]]
-    # An inserted row is on the skin when both rows of its interval are.
-    orig = np.flatnonzero(src >= 0)
-    for i in np.flatnonzero(src < 0):
-        lo = orig[np.searchsorted(orig, i) - 1]
-        hi = orig[np.searchsorted(orig, i)]
-        cont[i] = c0[src[lo]] and c0[src[hi]]
+    cont = _contact_of(src, c0)
     stop_rows = np.flatnonzero((src >= 0) & is_stop[np.maximum(src, 0)])
     src_in = np.where(src >= 0, kept[np.maximum(src, 0)], -1)
     return TimedPath(t, Qc, X, cont, src < 0, stop_rows, src_in)
