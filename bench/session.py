@@ -37,7 +37,12 @@ from facewash.io.capture import load_capture  # noqa: E402
 from facewash.planning.config import PlanConfig  # noqa: E402
 from facewash.planning.pipeline import plan_reconstruction  # noqa: E402
 from facewash.planning.region_planner import PlanContext  # noqa: E402
-from facewash.planning.session import NEAR_FACE, TCP_SPEED_FAR, verify_session  # noqa: E402
+from facewash.planning.session import (  # noqa: E402
+    NEAR_FACE,
+    TCP_SPEED_FAR,
+    build_session,
+    verify_session,
+)
 from facewash.planning.timing import time_parameterize  # noqa: E402
 from facewash.planning.topp import sample_jerk, speed_limited_durations, time_optimal  # noqa: E402
 from facewash.robot.rm65 import QD_MAX  # noqa: E402
@@ -77,11 +82,11 @@ def _plan(cap_dir: Path, cfg: PlanConfig):
     return res, ctx, wall
 
 
-def session_row(label: str, res, ctx, wall: float) -> list[str]:
+def session_row(label: str, res, ctx, wall: float, far: float = TCP_SPEED_FAR) -> list[str]:
     s = res.info["session"]
     m = s.metrics
     t0 = time.perf_counter()
-    checks = verify_session(s, res.regions, ctx, TCP_SPEED_FAR, NEAR_FACE, check_all=True)
+    checks = verify_session(s, res.regions, ctx, far, NEAR_FACE, check_all=True)
     t_check = time.perf_counter() - t0
     n_valid = sum(rp.valid for rp in res.regions.values())
     cover = min(rp.metrics.get("coverage", 0.0) for rp in res.regions.values())
@@ -149,6 +154,13 @@ def main() -> int:
     ap.add_argument("--capture", type=Path, default=None, help="use this capture")
     ap.add_argument("--poses", type=str, nargs="*", default=None, help="x,y,z,yaw_deg,pitch_deg")
     ap.add_argument("--frames", type=int, default=36)
+    ap.add_argument(
+        "--far",
+        type=float,
+        nargs="*",
+        default=[],
+        help="also rebuild each session with these transit TCP speeds beyond the face (m/s)",
+    )
     args = ap.parse_args()
     cfg = PlanConfig()
     caps: list[tuple[str, Path]] = []
@@ -175,6 +187,16 @@ def main() -> int:
         res, ctx, wall = _plan(Path(cap), cfg)
         rows.append(session_row(label, res, ctx, wall))
         print(_table(SESSION_HEAD, rows[-1:]), flush=True)
+        for far in args.far:
+            frames = load_capture(Path(cap)).frames
+            vias = np.array([f.q for f in frames if f.anchor is not None and f.q is not None])
+            s0 = res.info["session"]
+            res.info["session"] = build_session(
+                res.regions, ctx, frames[-1].q, tcp_speed_far=far, q_via=vias if len(vias) else None
+            )
+            rows.append(session_row(f"{label}, far {far:.2f} m/s", res, ctx, wall, far))
+            res.info["session"] = s0
+            print(_table(SESSION_HEAD, rows[-1:]), flush=True)
         if first is None:
             first = (label, res)
         for k, rp in res.regions.items():

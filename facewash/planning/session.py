@@ -77,9 +77,23 @@ class Session:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
-def transit_estimate(qa: np.ndarray, qb: np.ndarray, qd_max: np.ndarray) -> float:
-    """Estimated transit time (s): the largest joint change over its speed limit (rad/s)."""
-    return float(np.max(np.abs(np.asarray(qb) - np.asarray(qa)) / qd_max))
+def transit_estimate(
+    qa: np.ndarray,
+    qb: np.ndarray,
+    qd_max: np.ndarray,
+    X_ET: np.ndarray | None = None,
+    tcp_speed: float | None = None,
+) -> float:
+    """Estimated transit time (s) of the joint-space line qa -> qb (rad): the largest joint
+    change over its speed limit ``qd_max`` (rad/s); with the tool ``X_ET`` (4x4) and a TCP
+    speed limit (m/s), at least the TCP's path length (17 points of the line) over it."""
+    qa, qb = np.asarray(qa, float), np.asarray(qb, float)
+    est = float(np.max(np.abs(qb - qa) / qd_max))
+    if X_ET is not None and tcp_speed is not None:
+        u = np.linspace(0.0, 1.0, 17)[:, None]
+        p = (fk_flange_batch(qa[None] * (1 - u) + qb[None] * u) @ X_ET)[:, :3, 3]
+        est = max(est, float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) / tcp_speed)
+    return est
 
 
 def order_regions(
@@ -89,23 +103,23 @@ def order_regions(
     q_rest: np.ndarray,
     qd_max: np.ndarray,
     penalty: dict[tuple[str, str], float] | None = None,
+    estimate=None,
 ) -> list[str]:
     """The order of the regions (keys of ``starts``: first joints (6,), ``ends``: last joints)
     that minimises the summed :func:`transit_estimate` from ``q_start`` through every region to
     ``q_rest`` (exact: Held-Karp dynamic programming over subsets; ties keep the given order).
     ``penalty`` {(from, to): s} is added to those transits ("start" and "rest" name the ends),
-    e.g. a large one for a transit found infeasible."""
+    e.g. a large one for a transit found infeasible; ``estimate(qa, qb) -> s`` replaces
+    :func:`transit_estimate` with the joint limits alone."""
     keys = list(starts)
     n = len(keys)
     if n == 0:
         return []
     pen = penalty or {}
-    c0 = [transit_estimate(q_start, starts[k], qd_max) + pen.get(("start", k), 0.0) for k in keys]
-    cr = [transit_estimate(ends[k], q_rest, qd_max) + pen.get((k, "rest"), 0.0) for k in keys]
-    cij = [
-        [transit_estimate(ends[a], starts[b], qd_max) + pen.get((a, b), 0.0) for b in keys]
-        for a in keys
-    ]
+    est = estimate or (lambda qa, qb: transit_estimate(qa, qb, qd_max))
+    c0 = [est(q_start, starts[k]) + pen.get(("start", k), 0.0) for k in keys]
+    cr = [est(ends[k], q_rest) + pen.get((k, "rest"), 0.0) for k in keys]
+    cij = [[est(ends[a], starts[b]) + pen.get((a, b), 0.0) for b in keys] for a in keys]
     best: dict[tuple[int, int], tuple[float, int]] = {}
     for j in range(n):
         best[(1 << j, j)] = (c0[j], -1)
