@@ -187,3 +187,19 @@ def test_session_csv_round_trip_and_bad_files_name_themselves(session, tmp_path)
         read_session_csv(bad)
     with pytest.raises(PlanWriteError, match="out.csv"):
         write_session_csv(tmp_path / "out.csv", s.t, s.X_BT, s.Q, s.region[:-1])
+
+
+def test_plan_reconstruction_files_a_session_that_starts_and_rests_at_the_first_region(planned):
+    # Without a capture (no last joint reading) the session starts at the first region's
+    # stand-off and returns there.
+    recon, regions, _ = planned
+    res = plan_reconstruction(recon, regions, CFG, "ours", NAMES, workers=1, session=True)
+    s = res.info["session"]
+    assert s.valid, s.failures
+    assert sorted(s.order) == sorted(k for k, rp in res.regions.items() if rp.valid)
+    first = res.regions[s.order[0]]
+    np.testing.assert_allclose(s.Q[0], first.Q[0])
+    np.testing.assert_allclose(s.Q[-1], first.Q[0])
+    assert res.info["session_time"] > 0
+    paper = plan_reconstruction(recon, regions, CFG, "paper", NAMES[:1], workers=1, session=True)
+    assert "session" not in paper.info  # the published method has none

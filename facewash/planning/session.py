@@ -264,7 +264,9 @@ def plan_transit(
         if leg.ok:
             return leg.Q, True, f"lifted {h * 1e3:.0f} mm"
         tried.append(leg.why)
-    vias = [] if q_via is None else [np.asarray(v, float) for v in np.atleast_2d(q_via)]
+    vias = [] if q_via is None else [np.asarray(v, float) for v in q_via if np.size(v) == 6]
+    if q_via is not None and np.ndim(q_via) == 1 and np.size(q_via) == 6:
+        vias = [np.asarray(q_via, float)]
     la, lb = _lift_leg(qa, 0.06, ctx), _lift_leg(qb, 0.06, ctx)
     # Lifted first where the lift-off is feasible, else straight from the stand-off.
     up = [la] if la.ok else []
