@@ -1,6 +1,6 @@
 """The layering rules of CONTRIBUTING.md, checked on the source (AST) and at import time.
 
-* The pipeline stages (io, robot, models, perception, regions, planning, sim) never import
+* The pipeline stages (io, robot, models, perception, regions, planning, sim, contact) never import
   facewash.systems, facewash.hardware, facewash.viz or facewash.cli: not at module level, not
   lazily inside a function, not via ``from facewash import viz``, not via a relative import,
   not via ``importlib.import_module("facewash.viz...")``.
@@ -27,7 +27,7 @@ import facewash
 
 PKG = Path(facewash.__file__).resolve().parent
 ROOT = PKG.parent
-STAGES = ("io", "robot", "models", "perception", "regions", "planning", "sim")
+STAGES = ("io", "robot", "models", "perception", "regions", "planning", "sim", "contact")
 FORBIDDEN = ("facewash.systems", "facewash.hardware", "facewash.viz", "facewash.cli")
 NUMERIC = ("numpy", "scipy", "pydrake", "open3d", "cv2", "mediapipe", "PIL", "matplotlib")
 
