@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import open3d as o3d
 import pytest
 
 from facewash.contact.brush import (
@@ -18,6 +17,7 @@ from facewash.contact.brush import (
     brush_contact,
     offset_for_force,
 )
+from facewash.contact.shapes import bowl_mesh, slab_mesh, sphere_mesh
 from facewash.contact.skin import SkinError, skin_from_cloud, skin_from_mesh
 from facewash.robot.tool import ToolConfig, ToolConfigError
 from facewash.robot.transforms import make_pose
@@ -41,9 +41,7 @@ def _down(tilt: float = 0.0, azimuth: float = 0.0) -> np.ndarray:
 @pytest.fixture(scope="module")
 def slab():
     """Skin z_B <= 0 (a 20 cm x 20 cm x 5 cm box, outward normals)."""
-    box = o3d.geometry.TriangleMesh.create_box(0.2, 0.2, 0.05)
-    box.translate([-0.1, -0.1, -0.05])
-    return skin_from_mesh(np.asarray(box.vertices), np.asarray(box.triangles), True, "slab")
+    return skin_from_mesh(*slab_mesh(), closed=True, source="slab")
 
 
 def _segment_integrals(a: float, b: float, r: float) -> tuple[float, float]:
@@ -125,8 +123,7 @@ def test_full_contact_torque_closed_form(slab) -> None:
 @pytest.fixture(scope="module")
 def bump():
     """A convex bump: a 10 mm-radius sphere (the nose tip) at the origin."""
-    s = o3d.geometry.TriangleMesh.create_sphere(0.010, resolution=120)
-    return skin_from_mesh(np.asarray(s.vertices), np.asarray(s.triangles), True, "sphere")
+    return skin_from_mesh(*sphere_mesh(0.010), closed=True, source="sphere")
 
 
 @pytest.mark.parametrize("depth", [0.001, 0.003, 0.006])
@@ -144,31 +141,11 @@ def test_sphere_force_is_stiffness_times_cap_volume(bump, depth) -> None:
     np.testing.assert_allclose(np.linalg.norm(p, axis=1), rho, atol=5e-5)  # on the sphere
 
 
-def _bowl(rho: float, r_max: float, n: int = 140) -> tuple[np.ndarray, np.ndarray]:
-    """An open spherical bowl (the lower cap of a sphere of radius rho centred at (0,0,rho)),
-    out to radius r_max, faces wound so normals point into the bowl (out of the skin)."""
-    from scipy.spatial import Delaunay
-
-    rr = np.sqrt(np.linspace(0, 1, n)) * r_max
-    pts = [[0.0, 0.0]]
-    for r in rr[1:]:
-        m = max(6, int(2 * math.pi * r / (r_max / n)))
-        a = 2 * math.pi * np.arange(m) / m
-        pts += list(np.column_stack([r * np.cos(a), r * np.sin(a)]))
-    xy = np.array(pts)
-    z = rho - np.sqrt(rho**2 - np.sum(xy**2, axis=1))
-    V = np.column_stack([xy, z])
-    T = Delaunay(xy).simplices
-    nrm = np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]])
-    T[nrm[:, 2] < 0] = T[nrm[:, 2] < 0][:, [0, 2, 1]]  # normals up, into the bowl
-    return V, T
-
-
 def test_concave_bowl_is_touched_by_the_rim_first() -> None:
     """In a bowl of radius rho (the orbit), the rim touches first; the compression is
     delta_rim - sag(R) + sag(r), sag(r) = rho - sqrt(rho^2 - r^2): closed form."""
     rho, rim = 0.030, 0.002
-    V, T = _bowl(rho, 0.026)
+    V, T = bowl_mesh(rho, 0.026)
     skin = skin_from_mesh(V, T, closed=False, source="bowl")
     sag = lambda r: rho - math.sqrt(rho**2 - r**2)  # noqa: E731
     face = sag(R) - rim  # face plane height: the rim is 2 mm into the skin
