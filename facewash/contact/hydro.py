@@ -122,9 +122,9 @@ class HydroRig:
             surf = info.contact_surface()
             f = info.F_Ac_W().translational()
             # F_Ac_W acts on the body of geometry M; flip if the brush is N's body.
-            inspector = self.plant.get_geometry_query_input_port().Eval(
-                self.plant_context
-            ).inspector()
+            inspector = (
+                self.plant.get_geometry_query_input_port().Eval(self.plant_context).inspector()
+            )
             body_M = self.plant.GetBodyFromFrameId(inspector.GetFrameId(surf.id_M()))
             F += f if body_M.index() == brush else -f
             area += float(surf.total_area())
