@@ -247,7 +247,10 @@ def summary_rows(res: dict[str, RegionContact]) -> list[list[str]]:
     rows = []
     for name, rc in res.items():
         m = rc.metrics
-        g = lambda k, s=1.0, f="{:.2f}": f.format(m[k] * s) if k in m else "-"  # noqa: E731
+
+        def g(k: str, s: float = 1.0, f: str = "{:.2f}", m: dict = m) -> str:
+            return f.format(m[k] * s) if k in m else "-"
+
         rows.append(
             [
                 name,
