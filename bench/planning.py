@@ -14,6 +14,15 @@ that moment (a pure-Python loop in N forked processes vs one: the ceiling of the
 The same figure is taken for 2 processes just before each pose's parallel plan ("machine x"):
 on this shared 2-core machine it ranges from ~1.2 to 2, and the planning time with it.
 
+Against the twin's truth mesh (``truth.json``; the bristle model of :mod:`facewash.contact`,
+on every sample of ours, approach and lift-off included): per region the samples where any
+bristle touches, the normal force mean / p95 / max (N), the deepest point of the brush face
+inside the skin (p95 / max, mm; the share beyond the 4 mm deflection limit), the keep-out
+distance of the touching bristles (min, mm; samples closer than the margin), and the
+brushed-patch coverage beside the plan's radius coverage; then the issue-13 targets for the
+pose (force <= 2.5 N, deepest <= 4 mm, no touching bristle inside the keep-out margin,
+patch coverage >= 95% in every valid region) met or not.
+
 Head poses (x, y, z m of the head centre, yaw and pitch deg, see
 ``facewash.models.cell_config.head_pose``): four inside the arm's working band (the default, a
 nod, turned left and looking up, turned right and nodding) where every region should plan, and
@@ -93,9 +102,9 @@ HEAD = [
 ]
 
 
-def _table(rows: list[list[str]]) -> str:
-    w = [max(len(str(r[i])) for r in [HEAD] + rows) for i in range(len(HEAD))]
-    lines = ["  ".join(h.rjust(w[i]) for i, h in enumerate(HEAD))]
+def _table(rows: list[list[str]], head: list[str] = HEAD) -> str:
+    w = [max(len(str(r[i])) for r in [head] + rows) for i in range(len(head))]
+    lines = ["  ".join(h.rjust(w[i]) for i, h in enumerate(head))]
     lines += ["  ".join(str(c).rjust(w[i]) for i, c in enumerate(r)) for r in rows]
     return "\n".join(lines)
 
@@ -141,6 +150,73 @@ class _MachineProbe:
     def close(self) -> None:
         self.pool.close()
         self.pool.join()
+
+
+CONTACT_HEAD = ["region", "valid", "touching", "F mean", "F p95", "F max", "deep p95 mm"]
+CONTACT_HEAD += ["deep max mm", "> 4 mm", "keep-out min mm", "inside margin", "patch cover"]
+CONTACT_HEAD += ["radius cover"]
+
+
+def _truth_contact(cap_dir: Path, recon, fr, res, cfg: PlanConfig) -> dict | None:
+    """The bristle model on every sample of ``res`` (ours) against the capture's truth mesh;
+    None without ``truth.json``."""
+    from facewash.contact.evaluate import evaluate_region
+    from facewash.contact.skin import skin_from_truth
+    from facewash.planning.waypoints import cleanable_mask
+
+    if not (cap_dir / "truth.json").is_file():
+        return None
+    t0 = time.perf_counter()
+    skin = skin_from_truth(cap_dir)
+    keepouts = [np.asarray(v, dtype=float) for v in fr.keepout.values()]
+    margin = cfg.waypoints.keepout_margin
+    tool = cfg.tool
+    cloud = np.asarray(recon.points_B, dtype=float)
+    rows, out, n = [], {}, 0
+    for name, rp in res.regions.items():
+        if rp.samples == 0:
+            continue
+        pts = cloud[fr.cleaning[name].point_indices]
+        clean = cleanable_mask(pts, keepouts, cloud, tool.brush_radius, margin)
+        rc = evaluate_region(name, rp.X_BT, skin, tool, pts, clean, keepouts, margin)
+        out[name] = (rc, rp.valid)
+        n += rp.samples
+        m = rc.metrics
+        g = lambda k, s=1.0, f="{:.2f}", m=m: f.format(m[k] * s) if k in m else "-"  # noqa: E731
+        rows.append(
+            [name, "yes" if rp.valid else "NO", f"{m['touching_samples']}/{m['samples']}"]
+            + [g("force_mean"), g("force_p95"), g("force_max")]
+            + [g("deepest_p95", 1e3, "{:.1f}"), g("deepest_max", 1e3, "{:.1f}")]
+            + [g("deeper_than_limit", 100, "{:.0f}%"), g("keepout_min", 1e3, "{:.1f}")]
+            + [str(m.get("keepout_violations", "-")), f"{100 * rc.patch_coverage:.1f}%"]
+            + [f"{100 * rp.metrics.get('coverage', float('nan')):.1f}%"]
+        )
+    dt = time.perf_counter() - t0
+    return {"rows": rows, "regions": out, "time": dt, "samples": n, "tool": tool}
+
+
+def _targets(tc: dict) -> str:
+    """The issue-13 numbers to reach, over every touching sample of the pose."""
+    tool = tc["tool"]
+    rcs = [rc for rc, _ in tc["regions"].values()]
+    t = np.concatenate([rc.touching for rc in rcs])
+    f = np.concatenate([rc.force for rc in rcs])[t]
+    d = np.concatenate([rc.deepest for rc in rcs])[t]
+    k = np.concatenate([rc.keepout_distance for rc in rcs])[t]
+    viol = sum(rc.metrics.get("keepout_violations", 0) for rc in rcs)
+    low = [n for n, (rc, ok) in tc["regions"].items() if ok and rc.patch_coverage < 0.95]
+    ok = lambda b: "met" if b else "NOT met"  # noqa: E731
+    return (
+        f"targets: force <= {tool.force_max:.1f} N: max {f.max():.2f} N, "
+        f"{np.mean(f > tool.force_max):.0%} over ({ok(f.max() <= tool.force_max)}); "
+        f"deepest <= {tool.bristle_max_deflection * 1e3:.0f} mm: max {d.max() * 1e3:.1f} mm, "
+        f"{np.mean(d > tool.bristle_max_deflection):.0%} over, "
+        f"{np.mean(d > 0.005):.0%} > 5 mm ({ok(d.max() <= tool.bristle_max_deflection)}); "
+        f"keep-out: {viol} touching samples inside the margin, min {k.min() * 1e3:.1f} mm "
+        f"({ok(viol == 0)}); patch coverage >= 95% in every valid region: "
+        f"{ok(not low)}{' (' + ', '.join(low) + ' below)' if low else ''} "
+        f"[{tc['samples']} samples in {tc['time']:.1f} s]"
+    )
 
 
 def _same_plan(a, b) -> bool:
@@ -203,6 +279,11 @@ def bench_capture(
         for method in ("paper", "ours"):
             rows.append(_row(name, method, results[method].regions[name]))
     out["table"] = _table(rows)
+    tc = _truth_contact(Path(cap_dir), recon, fr, results["ours"], PlanConfig())
+    if tc is not None:
+        out["contact_table"] = _table(tc["rows"], CONTACT_HEAD)
+        out["contact_targets"] = _targets(tc)
+        out["contact"] = {n: rc.metrics for n, (rc, _) in tc["regions"].items()}
     out["n_regions"] = len(results["ours"].regions)
     out["failures"] = {
         m: {n: rp.failures for n, rp in results[m].regions.items() if rp.failures} for m in results
@@ -266,6 +347,10 @@ def main() -> int:
             f"valid regions: paper {r['valid_paper']}/{r['n_regions']}, "
             f"ours {r['valid_ours']}/{r['n_regions']}"
         )
+        if "contact_table" in r:
+            print("--- ours against the truth mesh (bristle model, every sample)")
+            print(r["contact_table"])
+            print(r["contact_targets"])
         summary.append(
             [
                 label,

@@ -14,6 +14,7 @@ from facewash.contact.brush import brush_contact
 from facewash.contact.evaluate import (
     evaluate_plan_dir,
     evaluate_region,
+    loop_distance,
     patch_coverage,
     plan_tool,
 )
@@ -171,3 +172,16 @@ def test_plan_directory_from_ik_joints(tmp_path) -> None:
     dy = np.clip(P[:, 1], -0.02, 0.02) - P[:, 1]
     want = np.mean(np.hypot(dy, P[:, 2] - 0.35) <= R)
     assert rc.patch_coverage == pytest.approx(want, abs=0.003)
+
+
+def test_loop_distance_inside_only_near_the_loop_plane() -> None:
+    """A skin point over a keep-out loop is at distance 0; one 10 mm off the loop's plane
+    (a chin under a mouth loop) is measured to the loop's edges, not called inside."""
+    sq = np.array([[0, 0, 0], [0.01, 0, 0], [0.01, 0.01, 0], [0, 0.01, 0.0]])
+    P = np.array([[0.005, 0.005, 0.0], [0.005, 0.005, 0.01], [0.02, 0.005, 0.0], [0.5, 0, 0]])
+    d = loop_distance(P, [sq])
+    assert d[0] == 0.0
+    assert d[1] == pytest.approx(math.hypot(0.005, 0.01), rel=1e-9)
+    assert d[2] == pytest.approx(0.01, rel=1e-9)
+    assert d[3] >= 0.02  # beyond 20 mm: a lower bound
+    assert d[3] <= np.linalg.norm(P[3] - sq, axis=1).min()

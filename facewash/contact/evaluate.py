@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 
 from facewash.contact.brush import DEFAULT_PITCH, BrushContact, bristle_grid, brush_contact
 from facewash.contact.skin import SkinMesh
-from facewash.planning.waypoints import cleanable_mask, keepout_distance
+from facewash.planning.waypoints import cleanable_mask
 from facewash.robot.tool import ToolConfig
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "evaluate_region",
     "patch_coverage",
     "patch_keepout_distance",
+    "loop_distance",
     "plan_tool",
     "evaluate_plan_dir",
     "summary_rows",
@@ -64,19 +65,77 @@ class RegionContact:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) m: distance from points p (N,3) to the nearest of the segments a -> b (M,3)."""
+    ab = b - a
+    t = np.einsum("nmj,mj->nm", p[:, None, :] - a[None], ab) / np.maximum(
+        np.einsum("ij,ij->i", ab, ab), 1e-18
+    )
+    q = a[None] + np.clip(t, 0.0, 1.0)[..., None] * ab[None]
+    return np.sqrt(np.min(np.sum((p[:, None, :] - q) ** 2, axis=2), axis=1))
+
+
+def _inside_loop(p: np.ndarray, loop: np.ndarray, band: float) -> np.ndarray:
+    """(N,) bool: points within ``band`` (m) of the loop's best-fit plane whose projection
+    falls inside the loop (even-odd rule in the plane)."""
+    c = loop.mean(axis=0)
+    _, _, Vt = np.linalg.svd(loop - c)
+    u, v, n = Vt
+    q = p - c
+    near = np.abs(q @ n) <= band
+    x, y = q @ u, q @ v
+    lx, ly = (loop - c) @ u, (loop - c) @ v
+    x0, y0, x1, y1 = lx, ly, np.roll(lx, -1), np.roll(ly, -1)
+    crosses = (y0[None] > y[:, None]) != (y1[None] > y[:, None])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xs = x0[None] + (y[:, None] - y0[None]) * (x1 - x0)[None] / (y1 - y0)[None]
+    inside = np.sum(crosses & (x[:, None] < xs), axis=1) % 2 == 1
+    return near & inside
+
+
+def loop_distance(
+    p_B: np.ndarray, loops_B: list[np.ndarray], band: float = 0.005, chunk: int = 20000
+) -> np.ndarray:
+    """(N,) m: distance from skin points (N,3) to the nearest keep-out loop: the 3D distance
+    to its edges, 0 for a point over its inside (within ``band`` m of the loop's best-fit
+    plane, projection inside the loop). Unlike
+    :func:`facewash.planning.waypoints.keepout_distance` (0 within 25 mm of the plane, meant
+    for brush centres) a skin point of the chin 23 mm from the mouth's loop is not "inside"
+    the mouth. Each loop is measured exactly for the points within 20 mm of its bounding
+    ball; farther points get the lower bound (distance to the ball): the answer is exact
+    below 20 mm."""
+    p = np.atleast_2d(np.asarray(p_B, dtype=float))
+    out = np.full(len(p), np.inf)
+    for loop in loops_B:
+        L = np.asarray(loop, dtype=float)
+        if len(L) < 2:
+            continue
+        c = L.mean(axis=0)
+        rad = float(np.max(np.linalg.norm(L - c, axis=1)))
+        dc = np.linalg.norm(p - c, axis=1)
+        d_loop = np.clip(dc - rad, 0.0, None)  # a lower bound everywhere
+        near = np.flatnonzero(d_loop < 0.02)
+        for a in range(0, len(near), chunk):
+            i = near[a : a + chunk]
+            d = _segment_distance(p[i], L, np.roll(L, -1, axis=0))
+            if len(L) >= 3:
+                d[_inside_loop(p[i], L, band)] = 0.0
+            d_loop[i] = d
+        out = np.minimum(out, d_loop)
+    return out
+
+
 def patch_keepout_distance(bc: BrushContact, keepouts_B: list[np.ndarray]) -> np.ndarray:
-    """(N,) m: per sample, the distance from its touching bristles' skin points to the nearest
-    keep-out polygon (:func:`facewash.planning.waypoints.keepout_distance`: 3D distance to the
-    loop, 0 over its inside), measured on every touching point; ``inf`` where nothing touches.
-    (No triangle-inequality shortcut: that distance is 0 over a 25 mm prism on the loop, so a
-    point's distance does not bound its neighbours'.)"""
+    """(N,) m: per sample, the distance from its touching bristles' skin points to the
+    nearest keep-out loop (:func:`loop_distance`), over every touching point; ``inf`` where
+    nothing touches."""
     n = len(bc.X_BT)
     out = np.full(n, np.inf)
     if not keepouts_B:
         return out
     p, rows = bc.patch_points_B()
     if len(p):
-        np.minimum.at(out, rows, keepout_distance(p, keepouts_B))
+        np.minimum.at(out, rows, loop_distance(p, keepouts_B))
     return out
 
 
