@@ -21,7 +21,12 @@ inside the skin (p95 / max, mm; the share beyond the 4 mm deflection limit), the
 distance of the touching bristles (min, mm; samples closer than the margin), and the
 brushed-patch coverage beside the plan's radius coverage; then the issue-13 targets for the
 pose (force <= 2.5 N, deepest <= 4 mm, no touching bristle inside the keep-out margin,
-patch coverage >= 95% in every valid region) met or not.
+patch coverage >= 95% in every valid region) met or not. Then phase 2 of issue 13 measured
+but not planned: each planned contact sample moved along its tool z to the force-based press
+(``facewash.contact.press``: 1 N target, deepest bristle <= 4 mm) predicted on a mesh of the
+fused cloud; per region the statuses (target reached / limit binds / too weak / no skin), the
+predicted and the true share of samples in the 0.3-2.5 N band (today and pressed), the true
+force max and deepest point after the press, and the tolerance to a 2 mm skin error.
 
 Head poses (x, y, z m of the head centre, yaw and pitch deg, see
 ``facewash.models.cell_config.head_pose``): four inside the arm's working band (the default, a
@@ -192,7 +197,43 @@ def _truth_contact(cap_dir: Path, recon, fr, res, cfg: PlanConfig) -> dict | Non
             + [f"{100 * rp.metrics.get('coverage', float('nan')):.1f}%"]
         )
     dt = time.perf_counter() - t0
-    return {"rows": rows, "regions": out, "time": dt, "samples": n, "tool": tool}
+    press = _press_whatif(recon, res, skin, tool)
+    return {"rows": rows, "regions": out, "time": dt, "samples": n, "tool": tool, "press": press}
+
+
+PRESS_HEAD = ["region", "contact", "ok/lim/weak/none", "pred in band", "truth in band now"]
+PRESS_HEAD += ["truth in band pressed", "truth F max", "truth deep max mm", "truth > 4 mm"]
+PRESS_HEAD += ["skin 2 mm far: < min", "2 mm near: > max", "move p5..p95 mm"]
+
+
+def _press_whatif(recon, res, truth_skin, tool) -> list[list[str]]:
+    """Phase 2 measured, not planned: every planned contact sample moved along its tool z to
+    the force-based press on the fused-cloud skin (facewash.contact.press), then the truth."""
+    from facewash.contact.brush import brush_contact
+    from facewash.contact.press import apply_press, plan_press
+    from facewash.contact.skin import skin_from_cloud
+
+    cloud_skin = skin_from_cloud(recon.points_B, recon.normals_B)
+    rows = []
+    band = lambda f: np.mean((f >= tool.force_min) & (f <= tool.force_max))  # noqa: E731
+    for name, rp in res.regions.items():
+        X = rp.X_BT[rp.contact]
+        if len(X) == 0:
+            continue
+        pr = plan_press(X, cloud_skin, tool)
+        now = brush_contact(X, truth_skin, tool)
+        after = brush_contact(apply_press(X, pr), truth_skin, tool)
+        c = pr.counts()
+        rows.append(
+            [name, str(len(X)), f"{c['ok']}/{c['limited']}/{c['too_weak']}/{c['no_skin']}"]
+            + [f"{band(pr.force):.0%}", f"{band(now.force):.0%}", f"{band(after.force):.0%}"]
+            + [f"{after.force.max():.2f}", f"{after.max_compression.max() * 1e3:.1f}"]
+            + [f"{np.mean(after.max_compression > tool.bristle_max_deflection):.0%}"]
+            + [f"{np.mean(pr.force_far < tool.force_min):.0%}"]
+            + [f"{np.mean(pr.force_near > tool.force_max):.0%}"]
+            + ["{:.1f}..{:.1f}".format(*np.percentile(pr.offset, [5, 95]) * 1e3)]
+        )
+    return rows
 
 
 def _targets(tc: dict) -> str:
@@ -284,6 +325,7 @@ def bench_capture(
         out["contact_table"] = _table(tc["rows"], CONTACT_HEAD)
         out["contact_targets"] = _targets(tc)
         out["contact"] = {n: rc.metrics for n, (rc, _) in tc["regions"].items()}
+        out["press_table"] = _table(tc["press"], PRESS_HEAD)
     out["n_regions"] = len(results["ours"].regions)
     out["failures"] = {
         m: {n: rp.failures for n, rp in results[m].regions.items() if rp.failures} for m in results
@@ -351,6 +393,11 @@ def main() -> int:
             print("--- ours against the truth mesh (bristle model, every sample)")
             print(r["contact_table"])
             print(r["contact_targets"])
+            print(
+                "--- phase 2 measured, not planned: the planned contact samples moved along "
+                "their tool z to the force press on the fused-cloud skin, then the truth"
+            )
+            print(r["press_table"])
         summary.append(
             [
                 label,
