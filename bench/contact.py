@@ -165,6 +165,7 @@ def speed(head, n_poses: int, n_drake: int) -> list[list[str]]:
         X[i, :3, 3] = V[v] + 0.001 * X[i, :3, 2]
     skin = skin_from_mesh(V, F, True, "head")
     skin.distance(X[:1, :3, 3])  # build the BVH outside the timing
+    step = max(1, n_poses // n_drake)
     rows = []
     for pitch in (0.002, 0.0015, 0.001):
         g = bristle_grid(R, pitch)
@@ -178,10 +179,11 @@ def speed(head, n_poses: int, n_drake: int) -> list[list[str]]:
                 f"{dt:.2f}",
                 f"{dt / n_poses * 1e6:.0f}",
                 f"{np.percentile(bc.force, 95):.2f}",
+                f"{np.percentile(bc.force[::step][:n_drake], 95):.2f}",
             ]
         )
     rig = HydroRig(V, F, TOOL)
-    sub = X[:: max(1, n_poses // n_drake)][:n_drake]
+    sub = X[::step][:n_drake]
     rig.force(sub[0])
     t0 = time.perf_counter()
     fd = [rig.force(x).normal for x in sub]
@@ -192,6 +194,7 @@ def speed(head, n_poses: int, n_drake: int) -> list[list[str]]:
             str(len(sub)),
             f"{dt:.2f}",
             f"{dt / len(sub) * 1e6:.0f}",
+            "-",
             f"{np.percentile(fd, 95):.2f}",
         ]
     )
@@ -217,10 +220,9 @@ def main() -> int:
         "side wall, so it vanishes at the rim where the bristles push fully)"
     )
     print(f"\n=== speed: whole-face sweep of {args.poses} poses on the built-in head")
-    _print(
-        ["method", "poses", "total s", "us/pose", "force p95 N"],
-        speed(head, args.poses, args.drake_poses),
-    )
+    head2 = ["method", "poses", "total s", "us/pose", "force p95 N"]
+    head2 += [f"p95 on Drake's {args.drake_poses} N"]
+    _print(head2, speed(head, args.poses, args.drake_poses))
     return 0
 
 

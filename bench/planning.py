@@ -158,8 +158,15 @@ class _MachineProbe:
 
 
 CONTACT_HEAD = ["region", "valid", "touching", "F mean", "F p95", "F max", "deep p95 mm"]
-CONTACT_HEAD += ["deep max mm", "> 4 mm", "keep-out min mm", "inside margin", "patch cover"]
+CONTACT_HEAD += ["deep max mm", "> 4 mm", "keep-out min mm", "inside margin (contact/other)"]
+CONTACT_HEAD += ["patch cover"]
 CONTACT_HEAD += ["radius cover"]
+
+
+def _inside(rc, contact: np.ndarray, margin: float) -> str:
+    """Touching samples closer than the margin to a keep-out: planned contact / the others."""
+    bad = rc.touching & (rc.keepout_distance < margin)
+    return f"{int(np.sum(bad & contact))}/{int(np.sum(bad & ~contact))}"
 
 
 def _truth_contact(cap_dir: Path, recon, fr, res, cfg: PlanConfig) -> dict | None:
@@ -193,7 +200,7 @@ def _truth_contact(cap_dir: Path, recon, fr, res, cfg: PlanConfig) -> dict | Non
             + [g("force_mean"), g("force_p95"), g("force_max")]
             + [g("deepest_p95", 1e3, "{:.1f}"), g("deepest_max", 1e3, "{:.1f}")]
             + [g("deeper_than_limit", 100, "{:.0f}%"), g("keepout_min", 1e3, "{:.1f}")]
-            + [str(m.get("keepout_violations", "-")), f"{100 * rc.patch_coverage:.1f}%"]
+            + [_inside(rc, rp.contact, margin), f"{100 * rc.patch_coverage:.1f}%"]
             + [f"{100 * rp.metrics.get('coverage', float('nan')):.1f}%"]
         )
     dt = time.perf_counter() - t0
@@ -249,7 +256,7 @@ def _targets(tc: dict) -> str:
     ok = lambda b: "met" if b else "NOT met"  # noqa: E731
     return (
         f"targets: force <= {tool.force_max:.1f} N: max {f.max():.2f} N, "
-        f"{np.mean(f > tool.force_max):.0%} over ({ok(f.max() <= tool.force_max)}); "
+        f"{int(np.sum(f > tool.force_max))} samples over ({ok(f.max() <= tool.force_max)}); "
         f"deepest <= {tool.bristle_max_deflection * 1e3:.0f} mm: max {d.max() * 1e3:.1f} mm, "
         f"{np.mean(d > tool.bristle_max_deflection):.0%} over, "
         f"{np.mean(d > 0.005):.0%} > 5 mm ({ok(d.max() <= tool.bristle_max_deflection)}); "
