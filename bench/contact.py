@@ -180,6 +180,7 @@ def speed(head, n_poses: int, n_drake: int) -> list[list[str]]:
                 f"{dt / n_poses * 1e6:.0f}",
                 f"{np.percentile(bc.force, 95):.2f}",
                 f"{np.percentile(bc.force[::step][:n_drake], 95):.2f}",
+                f"{np.percentile(bristle_force_drake_law(bc)[::step][:n_drake], 95):.2f}",
             ]
         )
     rig = HydroRig(V, F, TOOL)
@@ -196,6 +197,7 @@ def speed(head, n_poses: int, n_drake: int) -> list[list[str]]:
             f"{dt / len(sub) * 1e6:.0f}",
             "-",
             f"{np.percentile(fd, 95):.2f}",
+            "-",
         ]
     )
     return rows
@@ -221,7 +223,7 @@ def main() -> int:
     )
     print(f"\n=== speed: whole-face sweep of {args.poses} poses on the built-in head")
     head2 = ["method", "poses", "total s", "us/pose", "force p95 N"]
-    head2 += [f"p95 on Drake's {args.drake_poses} N"]
+    head2 += [f"p95 on Drake's {args.drake_poses} N", "same, with Drake's law N"]
     _print(head2, speed(head, args.poses, args.drake_poses))
     return 0
 

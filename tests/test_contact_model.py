@@ -248,3 +248,34 @@ def test_bad_model_input_is_refused(slab) -> None:
         brush_contact(np.eye(4), slab, TOOL, grid=bristle_grid(0.015))
     with pytest.raises(SkinError, match="faces"):
         skin_from_mesh(np.zeros((3, 3)), np.zeros((0, 3), int))
+
+
+def test_truth_skin_is_the_obj_moved_to_the_base_frame(tmp_path) -> None:
+    """skin_from_truth reads truth.json's mesh (OBJ in {H}) and moves it by T_base_head; a
+    capture without ground truth is refused naming the file."""
+    import json
+
+    from facewash.contact.skin import skin_from_truth
+    from facewash.io.capture import CaptureError
+
+    V, F = sphere_mesh(0.05, resolution=20)
+    with open(tmp_path / "head.obj", "w") as f:
+        f.writelines(f"v {x} {y} {z}\n" for x, y, z in V)
+        f.writelines(f"f {a + 1}/1 {b + 1}/1 {c + 1}/1\n" for a, b, c in F)
+    X_BH = make_pose(_down(), [0.5, 0.0, 0.3])
+    doc = {
+        "format": "facewash.truth/1",
+        "T_base_head": X_BH.tolist(),
+        "landmarks_base": np.zeros((468, 3)).tolist(),
+        "mesh": "head.obj",
+    }
+    (tmp_path / "truth.json").write_text(json.dumps(doc))
+    skin = skin_from_truth(tmp_path)
+    np.testing.assert_allclose(skin.vertices, V @ X_BH[:3, :3].T + X_BH[:3, 3], atol=1e-12)
+    assert skin.closed and len(skin.faces) == len(F)
+    # a brush 2 mm into the top of the moved sphere (its top is at z_B = 0.35 m)
+    X = make_pose(_down(), [0.5, 0.0, 0.3 + 0.05 - 0.002])
+    assert brush_contact(X, skin, TOOL).max_compression[0] == pytest.approx(0.002, abs=1e-4)
+    (tmp_path / "truth.json").unlink()
+    with pytest.raises(CaptureError, match="truth.json"):
+        skin_from_truth(tmp_path)
