@@ -191,7 +191,7 @@ def _truth_contact(cap_dir: Path, recon, fr, res, cfg: PlanConfig) -> dict | Non
         pts = cloud[fr.cleaning[name].point_indices]
         clean = cleanable_mask(pts, keepouts, cloud, tool.brush_radius, margin)
         rc = evaluate_region(name, rp.X_BT, skin, tool, pts, clean, keepouts, margin)
-        out[name] = (rc, rp.valid)
+        out[name] = (rc, rp.valid, rp.contact)
         n += rp.samples
         m = rc.metrics
         g = lambda k, s=1.0, f="{:.2f}", m=m: f.format(m[k] * s) if k in m else "-"  # noqa: E731
@@ -246,20 +246,24 @@ def _press_whatif(recon, res, truth_skin, tool) -> list[list[str]]:
 def _targets(tc: dict) -> str:
     """The issue-13 numbers to reach, over every touching sample of the pose."""
     tool = tc["tool"]
-    rcs = [rc for rc, _ in tc["regions"].values()]
+    rcs = [v[0] for v in tc["regions"].values()]
+    planned = np.concatenate([v[2] for v in tc["regions"].values()])
     t = np.concatenate([rc.touching for rc in rcs])
+    dp = np.concatenate([rc.deepest for rc in rcs])[planned]
     f = np.concatenate([rc.force for rc in rcs])[t]
     d = np.concatenate([rc.deepest for rc in rcs])[t]
     k = np.concatenate([rc.keepout_distance for rc in rcs])[t]
     viol = sum(rc.metrics.get("keepout_violations", 0) for rc in rcs)
-    low = [n for n, (rc, ok) in tc["regions"].items() if ok and rc.patch_coverage < 0.95]
+    low = [n for n, (rc, ok, _) in tc["regions"].items() if ok and rc.patch_coverage < 0.95]
     ok = lambda b: "met" if b else "NOT met"  # noqa: E731
     return (
         f"targets: force <= {tool.force_max:.1f} N: max {f.max():.2f} N, "
         f"{int(np.sum(f > tool.force_max))} samples over ({ok(f.max() <= tool.force_max)}); "
         f"deepest <= {tool.bristle_max_deflection * 1e3:.0f} mm: max {d.max() * 1e3:.1f} mm, "
         f"{np.mean(d > tool.bristle_max_deflection):.0%} over, "
-        f"{np.mean(d > 0.005):.0%} > 5 mm ({ok(d.max() <= tool.bristle_max_deflection)}); "
+        f"{np.mean(d > 0.005):.0%} > 5 mm ({ok(d.max() <= tool.bristle_max_deflection)}; "
+        f"on the planned contact samples alone: max {dp.max() * 1e3:.1f} mm, "
+        f"{np.mean(dp > 0.005):.0%} > 5 mm); "
         f"keep-out: {viol} touching samples inside the margin, min {k.min() * 1e3:.1f} mm "
         f"({ok(viol == 0)}); patch coverage >= 95% in every valid region: "
         f"{ok(not low)}{' (' + ', '.join(low) + ' below)' if low else ''} "
@@ -331,7 +335,7 @@ def bench_capture(
     if tc is not None:
         out["contact_table"] = _table(tc["rows"], CONTACT_HEAD)
         out["contact_targets"] = _targets(tc)
-        out["contact"] = {n: rc.metrics for n, (rc, _) in tc["regions"].items()}
+        out["contact"] = {n: v[0].metrics for n, v in tc["regions"].items()}
         out["press_table"] = _table(tc["press"], PRESS_HEAD)
     out["n_regions"] = len(results["ours"].regions)
     out["failures"] = {
