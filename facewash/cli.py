@@ -180,7 +180,31 @@ def _add_arm_sim(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         help="fault injection (repeatable): drop=N, delay=T[@command], latency=T[@command], "
-        "error=command:CODE, estop=T[:CODE], hang[=command], offset=RAD[@T]",
+        "error=command:CODE, estop=T[:CODE], hang[=command], offset=RAD[@T], garbage[=command]",
+    )
+    p.add_argument(
+        "--model",
+        choices=["6F", "B"],
+        default="6F",
+        help="the simulated arm: RM65-6F (d6 172.5 mm) or RM65-B (d6 144 mm); sets the "
+        "kinematics, Product_version and get_DH_data",
+    )
+    p.add_argument(
+        "--generation",
+        type=int,
+        choices=[2, 3],
+        default=3,
+        help="controller generation to emulate (default 3: get_arm_software_info, get_DH_data, "
+        "UDP push, err arrays, no canfd reply; 2: get_arm_software_version, arm_err/sys_err, "
+        "a joint_state reply per canfd frame, no UDP push)",
+    )
+    p.add_argument(
+        "--command-keyed",
+        action="store_true",
+        help="answer get_arm_power_state with a 'command' key (4th-generation controllers)",
+    )
+    p.add_argument(
+        "--log", type=Path, default=None, help="write every message in and out (JSON lines)"
     )
     p.add_argument(
         "--speed-factor", type=float, default=1.0, help="planned moves run this much faster"
@@ -188,8 +212,9 @@ def _add_arm_sim(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--error-shape",
         choices=["arm_err", "err", "err_array"],
-        default="arm_err",
-        help="error fields of current_arm_state (old arm_err+sys_err, scalar err, array err)",
+        default=None,
+        help="error fields of current_arm_state and the UDP push (old arm_err+sys_err, scalar "
+        "err, array err; default: err_array on generation 3, arm_err on 2)",
     )
     p.add_argument(
         "--q0",
@@ -213,8 +238,15 @@ def _cmd_arm_sim(args: argparse.Namespace) -> int:
 
 def _add_execute(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("execute", help="execute a plan on the arm (dry run by default)")
-    p.add_argument("plan", type=Path)
-    p.add_argument("--arm", required=True, help="HOST:PORT of the arm controller")
+    p.add_argument("plan", type=Path, nargs="?", default=None, help="the plan folder")
+    p.add_argument("--arm", default=None, help="HOST:PORT of the arm controller")
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help="an execution described in YAML (plan, arm, regions, move, period, ...; "
+        "facewash.hardware.scenario); the flags given here override it",
+    )
     p.add_argument("--regions", type=str, default=None, help="comma-separated cleaning regions")
     p.add_argument("--move", action="store_true", help="really move the arm (default: dry run)")
     p.add_argument(
@@ -230,6 +262,19 @@ def _add_execute(sub: argparse._SubParsersAction) -> None:
         metavar="[HOST:]PORT",
         help="track with the controller's UDP state push to this host address and port "
         "(3rd-gen controllers; default: poll over TCP)",
+    )
+    p.add_argument(
+        "--allow-model",
+        choices=["6F", "B"],
+        default=None,
+        help="run a plan made for the RM65-6F on this arm model: its trajectories are "
+        "re-targeted to the arm's kinematics and re-verified, or refused",
+    )
+    p.add_argument(
+        "--clear-error",
+        action="store_true",
+        help="with --move: clear a latched arm error (clear_system_err) before moving "
+        "(default: an arm reporting an error is refused)",
     )
     p.set_defaults(func=_cmd_execute)
 

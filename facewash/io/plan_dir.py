@@ -2,7 +2,8 @@
 
 ``write_plan_dir`` writes face.ply, landmarks.json, regions.json + regions/*.ply, one
 ``trajectories/NAME.csv`` per planned region and plan.json (format, version, method, the
-planning ``parameters``, the full effective ``config`` of all three stages, tool, capture hash,
+planning ``parameters`` (flat, under the names they always had), the full effective
+``config`` of all three stages (nested by section), tool, capture hash,
 head model, per-region metrics, validity, timings and ``files``: relative path -> SHA-256 of
 every other file written). See ``shared/spec/formats.md`` and :mod:`facewash.io.plan_io`.
 Units: m, rad, s; every pose and point in the arm base {B}.
@@ -86,11 +87,16 @@ def write_plan_dir(
     capture_json: Path | None,
     timings: dict[str, float],
     config: dict[str, Any] | None = None,
+    X_EC: np.ndarray | None = None,
 ) -> list[Path]:
     """Write the plan folder ``out`` (already checked empty); returns the files written.
     ``config``: the full effective configuration (:func:`facewash.config.config_to_dict`),
-    embedded as plan.json ``config`` so that ``--config plan.json`` plans the same again."""
+    embedded as plan.json ``config`` so that ``--config plan.json`` plans the same again;
+    ``X_EC``: the hand-eye transform the plan used (camera in flange, 4x4, m), written as
+    ``T_flange_camera``. Last, ``plan.sha256`` (the digest of plan.json, which ``files``
+    cannot cover) is written beside plan.json."""
     from facewash import __version__
+    from facewash.io.plan_digest import write_plan_digest
 
     out.mkdir(parents=True, exist_ok=True)
     written = _write_data_files(out, result, recon, regions)
@@ -100,7 +106,7 @@ def write_plan_dir(
         "software": "facewash",
         "method": result.method,
         "frame": "base",
-        "parameters": cfg.to_json(),
+        "parameters": cfg.flat_parameters(),
         "config": config,
         "tool": {
             "T_flange_tool": cfg.tool.X_ET().tolist(),
@@ -114,6 +120,7 @@ def write_plan_dir(
             "sha256": sha256_file(capture_json) if capture_json is not None else None,
         },
         "head_model": _head_model_entry(cfg, result),
+        "T_flange_camera": None if X_EC is None else np.asarray(X_EC, dtype=float).tolist(),
         "regions": {k: region_entry(rp) for k, rp in result.regions.items()},
         "valid": bool(result.valid),
         "timings": timings,
@@ -121,4 +128,6 @@ def write_plan_dir(
         "files": hash_files(out, written),
     }
     written.append(write_plan_json(out / "plan.json", doc))
+    (out / "plan.sha256").unlink(missing_ok=True)  # stale once plan.json is (re)written
+    written.append(write_plan_digest(out))
     return written

@@ -12,7 +12,7 @@ command lines reach it through :mod:`facewash.config` (YAML, strict: unknown key
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -30,6 +30,7 @@ __all__ = [
     "CollisionConfig",
     "VerifyConfig",
     "METHODS",
+    "FLAT_NAMES",
 ]
 
 METHODS: tuple[str, ...] = ("ours", "paper")
@@ -189,7 +190,7 @@ class TimingConfig:
 class CollisionConfig:
     """Link-to-head clearance and the head model it is measured against. Either head model
     gives lower bounds of the clearance to the fused cloud's surface (see
-    :mod:`facewash.planning.head_model`)."""
+    :mod:`facewash.planning.clearance.checker`)."""
 
     # least distance of any arm link, the camera or the housing to the head (m; the brush may
     # touch)
@@ -258,3 +259,64 @@ class PlanConfig:
     def to_json(self) -> dict[str, Any]:
         """The parameters as a JSON-ready dict, nested by section (tool included)."""
         return asdict(self)
+
+    def flat_parameters(self) -> dict[str, Any]:
+        """plan.json ``parameters``: every field under the flat name it had before the
+        sections (:data:`FLAT_NAMES`; a public contract: names are never renamed), plus
+        ``tool``. The nested form is plan.json ``config.planning``."""
+        out: dict[str, Any] = {"tool": asdict(self.tool)}
+        for name, (section, f) in FLAT_NAMES.items():
+            out[name] = getattr(getattr(self, section), f)
+        return out
+
+    def with_flat(self, **values: Any) -> PlanConfig:
+        """A copy with fields given by their flat names (``clearance=0.012``)."""
+        by_section: dict[str, dict[str, Any]] = {}
+        for name, v in values.items():
+            if name not in FLAT_NAMES:
+                raise PlanningError(f"PlanConfig: unknown parameter {name!r}")
+            section, f = FLAT_NAMES[name]
+            by_section.setdefault(section, {})[f] = v
+        return replace(
+            self, **{sec: replace(getattr(self, sec), **kw) for sec, kw in by_section.items()}
+        )
+
+
+# plan.json ``parameters`` names (flat, as before the sections) -> (section, field)
+FLAT_NAMES: dict[str, tuple[str, str]] = {
+    "overlap": ("waypoints", "overlap"),
+    "waypoint_step": ("waypoints", "step"),
+    "keepout_margin": ("waypoints", "keepout_margin"),
+    "min_line_length": ("waypoints", "min_line_length"),
+    "normal_k": ("normals", "k"),
+    "normal_r0": ("normals", "r0"),
+    "normal_dr": ("normals", "dr"),
+    "normal_rmax": ("normals", "rmax"),
+    "normal_smoothing": ("normals", "smoothing"),
+    "bisect_eps": ("attitude", "bisect_eps"),
+    "z_samples": ("attitude", "z_samples"),
+    "max_tilt": ("attitude", "max_tilt"),
+    "tilt_steps": ("attitude", "tilt_steps"),
+    "tilt_dirs": ("attitude", "tilt_dirs"),
+    "singularity_margin": ("attitude", "singularity_margin"),
+    "limit_margin": ("attitude", "limit_margin"),
+    "dp_max_jump": ("attitude", "dp_max_jump"),
+    "dp_rot_weight": ("attitude", "dp_rot_weight"),
+    "L": ("interpolation", "L"),
+    "max_step": ("interpolation", "max_step"),
+    "max_rot_step": ("interpolation", "max_rot_step"),
+    "standoff": ("interpolation", "standoff"),
+    "press_depth": ("interpolation", "press_depth"),
+    "hop_height": ("interpolation", "hop_height"),
+    "max_joint_step": ("timing", "max_joint_step"),
+    "qd_scale": ("timing", "qd_scale"),
+    "qdd_max": ("timing", "qdd_max"),
+    "tcp_speed": ("timing", "tcp_speed"),
+    "tcp_rot_speed": ("timing", "tcp_rot_speed"),
+    "repair_iterations": ("verify", "repair_iterations"),
+    "clearance": ("collision", "clearance"),
+    "head_model": ("collision", "head_model"),
+    "head_voxel": ("collision", "head_voxel"),
+    "head_sphere_radius": ("collision", "head_sphere_radius"),
+    "coverage_min": ("verify", "coverage_min"),
+}

@@ -5,7 +5,7 @@ views in {B}) -> regions ``segment`` (9 cleaning regions, keep-out polygons) -> 
 planning (``ours``: :func:`facewash.planning.region_planner.plan_region_ours`; ``paper``: the
 published method, :func:`facewash.planning.baseline.plan_region_paper`) -> the plan directory
 (``facewash.plan/1``, see :mod:`facewash.io.plan_io`). The head geometry for clearance queries
-is the fused cloud as overlapping convex pieces (:mod:`facewash.planning.head_model`).
+is the fused cloud as overlapping convex pieces (:mod:`facewash.planning.clearance.checker`).
 
 Regions are independent once the head model is built, so :func:`plan_reconstruction` plans them
 in ``workers`` processes (default: one per core, at most one per region): the context (cloud,
@@ -34,11 +34,13 @@ import numpy as np
 
 from facewash.io.capture import Capture, ensure_empty_dir, load_capture
 from facewash.io.plan_dir import write_plan_dir
+from facewash.io.staging import staged_dir
 from facewash.perception.config import ReconConfig
+from facewash.planning.clearance import CloudClearanceChecker
 from facewash.planning.config import METHODS, PlanConfig, PlanningError
-from facewash.planning.head_model import HeadSphereChecker
 from facewash.planning.region_planner import PlanContext, RegionInput, plan_region_ours
 from facewash.planning.result import PlanResult, RegionPlan
+from facewash.planning.waypoints import Keepouts
 from facewash.regions.config import RegionConfig
 from facewash.robot.kinematics import config_flags
 
@@ -173,7 +175,8 @@ def region_inputs(
     ``recon`` (``Reconstruction``): points, keep-out polygons, the anchor view's attitude as the
     initial attitude, its optical axis for normal orientation, the anchor pose's configuration
     (from the capture's joint readings when present), and the region's landmarks."""
-    keepouts = [np.asarray(v, dtype=float) for v in regions.keepout.values()]
+    # one Keepouts for all regions: it remembers what is derived from the polygons
+    keepouts = Keepouts([np.asarray(v, dtype=float) for v in regions.keepout.values()])
     cap_anchors = capture.anchors() if capture is not None else {}
     lm = np.asarray(recon.landmarks_B, dtype=float)
     out = {}
@@ -229,7 +232,7 @@ def plan_reconstruction(
         inputs = {n: inputs[n] for n in names}
     t0 = time.perf_counter()
     if checker is None:
-        checker = HeadSphereChecker(
+        checker = CloudClearanceChecker(
             recon.points_B,
             cfg.tool,
             X_EC,
@@ -312,17 +315,21 @@ def plan(
     fr = segment(recon, scfg)
     timings["regions"] = time.perf_counter() - t1
     t2 = time.perf_counter()
-    X_EC = np.asarray(recon.info.get("X_EC_estimated", cap.X_EC), dtype=float)
+    X_EC = recon.hand_eye(cap.X_EC)
     result = plan_reconstruction(
         recon, fr, cfg, method, regions, capture=cap, X_EC=X_EC, progress=progress, workers=workers
     )
     timings["plan"] = time.perf_counter() - t2
     timings["total"] = time.perf_counter() - t0
     result.info["timings"] = timings
-    out = ensure_empty_dir(out, "plan", overwrite)
     effective = {"reconstruction": rcfg, "regions": scfg, "planning": cfg}
     doc = {k: json.loads(json.dumps(asdict(v))) for k, v in effective.items()}
-    write_plan_dir(out, result, recon, fr, cfg, cap.json_path, timings, config=doc)
+    if overwrite:  # the caller asked for files to be replaced one by one
+        out = ensure_empty_dir(out, "plan", overwrite)
+        write_plan_dir(out, result, recon, fr, cfg, cap.json_path, timings, doc, X_EC)
+    else:  # whole or not at all: a staging folder renamed into place when complete
+        with staged_dir(out, "plan") as tmp:
+            write_plan_dir(tmp, result, recon, fr, cfg, cap.json_path, timings, doc, X_EC)
     result.out_dir = out
     return result
 
