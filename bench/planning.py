@@ -14,6 +14,20 @@ that moment (a pure-Python loop in N forked processes vs one: the ceiling of the
 The same figure is taken for 2 processes just before each pose's parallel plan ("machine x"):
 on this shared 2-core machine it ranges from ~1.2 to 2, and the planning time with it.
 
+Against the twin's truth mesh (``truth.json``; the bristle model of :mod:`facewash.contact`,
+on every sample of ours, approach and lift-off included): per region the samples where any
+bristle touches, the normal force mean / p95 / max (N), the deepest point of the brush face
+inside the skin (p95 / max, mm; the share beyond the 4 mm deflection limit), the keep-out
+distance of the touching bristles (min, mm; samples closer than the margin), and the
+brushed-patch coverage beside the plan's radius coverage; then the issue-13 targets for the
+pose (force <= 2.5 N, deepest <= 4 mm, no touching bristle inside the keep-out margin,
+patch coverage >= 95% in every valid region) met or not. Then phase 2 of issue 13 measured
+but not planned: each planned contact sample moved along its tool z to the force-based press
+(``facewash.contact.press``: 1 N target, deepest bristle <= 4 mm) predicted on a mesh of the
+fused cloud; per region the statuses (target reached / limit binds / too weak / no skin), the
+predicted and the true share of samples in the 0.3-2.5 N band (today and pressed), the true
+force max and deepest point after the press, and the tolerance to a 2 mm skin error.
+
 Head poses (x, y, z m of the head centre, yaw and pitch deg, see
 ``facewash.models.cell_config.head_pose``): four inside the arm's working band (the default, a
 nod, turned left and looking up, turned right and nodding) where every region should plan, and
@@ -93,9 +107,9 @@ HEAD = [
 ]
 
 
-def _table(rows: list[list[str]]) -> str:
-    w = [max(len(str(r[i])) for r in [HEAD] + rows) for i in range(len(HEAD))]
-    lines = ["  ".join(h.rjust(w[i]) for i, h in enumerate(HEAD))]
+def _table(rows: list[list[str]], head: list[str] = HEAD) -> str:
+    w = [max(len(str(r[i])) for r in [head] + rows) for i in range(len(head))]
+    lines = ["  ".join(h.rjust(w[i]) for i, h in enumerate(head))]
     lines += ["  ".join(str(c).rjust(w[i]) for i, c in enumerate(r)) for r in rows]
     return "\n".join(lines)
 
@@ -141,6 +155,120 @@ class _MachineProbe:
     def close(self) -> None:
         self.pool.close()
         self.pool.join()
+
+
+CONTACT_HEAD = ["region", "valid", "touching", "F mean", "F p95", "F max", "deep p95 mm"]
+CONTACT_HEAD += ["deep max mm", "> 4 mm", "keep-out min mm", "inside margin (contact/other)"]
+CONTACT_HEAD += ["patch cover"]
+CONTACT_HEAD += ["radius cover"]
+
+
+def _inside(rc, contact: np.ndarray, margin: float) -> str:
+    """Touching samples closer than the margin to a keep-out: planned contact / the others."""
+    bad = rc.touching & (rc.keepout_distance < margin)
+    return f"{int(np.sum(bad & contact))}/{int(np.sum(bad & ~contact))}"
+
+
+def _truth_contact(cap_dir: Path, recon, fr, res, cfg: PlanConfig) -> dict | None:
+    """The bristle model on every sample of ``res`` (ours) against the capture's truth mesh;
+    None without ``truth.json``."""
+    from facewash.contact.evaluate import evaluate_region
+    from facewash.contact.skin import skin_from_truth
+    from facewash.planning.waypoints import cleanable_mask
+
+    if not (cap_dir / "truth.json").is_file():
+        return None
+    t0 = time.perf_counter()
+    skin = skin_from_truth(cap_dir)
+    keepouts = [np.asarray(v, dtype=float) for v in fr.keepout.values()]
+    margin = cfg.waypoints.keepout_margin
+    tool = cfg.tool
+    cloud = np.asarray(recon.points_B, dtype=float)
+    rows, out, n = [], {}, 0
+    for name, rp in res.regions.items():
+        if rp.samples == 0:
+            continue
+        pts = cloud[fr.cleaning[name].point_indices]
+        clean = cleanable_mask(pts, keepouts, cloud, tool.brush_radius, margin)
+        rc = evaluate_region(name, rp.X_BT, skin, tool, pts, clean, keepouts, margin)
+        out[name] = (rc, rp.valid, rp.contact)
+        n += rp.samples
+        m = rc.metrics
+        g = lambda k, s=1.0, f="{:.2f}", m=m: f.format(m[k] * s) if k in m else "-"  # noqa: E731
+        rows.append(
+            [name, "yes" if rp.valid else "NO", f"{m['touching_samples']}/{m['samples']}"]
+            + [g("force_mean"), g("force_p95"), g("force_max")]
+            + [g("deepest_p95", 1e3, "{:.1f}"), g("deepest_max", 1e3, "{:.1f}")]
+            + [g("deeper_than_limit", 100, "{:.0f}%"), g("keepout_min", 1e3, "{:.1f}")]
+            + [_inside(rc, rp.contact, margin), f"{100 * rc.patch_coverage:.1f}%"]
+            + [f"{100 * rp.metrics.get('coverage', float('nan')):.1f}%"]
+        )
+    dt = time.perf_counter() - t0
+    press = _press_whatif(recon, res, skin, tool)
+    return {"rows": rows, "regions": out, "time": dt, "samples": n, "tool": tool, "press": press}
+
+
+PRESS_HEAD = ["region", "contact", "ok/lim/weak/none", "pred in band", "truth in band now"]
+PRESS_HEAD += ["truth in band pressed", "truth F max", "truth deep max mm", "truth > 4 mm"]
+PRESS_HEAD += ["skin 2 mm far: < min", "2 mm near: > max", "move p5..p95 mm"]
+
+
+def _press_whatif(recon, res, truth_skin, tool) -> list[list[str]]:
+    """Phase 2 measured, not planned: every planned contact sample moved along its tool z to
+    the force-based press on the fused-cloud skin (facewash.contact.press), then the truth."""
+    from facewash.contact.brush import brush_contact
+    from facewash.contact.press import apply_press, plan_press
+    from facewash.contact.skin import skin_from_cloud
+
+    cloud_skin = skin_from_cloud(recon.points_B, recon.normals_B)
+    rows = []
+    band = lambda f: np.mean((f >= tool.force_min) & (f <= tool.force_max))  # noqa: E731
+    for name, rp in res.regions.items():
+        X = rp.X_BT[rp.contact]
+        if len(X) == 0:
+            continue
+        pr = plan_press(X, cloud_skin, tool)
+        now = brush_contact(X, truth_skin, tool)
+        after = brush_contact(apply_press(X, pr), truth_skin, tool)
+        c = pr.counts()
+        rows.append(
+            [name, str(len(X)), f"{c['ok']}/{c['limited']}/{c['too_weak']}/{c['no_skin']}"]
+            + [f"{band(pr.force):.0%}", f"{band(now.force):.0%}", f"{band(after.force):.0%}"]
+            + [f"{after.force.max():.2f}", f"{after.max_compression.max() * 1e3:.1f}"]
+            + [f"{np.mean(after.max_compression > tool.bristle_max_deflection):.0%}"]
+            + [f"{np.mean(pr.force_far < tool.force_min):.0%}"]
+            + [f"{np.mean(pr.force_near > tool.force_max):.0%}"]
+            + ["{:.1f}..{:.1f}".format(*np.percentile(pr.offset, [5, 95]) * 1e3)]
+        )
+    return rows
+
+
+def _targets(tc: dict) -> str:
+    """The issue-13 numbers to reach, over every touching sample of the pose."""
+    tool = tc["tool"]
+    rcs = [v[0] for v in tc["regions"].values()]
+    planned = np.concatenate([v[2] for v in tc["regions"].values()])
+    t = np.concatenate([rc.touching for rc in rcs])
+    dp = np.concatenate([rc.deepest for rc in rcs])[planned]
+    f = np.concatenate([rc.force for rc in rcs])[t]
+    d = np.concatenate([rc.deepest for rc in rcs])[t]
+    k = np.concatenate([rc.keepout_distance for rc in rcs])[t]
+    viol = sum(rc.metrics.get("keepout_violations", 0) for rc in rcs)
+    low = [n for n, (rc, ok, _) in tc["regions"].items() if ok and rc.patch_coverage < 0.95]
+    ok = lambda b: "met" if b else "NOT met"  # noqa: E731
+    return (
+        f"targets: force <= {tool.force_max:.1f} N: max {f.max():.2f} N, "
+        f"{int(np.sum(f > tool.force_max))} samples over ({ok(f.max() <= tool.force_max)}); "
+        f"deepest <= {tool.bristle_max_deflection * 1e3:.0f} mm: max {d.max() * 1e3:.1f} mm, "
+        f"{np.mean(d > tool.bristle_max_deflection):.0%} over, "
+        f"{np.mean(d > 0.005):.0%} > 5 mm ({ok(d.max() <= tool.bristle_max_deflection)}; "
+        f"on the planned contact samples alone: max {dp.max() * 1e3:.1f} mm, "
+        f"{np.mean(dp > 0.005):.0%} > 5 mm); "
+        f"keep-out: {viol} touching samples inside the margin, min {k.min() * 1e3:.1f} mm "
+        f"({ok(viol == 0)}); patch coverage >= 95% in every valid region: "
+        f"{ok(not low)}{' (' + ', '.join(low) + ' below)' if low else ''} "
+        f"[{tc['samples']} samples in {tc['time']:.1f} s]"
+    )
 
 
 def _same_plan(a, b) -> bool:
@@ -203,6 +331,12 @@ def bench_capture(
         for method in ("paper", "ours"):
             rows.append(_row(name, method, results[method].regions[name]))
     out["table"] = _table(rows)
+    tc = _truth_contact(Path(cap_dir), recon, fr, results["ours"], PlanConfig())
+    if tc is not None:
+        out["contact_table"] = _table(tc["rows"], CONTACT_HEAD)
+        out["contact_targets"] = _targets(tc)
+        out["contact"] = {n: v[0].metrics for n, v in tc["regions"].items()}
+        out["press_table"] = _table(tc["press"], PRESS_HEAD)
     out["n_regions"] = len(results["ours"].regions)
     out["failures"] = {
         m: {n: rp.failures for n, rp in results[m].regions.items() if rp.failures} for m in results
@@ -266,6 +400,15 @@ def main() -> int:
             f"valid regions: paper {r['valid_paper']}/{r['n_regions']}, "
             f"ours {r['valid_ours']}/{r['n_regions']}"
         )
+        if "contact_table" in r:
+            print("--- ours against the truth mesh (bristle model, every sample)")
+            print(r["contact_table"])
+            print(r["contact_targets"])
+            print(
+                "--- phase 2 measured, not planned: the planned contact samples moved along "
+                "their tool z to the force press on the fused-cloud skin, then the truth"
+            )
+            print(r["press_table"])
         summary.append(
             [
                 label,
