@@ -27,8 +27,9 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -38,6 +39,10 @@ from facewash.planning.timing import finite_differences
 from facewash.planning.topp import JERK_MAX, sample_jerk, speed_limited_durations, time_optimal
 from facewash.robot.kinematics import config_flags, config_flags_batch, fk_flange_batch
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER, QD_MAX
+
+if TYPE_CHECKING:
+    from facewash.planning.config import PlanConfig
+    from facewash.planning.region_planner import PlanContext
 
 __all__ = [
     "Session",
@@ -103,7 +108,7 @@ def order_regions(
     q_rest: np.ndarray,
     qd_max: np.ndarray,
     penalty: dict[tuple[str, str], float] | None = None,
-    estimate=None,
+    estimate: Callable[[np.ndarray, np.ndarray], float] | None = None,
 ) -> list[str]:
     """The order of the regions (keys of ``starts``: first joints (6,), ``ends``: last joints)
     that minimises the summed :func:`transit_estimate` from ``q_start`` through every region to
@@ -240,7 +245,7 @@ def _mid(qa: np.ndarray, qb: np.ndarray, ctx) -> _Leg:
 
 
 def plan_transit(
-    qa: np.ndarray, qb: np.ndarray, ctx, q_via: np.ndarray | None = None
+    qa: np.ndarray, qb: np.ndarray, ctx: PlanContext, q_via: np.ndarray | None = None
 ) -> tuple[np.ndarray, bool, str]:
     """Joints (n,6) rad from ``qa`` to ``qb`` (rows 0 and n-1 are qa and qb), whether every
     sample passed, and how the transit goes (see the module docstring; ``q_via`` (6,) or
@@ -352,7 +357,7 @@ def _assemble(parts: list[tuple]) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
 
 def build_session(
     plans: dict,
-    ctx,
+    ctx: PlanContext,
     q_start: np.ndarray | None,
     q_rest: np.ndarray | None = None,
     tcp_speed_far: float = TCP_SPEED_FAR,
@@ -416,7 +421,9 @@ def _row_speed_limits(s: Session, ctx, far: float, near: float) -> np.ndarray:
     return np.minimum(v[:-1], v[1:])
 
 
-def session_summary(s: Session, cfg, far: float, near: float, ctx) -> dict[str, Any]:
+def session_summary(
+    s: Session, cfg: PlanConfig, far: float, near: float, ctx: PlanContext
+) -> dict[str, Any]:
     """The session's figures: ``duration``, ``contact_time`` (s with the brush on the skin),
     ``contact_share``, ``speed_limit_bound`` (s; every interval at its speed-limited
     duration), ``duration_ratio``, ``transit_time``, ``longest_sample`` (s),
@@ -451,7 +458,7 @@ def session_summary(s: Session, cfg, far: float, near: float, ctx) -> dict[str, 
 def verify_session(
     s: Session,
     plans: dict,
-    ctx,
+    ctx: PlanContext,
     far: float,
     near: float,
     check_all: bool = False,

@@ -32,10 +32,16 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from facewash.planning.timing import finite_differences
+
+if TYPE_CHECKING:
+    from facewash.planning.clearance.protocol import ClearanceChecker
+    from facewash.planning.config import PlanConfig
+    from facewash.robot.tool import ToolConfig
 
 __all__ = [
     "TimedPath",
@@ -338,7 +344,7 @@ def time_optimal(
     Q: np.ndarray,
     X_BT: np.ndarray,
     contact: np.ndarray,
-    tool,
+    tool: ToolConfig,
     qd_max: np.ndarray,
     qdd_max: float,
     tcp_speed: float | np.ndarray,
@@ -415,8 +421,8 @@ def time_region(
     Q: np.ndarray,
     contact: np.ndarray,
     clearance: np.ndarray | None,
-    checker,
-    cfg,
+    checker: ClearanceChecker,
+    cfg: PlanConfig,
     jerk_max: float = JERK_MAX,
     max_dt: float = 0.05,
 ) -> tuple[TimedPath, np.ndarray | None]:
@@ -455,7 +461,12 @@ def time_region(
 
 
 def timing_metrics(
-    t: np.ndarray, Q: np.ndarray, X_BT: np.ndarray, contact: np.ndarray, cfg, stops: int = 0
+    t: np.ndarray,
+    Q: np.ndarray,
+    X_BT: np.ndarray,
+    contact: np.ndarray,
+    cfg: PlanConfig,
+    stops: int = 0,
 ) -> dict:
     """Figures of a timed sample sequence (t (N,) s, Q (N,6) rad, X_BT (N,4,4), contact (N,)):
     ``speed_limit_bound`` (s: every interval at its speed-limited duration, no acceleration),
