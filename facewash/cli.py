@@ -250,6 +250,11 @@ def _add_execute(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--regions", type=str, default=None, help="comma-separated cleaning regions")
     p.add_argument("--move", action="store_true", help="really move the arm (default: dry run)")
     p.add_argument(
+        "--session",
+        action="store_true",
+        help="stream the whole-face session (session.csv) as one trajectory",
+    )
+    p.add_argument(
         "--period",
         type=float,
         default=None,

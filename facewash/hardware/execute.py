@@ -173,7 +173,7 @@ def reverify_plan(plan: LoadedPlan, cfg: ExecuteConfig, arm: ArmModel = RM65_6F)
     """Re-run the planner's checks on every trajectory to stream (joints of ``arm``), from the
     plan's own files; raise :class:`PlanRefused` naming the CSV and what failed. Also refuses
     a stream that breaks the pass-through rule at ``cfg.period``. Returns name -> metrics."""
-    from facewash.hardware.plan_verify import PlanVerifyError, build_context
+    from facewash.hardware.plan_verify import PlanVerifyError, build_context, verify_session
     from facewash.hardware.plan_verify import verify_joint_trajectory as verify
 
     for tr in plan.trajectories.values():
@@ -190,7 +190,10 @@ def reverify_plan(plan: LoadedPlan, cfg: ExecuteConfig, arm: ArmModel = RM65_6F)
         raise PlanRefused(str(e)) from e
     out = {}
     for name, tr in plan.trajectories.items():
-        failures, m = verify(ctx, name, tr.t, tr.q)
+        if tr.labels is not None:  # a whole-face session: its regions and transits
+            failures, m = verify_session(ctx, tr.t, tr.q, list(tr.labels))
+        else:
+            failures, m = verify(ctx, name, tr.t, tr.q)
         if failures:
             raise PlanRefused(
                 f"{tr.path}: re-verified for the RM65-{arm.name} from the plan's own files "
@@ -380,8 +383,10 @@ def execute_plan(
     config: ExecuteConfig | None = None,
     log_dir: Path | None = None,
     cell_config: CellConfig | None = None,
+    session: bool = False,
 ) -> ExecutionReport:
-    """Execute (or dry-run) the cleaning regions of a plan directory on the arm at host:port.
+    """Execute (or dry-run) the cleaning regions of a plan directory on the arm at host:port;
+    ``session``: the whole-face session (``session.csv``) as one trajectory instead.
 
     Raises :class:`PlanRefused` (a ValueError) before connecting if the plan must not run
     (changed, unsafe, or failing the re-verification from its own files). Faults during the
@@ -394,7 +399,9 @@ def execute_plan(
     """
     cfg = config or ExecuteConfig()
     plan_dir = Path(plan_dir)
-    plan = load_plan(plan_dir, regions, cfg.require_hashes, require_digest=cfg.require_digest)
+    plan = load_plan(
+        plan_dir, regions, cfg.require_hashes, require_digest=cfg.require_digest, session=session
+    )
     reverify_plan(plan, cfg)  # before connecting: a forged plan never reaches the arm
     log = SessionLog(new_log_path(Path(log_dir) if log_dir else plan_dir, "session"))
     report = ExecutionReport(plan_dir=plan_dir, dry_run=not move, log_path=log.path)
@@ -443,7 +450,13 @@ def execute_from_cli(args: argparse.Namespace) -> int:
     sc = scenario_from_cli(args)
     host, port = parse_host_port(sc.arm)
     report = execute_plan(
-        Path(sc.plan), host, port, regions=sc.regions, move=sc.move, config=sc.execute_config()
+        Path(sc.plan),
+        host,
+        port,
+        regions=sc.regions,
+        move=sc.move,
+        config=sc.execute_config(),
+        session=sc.session,
     )
     # the effective scenario beside the session log: --scenario of it runs the same again
     save_scenario(sc, report.log_path.with_suffix(".scenario.yaml"))

@@ -56,6 +56,8 @@ class RegionTrajectory:
     p_BT: np.ndarray
     quat_BT: np.ndarray
     q: np.ndarray
+    # the region key (or "transit") of each row: a whole-face session only
+    labels: tuple[str, ...] | None = None
 
     @property
     def duration(self) -> float:
@@ -256,12 +258,14 @@ def load_plan(
     fk_tol_p: float = 1e-3,
     fk_tol_r: float = 1e-2,
     require_digest: bool = False,
+    session: bool = False,
 ) -> LoadedPlan:
     """Load and check a plan directory; raise :class:`PlanRefused` (a ValueError) on any problem.
 
     ``regions``: the cleaning regions to run (default: every ``trajectories/*.csv``; an empty
     list is refused). ``require_digest``: refuse a plan without ``plan.sha256`` (a digest that
-    does not match is always refused).
+    does not match is always refused). ``session``: the whole-face session instead
+    (plan.json ``session.file``, one trajectory named ``session``; ``regions`` must be None).
     """
     root = Path(plan_dir)
     pj = root / "plan.json"
@@ -277,6 +281,12 @@ def load_plan(
         raise PlanRefused(str(e)) from e
     X_ET, brush_radius = _read_tool(meta, pj)
     files = _check_files(meta, root, pj, require_hashes)
+    if session:
+        if regions is not None:
+            raise PlanRefused(f"{pj}: --session runs the whole session; give no --regions")
+        tr = _session_trajectory(meta, root, pj, files, require_hashes)
+        check_trajectory(tr, X_ET, fk_tol_p, fk_tol_r)
+        return LoadedPlan(root, meta, X_ET, brush_radius, {"session": tr}, digest_ok)
     out: dict[str, RegionTrajectory] = {}
     for n in _select_regions(root, regions):
         rel = f"trajectories/{n}.csv"
@@ -287,6 +297,36 @@ def load_plan(
         check_trajectory(tr, X_ET, fk_tol_p, fk_tol_r)
         out[n] = tr
     return LoadedPlan(root, meta, X_ET, brush_radius, out, digest_ok)
+
+
+def _session_trajectory(
+    meta: dict, root: Path, pj: Path, files: dict[str, str], require_hashes: bool
+) -> RegionTrajectory:
+    """The session trajectory of a plan (plan.json ``session``: its ``file``, listed in
+    ``files``, and ``valid`` true; the flag can only refuse, the samples are re-verified)."""
+    sess = meta.get("session")
+    if not isinstance(sess, dict):
+        raise PlanRefused(f"{pj}: no field session (planned without a whole-face session)")
+    if sess.get("valid") is not True:
+        why = "; ".join(str(f) for f in sess.get("failures", [])) or "no reason given"
+        raise PlanRefused(f"{pj}: field session.valid is {sess.get('valid')!r} ({why})")
+    rel = sess.get("file")
+    if not isinstance(rel, str) or Path(rel).is_absolute() or ".." in Path(rel).parts:
+        raise PlanRefused(f"{pj}: field session.file {rel!r} is not a path inside the plan")
+    if require_hashes and rel not in files:
+        raise PlanRefused(f"{root / rel}: not listed in plan.json files; cannot verify")
+    try:
+        t, pose, q, labels = plan_io.read_session_csv(root / rel)
+    except OSError as e:
+        raise PlanRefused(f"{root / rel}: cannot read the session: {e}") from e
+    except ValueError as e:  # the header (PlanWriteError) or a malformed row
+        raise PlanRefused(str(e)) from e
+    a = np.column_stack([t, pose, q])
+    if len(t) < 2 or not np.all(np.isfinite(a)):
+        raise PlanRefused(f"{root / rel}: needs at least 2 finite samples")
+    return RegionTrajectory(
+        "session", root / rel, t, pose[:, :3], pose[:, 3:], q, labels=tuple(labels)
+    )
 
 
 def write_joint_plan(

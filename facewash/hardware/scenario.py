@@ -44,6 +44,8 @@ class ExecuteScenario:
     arm: str = ""
     # cleaning regions to run, in order (None: all of a valid plan)
     regions: list[str] | None = None
+    # stream the whole-face session (plan.json session, session.csv) as one trajectory
+    session: bool = False
     # really move the arm (False: a dry run, checks only)
     move: bool = False
     # movej_canfd frame period, s (<= 0.01 high-follow, <= 0.02 low-follow)
@@ -136,12 +138,15 @@ def scenario_from_cli(args: argparse.Namespace) -> ExecuteScenario:
         "udp_push": getattr(args, "udp_push", None),
         "allow_model": getattr(args, "allow_model", None),
         "clear_error": True if getattr(args, "clear_error", False) else None,
+        "session": True if getattr(args, "session", False) else None,
     }
     sc = dataclasses.replace(sc, **{k: v for k, v in over.items() if v is not None})
     if not sc.plan:
         raise ScenarioError("execute: no plan folder (give PLAN or 'plan:' in --scenario)")
     if not sc.arm:
         raise ScenarioError("execute: no arm (give --arm HOST:PORT or 'arm:' in --scenario)")
+    if sc.session and sc.regions is not None:
+        raise ScenarioError("--session runs the whole session: give no --regions with it")
     if sc.period is None or not (sc.period > 0):  # 0 is refused, never taken as the default
         raise ScenarioError(f"--period {sc.period!r}: a period > 0 s (0.002..0.02)")
     return sc

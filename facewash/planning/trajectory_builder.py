@@ -31,7 +31,7 @@ from facewash.planning.joint_trajectory import ik_in_config_batch, rung_poses, u
 from facewash.planning.result import RegionPlan
 from facewash.planning.timing import time_parameterize
 from facewash.planning.topp import time_region, timing_metrics
-from facewash.planning.verify import region_metrics, verify_region
+from facewash.planning.verify import TOUCH_BAND, region_metrics, verify_region
 from facewash.planning.waypoints import as_keepouts, cleanable_mask, keepout_distance
 from facewash.robot.kinematics import config_flags_batch, fk_flange_batch
 from facewash.robot.rm65 import QD_MAX
@@ -354,6 +354,9 @@ class TrajectoryBuilder:
         bad |= clear < cfg.collision.clearance
         if sg.contact:
             bad |= ~self._keepout_ok(X[:, :3, 3])
+        elif self.keepouts:  # approach, lift-off, hops: where the brush still touches
+            near = np.flatnonzero(self.ctx.tree.query(X[:, :3, 3])[0] <= TOUCH_BAND)
+            bad[near] |= ~self._keepout_ok(X[near, :3, 3])
         sg.X, sg.Q, sg.bad, sg.s, sg.s_knots = X, Q, bad, s, spline.s_knots
         sg.clear = clear
         sg.dirty = False
@@ -705,8 +708,10 @@ class TrajectoryBuilder:
             clearance_cutoff=cfg.collision.clearance + 0.002,
         )
         m["cleanable_fraction"] = float(np.mean(clean)) if len(clean) else 0.0
-        # Keep-outs: the brush edge of every contact sample vs. the keep-out polygons.
-        C = X[contact, :3, 3]
+        # Keep-outs: the brush edge of every touching sample (contact-flagged, or the TCP
+        # within TOUCH_BAND of the cloud) vs. the keep-out polygons.
+        touching = contact | (ctx.tree.query(X[:, :3, 3])[0] <= TOUCH_BAND)
+        C = X[touching, :3, 3]
         if inp.keepouts_B and len(C):
             edge = keepout_distance(C, inp.keepouts_B) - cfg.tool.brush_radius
             m["min_keepout_distance"] = float(edge.min())

@@ -20,9 +20,13 @@ from facewash.planning.timing import finite_differences
 from facewash.robot.kinematics import config_flags_batch, fk_flange_batch
 from facewash.robot.rm65 import Q_LOWER, Q_UPPER, QD_MAX
 
-__all__ = ["region_metrics", "verify_region"]
+__all__ = ["TOUCH_BAND", "region_metrics", "verify_region"]
 
 _TOL = 1e-9
+# A sample touches the face when its TCP (the brush face centre) is within this distance of
+# the fused cloud, contact-flagged or not (approach, lift-off, hops): keep-outs are checked on
+# every touching sample, by the planner and again by ``facewash execute`` (m).
+TOUCH_BAND = 0.003
 
 
 def region_metrics(
@@ -138,7 +142,7 @@ def verify_region(m: dict[str, Any], cfg: PlanConfig) -> list[str]:
         )
     if m.get("keepout_violations"):
         f.append(
-            f"{m['keepout_violations']} contact samples bring the brush edge within "
+            f"{m['keepout_violations']} touching samples bring the brush edge within "
             f"{cfg.waypoints.keepout_margin * 1e3:.0f} mm of a keep-out zone "
             f"(closest {m['min_keepout_distance'] * 1e3:.1f} mm)"
         )
