@@ -19,6 +19,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+from facewash.config import split_names
 from facewash.hardware.execute_config import ExecuteConfig
 
 __all__ = [
@@ -118,13 +119,6 @@ def save_scenario(sc: ExecuteScenario, path: Path) -> Path:
     return path
 
 
-def _regions(text: str) -> list[str]:
-    names = [r.strip() for r in text.split(",") if r.strip()]
-    if not names:
-        raise ScenarioError(f"--regions {text!r}: no region named (comma-separated names)")
-    return names
-
-
 def scenario_from_cli(args: argparse.Namespace) -> ExecuteScenario:
     """The scenario of ``--scenario`` (or the defaults) with every given flag applied."""
     path = getattr(args, "scenario", None)
@@ -132,7 +126,7 @@ def scenario_from_cli(args: argparse.Namespace) -> ExecuteScenario:
     over = {
         "plan": str(args.plan) if getattr(args, "plan", None) else None,
         "arm": getattr(args, "arm", None),
-        "regions": _regions(args.regions) if getattr(args, "regions", None) is not None else None,
+        "regions": split_names(getattr(args, "regions", None), "--regions"),
         "move": True if getattr(args, "move", False) else None,
         "period": getattr(args, "period", None),
         "udp_push": getattr(args, "udp_push", None),

@@ -684,15 +684,14 @@ def reconstruct_from_cli(args: Any) -> int:
     whole or not at all (a staging folder renamed into place; nothing left on failure)."""
     from facewash.io.recon_io import save_reconstruction
     from facewash.io.recording import expand_recording, is_recording_capture
-    from facewash.io.staging import check_target, staged_dir
+    from facewash.io.staging import staged_dir
 
     out = Path(args.out)
     recording = is_recording_capture(args.capture)
     cfg = _cli_config(args)  # a bad --config or --set is refused before any work
     if not recording:
         cap = load_capture(args.capture)  # validate the input before touching the output
-    check_target(out, "reconstruction")
-    with staged_dir(out, "reconstruction") as tmp:
+    with staged_dir(out, "reconstruction") as tmp:  # refuses a non-empty target first
         if recording:  # the format's extension: expand the recording into OUT/capture first
             print(f"expanding the RealSense recording of {args.capture} into {out / 'capture'}")
             cap = load_capture(expand_recording(args.capture, tmp / "capture"))

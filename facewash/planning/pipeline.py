@@ -34,7 +34,7 @@ import numpy as np
 
 from facewash.io.capture import Capture, ensure_empty_dir, load_capture
 from facewash.io.plan_dir import write_plan_dir
-from facewash.io.staging import staged_dir
+from facewash.io.staging import check_target, staged_dir
 from facewash.perception.config import ReconConfig
 from facewash.planning.clearance import CloudClearanceChecker
 from facewash.planning.config import METHODS, PlanConfig, PlanningError
@@ -357,12 +357,8 @@ def _check_plan_request(out: Path, method: str, regions: list[str] | None, overw
     folder, an empty or unknown region list."""
     if method not in METHODS:
         raise PlanningError(f"method {method!r}: expected one of {', '.join(METHODS)}")
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"{out}: plan path exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise FileExistsError(
-            f"{out}: plan folder is not empty; choose a new folder (nothing was overwritten)"
-        )
+    if not overwrite:
+        check_target(out, "plan")
     if regions is not None:
         from facewash.regions.definitions import CLEANING_MEMBERS
 

@@ -253,11 +253,10 @@ def _write_whole(regions: FaceRegions, recon: Any, out: Path, into_existing: boo
     import tempfile
 
     from facewash.io.regions_io import RegionsOutputError, write_regions
-    from facewash.io.staging import check_target, staged_dir
+    from facewash.io.staging import staged_dir
 
     if not into_existing:
-        check_target(out, "regions")
-        with staged_dir(out, "regions") as tmp:
+        with staged_dir(out, "regions") as tmp:  # refuses a non-empty out first
             written = write_regions(regions, recon, tmp)
         return [out / p.relative_to(tmp) for p in written]
     tmp = Path(tempfile.mkdtemp(prefix=".regions.partial-", dir=out.parent))

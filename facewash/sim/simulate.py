@@ -407,13 +407,12 @@ def simulate_from_cli(args: argparse.Namespace) -> int:
     kw["depth_noise"] = _parse_noise(noise)
     if noise.strip().lower() == "none":
         kw["color_noise"] = 0.0
-    from facewash.io.staging import check_target, staged_dir
+    from facewash.io.staging import staged_dir
 
     config = SimConfig(**kw)  # bad settings are refused before any work
     out = Path(args.out)
     try:
-        check_target(out, "capture")
-        with staged_dir(out, "capture") as tmp:  # whole or not at all
+        with staged_dir(out, "capture") as tmp:  # whole or not at all; a non-empty out refused
             simulate_capture(tmp, config, progress=True)
     except FileExistsError as e:
         raise SimError(str(e)) from None
