@@ -86,7 +86,9 @@ def session_row(label: str, res, ctx, wall: float, far: float = TCP_SPEED_FAR) -
     s = res.info["session"]
     m = s.metrics
     t0 = time.perf_counter()
-    checks = verify_session(s, res.regions, ctx, far, NEAR_FACE, check_all=True)
+    checks = verify_session(
+        s, {k: p.config for k, p in res.regions.items()}, ctx, far, NEAR_FACE, check_all=True
+    )
     t_check = time.perf_counter() - t0
     n_valid = sum(rp.valid for rp in res.regions.values())
     cover = min(rp.metrics.get("coverage", 0.0) for rp in res.regions.values())

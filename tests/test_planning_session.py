@@ -140,7 +140,7 @@ def test_verify_session_catches_a_sample_moved_into_the_head(planned, session, c
     bad = copy.deepcopy(s)
     i = int(np.flatnonzero(bad.region == TRANSIT)[len(bad.t) // 50])
     bad.Q[i] = bad.Q[i] + np.radians([0.0, 0.0, 0.0, 0.0, 0.0, 5.0])
-    fails = verify_session(bad, res.regions, ctx, 0.25, 0.05)
+    fails = verify_session(bad, {k: p.config for k, p in res.regions.items()}, ctx, 0.25, 0.05)
     assert any("steps above the bound" in f for f in fails)
     assert any("FK" in f for f in fails)  # the pose columns no longer match
 

@@ -52,7 +52,6 @@ __all__ = [
     "build_context",
     "verify_joint_trajectory",
     "verify_session",
-    "verify_transit",
     "transfer_head_checker",
     "arm_device",
 ]
@@ -269,77 +268,48 @@ def verify_joint_trajectory(
     return verify_region(m, _with_rounding(cfg)) + extra, m
 
 
-def verify_transit(
-    ctx: VerifyContext, name: str, t: np.ndarray, q: np.ndarray
-) -> tuple[list[str], dict[str, Any]]:
-    """Check a transit between regions (``t`` (N,) s, ``q`` (N,6) rad): it may change the
-    arm configuration and, away from the face, move faster than the face limit, but every
-    row keeps every link's clearance, the joint limits, the joint steps and speeds, and
-    the TCP speed limit within ``NEAR_FACE`` of the face cloud (``TCP_SPEED_FAR`` beyond)."""
-    from facewash.planning.session import NEAR_FACE, TCP_SPEED_FAR
-    from facewash.robot.rm65 import Q_LOWER, Q_UPPER, QD_MAX
-
-    t, q = np.asarray(t, dtype=float), np.asarray(q, dtype=float)
-    cfg = _with_rounding(ctx.cfg)
-    tm, f = cfg.timing, []
-    clear = ctx.checker.check_path(q)
-    m = {"samples": len(t), "min_clearance": float(np.min(clear))}
-    if m["min_clearance"] < ctx.cfg.collision.clearance:
-        n_bad = int(np.sum(clear < ctx.cfg.collision.clearance))
-        f.append(
-            f"{n_bad} transit samples with link-to-head clearance < "
-            f"{ctx.cfg.collision.clearance * 1e3:.0f} mm (min {m['min_clearance'] * 1e3:.1f} mm)"
-        )
-    if np.any(q < Q_LOWER - 1e-9) or np.any(q > Q_UPPER + 1e-9):
-        f.append("transit outside the joint limits")
-    dt = np.diff(t)
-    if np.any(dt <= 0):
-        f.append("transit time stamps do not increase")
-        return f, m
-    dq = np.abs(np.diff(q, axis=0))
-    if dq.max(initial=0.0) > tm.max_joint_step + 1e-9:
-        f.append(f"transit joint step {np.degrees(dq.max()):.2f} deg > max_joint_step")
-    ratio = float(np.max(dq / dt[:, None] / (QD_MAX * tm.qd_scale), initial=0.0))
-    m["max_joint_speed_ratio"] = ratio
-    if ratio > 1.0 + 1e-9:
-        f.append(f"transit joint speed {ratio:.3f} x the limit")
-    X = fk_flange_batch(q) @ cfg.tool.X_ET()
-    d, _ = ctx.tree.query(X[:, :3, 3])
-    v = np.linalg.norm(np.diff(X[:, :3, 3], axis=0), axis=1) / dt
-    near = np.minimum(d[:-1], d[1:]) <= NEAR_FACE
-    limit = np.where(near, tm.tcp_speed, TCP_SPEED_FAR * (1 + CSV_ROUNDING))
-    if np.any(v > limit + 1e-9):
-        k = int(np.argmax(v - limit))
-        f.append(f"transit TCP speed {v[k] * 1e3:.0f} mm/s > {limit[k] * 1e3:.0f} mm/s")
-    return [f"{name}: {x}" for x in f], m
-
-
 def verify_session(
     ctx: VerifyContext, t: np.ndarray, q: np.ndarray, labels: list[str]
 ) -> tuple[list[str], dict[str, Any]]:
     """Check a whole-face session (``labels`` (N,): the region key of each row, or
     ``transit``): each region's rows as that region (:func:`verify_joint_trajectory`: one
-    configuration, keep-outs, contact speed, ...), each transit with its neighbouring rows as
-    a transit (:func:`verify_transit`)."""
-    labels = list(labels)
+    configuration, keep-outs, contact speed, ...), then the whole trajectory with the
+    planner's own session checks (:func:`facewash.planning.session.verify_session`: steps,
+    joint speed, acceleration and jerk, the TCP speed limit of each row, the 50 ms rule, one
+    configuration per region, every transit row's link clearance)."""
+    t, q, labels = np.asarray(t, dtype=float), np.asarray(q, dtype=float), list(labels)
     failures: list[str] = []
     metrics: dict[str, Any] = {}
-    i = 0
-    while i < len(labels):
-        j = i
-        while j + 1 < len(labels) and labels[j + 1] == labels[i]:
-            j += 1
-        name = labels[i]
-        if name == "transit":
-            a, b = max(0, i - 1), min(len(labels) - 1, j + 1)
-            fl, m = verify_transit(ctx, f"transit {i}-{j}", t[a : b + 1], q[a : b + 1])
-        else:
-            fl, m = verify_joint_trajectory(ctx, name, t[i : j + 1], q[i : j + 1])
-            fl = [f"{name}: {x}" for x in fl]
-        failures += fl
-        metrics[f"{name}@{i}"] = m
-        i = j + 1
-    return failures, metrics
+    bounds = np.flatnonzero(np.r_[True, np.array(labels[1:]) != np.array(labels[:-1])])
+    for i, j in zip(bounds, np.r_[bounds[1:], len(labels)], strict=True):
+        if labels[i] != "transit":
+            fl, metrics[f"{labels[i]}@{i}"] = verify_joint_trajectory(
+                ctx, labels[i], t[i:j], q[i:j]
+            )
+            failures += [f"{labels[i]}: {x}" for x in fl]
+    return failures + _whole_session(ctx, t, q, labels), metrics
+
+
+def _whole_session(
+    ctx: VerifyContext, t: np.ndarray, q: np.ndarray, labels: list[str]
+) -> list[str]:
+    """:func:`facewash.planning.session.verify_session` on the session's rows (limits widened
+    for the CSV's rounding, as for the regions; each region's configuration is its first
+    row's, and :func:`verify_joint_trajectory` holds every row of it to that)."""
+    from facewash.planning.region_planner import PlanContext
+    from facewash.planning.session import NEAR_FACE, TCP_SPEED_FAR, TRANSIT, Session
+    from facewash.planning.session import verify_session as planner_checks
+
+    cfg = _with_rounding(ctx.cfg)
+    region = np.asarray(labels)
+    order = [k for k in dict.fromkeys(labels) if k != TRANSIT]
+    flags = config_flags_batch(q)
+    configs = {k: tuple(int(v) for v in flags[np.flatnonzero(region == k)[0]]) for k in order}
+    X_BT = fk_flange_batch(q) @ cfg.tool.X_ET()
+    s = Session(t, X_BT, q, np.zeros(len(t), bool), region, order)
+    pctx = PlanContext(ctx.cloud_B, ctx.normals_B, ctx.checker, cfg, tree=ctx.tree)
+    far = TCP_SPEED_FAR * (1 + CSV_ROUNDING)
+    return [f"session: {f}" for f in planner_checks(s, configs, pctx, far, NEAR_FACE)]
 
 
 def _with_rounding(cfg: PlanConfig, rel: float = CSV_ROUNDING) -> PlanConfig:

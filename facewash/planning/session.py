@@ -406,7 +406,8 @@ def build_session(
         s.failures.append(f"regions left out (not valid): {', '.join(left)}")
     s.metrics = session_summary(s, ctx.cfg, tcp_speed_far, near_face, ctx)
     s.metrics["transits"] = [f"{a} -> {b}: {how}" for (a, b), (_, _, how) in transits.items()]
-    s.failures += verify_session(s, plans, ctx, tcp_speed_far, near_face, check_all, jerk_max)
+    configs = {k: p.config for k, p in plans.items()}
+    s.failures += verify_session(s, configs, ctx, tcp_speed_far, near_face, check_all, jerk_max)
     s.valid = not s.failures
     return s
 
@@ -457,7 +458,7 @@ def session_summary(
 
 def verify_session(
     s: Session,
-    plans: dict,
+    configs: dict[str, tuple[int, int, int]],
     ctx: PlanContext,
     far: float,
     near: float,
@@ -466,7 +467,7 @@ def verify_session(
 ) -> list[str]:
     """The checks every sample of the session passes (see the module docstring; ``jerk_max``
     rad/s^3 the comfort bound on the finite-difference joint jerk); returns the failures
-    (empty = valid). ``plans`` the RegionPlans by key (their configurations)."""
+    (empty = valid). ``configs`` the arm configuration of each region by key."""
     cfg = ctx.cfg
     ip, tm = cfg.interpolation, cfg.timing
     f: list[str] = []
@@ -505,7 +506,7 @@ def verify_session(
     flags = config_flags_batch(s.Q)
     for k in s.order:
         rows = s.region == k
-        if np.any(np.any(flags[rows] != np.asarray(plans[k].config), axis=1)):
+        if np.any(np.any(flags[rows] != np.asarray(configs[k]), axis=1)):
             f.append(f"{k}: samples off the region's configuration")
     rows = np.ones(len(s.t), bool) if check_all else s.region == TRANSIT
     if np.any(rows):
