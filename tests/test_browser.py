@@ -45,16 +45,25 @@ FLAGS = (
 
 
 def _chromium(url_path: Path, tmp: Path, *extra: str, budget_ms: int = 4000) -> str:
-    profile = tmp / f"profile_{len(list(tmp.glob('profile_*')))}"
-    cmd = [
-        CHROMIUM,
-        *FLAGS,
-        f"--user-data-dir={profile}",
-        f"--virtual-time-budget={budget_ms}",
-        *extra,
-        url_path.resolve().as_uri(),
-    ]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    """Run headless Chromium on the page; a Chromium that hangs (seen once in a clean-clone CI
+    run: no exit within 180 s, the same page rendering in 20 s when run again) is started
+    once more with a fresh profile. What it produced is checked the same either way."""
+    for attempt in range(2):
+        profile = tmp / f"profile_{len(list(tmp.glob('profile_*')))}"
+        cmd = [
+            CHROMIUM,
+            *FLAGS,
+            f"--user-data-dir={profile}",
+            f"--virtual-time-budget={budget_ms}",
+            *extra,
+            url_path.resolve().as_uri(),
+        ]
+        try:
+            out = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+            break
+        except subprocess.TimeoutExpired:
+            if attempt == 1:
+                raise
     assert out.returncode == 0, out.stderr[-2000:]
     return out.stdout
 
